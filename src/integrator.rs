@@ -14,14 +14,17 @@ use crate::math::Vec3;
 /// would be damped differently. It is kept exact because the paper's calibration depends on it.
 #[inline]
 pub fn local_damping(f: &Vec3, v: &Vec3, alpha: f64) -> Vec3 {
-    // (-alpha |f|) * sign(v) without branches: * 1 and * -1 are exact, so selecting between m,
-    // -m and m * 0 (which keeps the sign of the zero) gives the product's bits.
-    let damp = |f: f64, v: f64| {
-        let m = -alpha * f.abs();
-        let up = if v > 0.0 { m } else { m * 0.0 };
-        if v < 0.0 { -m } else { up }
-    };
-    Vec3::new(damp(f.x, v.x), damp(f.y, v.y), damp(f.z, v.z))
+    Vec3::new(local_damping_component(f.x, v.x, alpha), local_damping_component(f.y, v.y, alpha), local_damping_component(f.z, v.z, alpha))
+}
+
+/// One component of [`local_damping`]: -alpha |f| sign(v), sign(0) = 0.
+#[inline(always)]
+pub fn local_damping_component(f: f64, v: f64, alpha: f64) -> f64 {
+    // Without branches: * 1 and * -1 are exact, so selecting between m, -m and m * 0 (which
+    // keeps the sign of the zero) gives the product's bits.
+    let m = -alpha * f.abs();
+    let up = if v > 0.0 { m } else { m * 0.0 };
+    if v < 0.0 { -m } else { up }
 }
 
 /// Advance a velocity by one step under `force` (local damping already included) and return the

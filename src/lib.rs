@@ -38,3 +38,4 @@ pub use config::{DashpotMode, KinematicsReading, MillConfig};
 pub use energy::EnergyLedger;
 pub use error::{Error, Result};
 pub use mill::{Mill, MillState};
+pub use step::{allow_avx2, uses_avx2};

@@ -311,7 +311,7 @@ impl Mill {
                 h.dissipated = 0.0;
             }
         };
-        self.neighbors.pairs.iter_mut().for_each(|p| restart(&mut p.history));
+        self.neighbors.histories.iter_mut().for_each(restart);
         self.wall_history.iter_mut().for_each(restart);
     }
 
@@ -490,7 +490,7 @@ impl Mill {
             drag_factor: 0.5 * self.cfg.air_density * self.cfg.air_drag_cd * std::f64::consts::PI * r * r,
             charge_rate: self.cfg.charge_damping * self.mass,
         };
-        self.neighbors.update(&self.x, r, self.cfg.neighbor_skin);
+        self.neighbors.update_tracked(&self.x, r, self.cfg.neighbor_skin);
         let parallel = self.pool.is_some() && self.x.len() >= PARALLEL_MIN_BALLS;
         // Several chunks per thread even out the load; the result does not depend on it.
         let chunks = if parallel { 4 * self.threads.max(1) } else { 1 };
@@ -515,6 +515,7 @@ impl Mill {
         l.air_drag += sums.air_drag;
         l.charge_damping += sums.charge_damping;
         l.strain = sums.strain;
+        self.neighbors.drifted(sums.max_speed, dt);
         self.step_index += 1;
         Ok(())
     }
@@ -539,8 +540,9 @@ impl Mill {
                 .neighbors
                 .pairs
                 .iter()
-                .filter(|p| p.history != ContactHistory::default())
-                .map(|p| (p.i, p.j, p.history.clone()))
+                .zip(&self.neighbors.histories)
+                .filter(|(_, h)| **h != ContactHistory::default())
+                .map(|(p, h)| (p.i, p.j, h.clone()))
                 .collect(),
             wall_contacts: self.wall_history.clone(),
             ledger: self.ledger.clone(),
@@ -585,14 +587,15 @@ impl Mill {
         self.neighbors = NeighborList::default();
         self.neighbors.rebuild(&self.x, self.radius, self.cfg.neighbor_skin);
         let mut saved = state.pair_contacts.into_iter().peekable();
-        for slot in self.neighbors.pairs.iter_mut() {
+        for k in 0..self.neighbors.pairs.len() {
+            let slot = self.neighbors.pairs[k];
             while saved.peek().is_some_and(|(i, j, _)| (*i, *j) < (slot.i, slot.j)) {
                 saved.next();
             }
             if let Some((i, j, h)) = saved.peek()
                 && (*i, *j) == (slot.i, slot.j)
             {
-                slot.history = h.clone();
+                self.neighbors.set_history(k, h.clone());
             }
         }
         Ok(())

@@ -7,15 +7,16 @@
 use crate::impacts::ContactHistory;
 use crate::math::Vec3;
 
-/// A candidate pair i < j and its contact history.
-#[derive(Clone, Debug)]
+/// A candidate pair i < j. Its contact history lies beside it in [`NeighborList::histories`]:
+/// most listed pairs do not touch, and the step's test of them then reads these 12 bytes only.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PairSlot {
     /// First ball.
     pub i: u32,
     /// Second ball, j > i.
     pub j: u32,
-    /// Shear spring and impact record of the contact (inactive when not touching).
-    pub history: ContactHistory,
+    /// Whether the pair touched at the last step; always equal to its history's `active`.
+    pub active: bool,
 }
 
 /// Verlet list of ball pairs closer than 2 r + skin.
@@ -23,6 +24,10 @@ pub struct PairSlot {
 pub struct NeighborList {
     /// Candidate pairs, sorted by (i, j).
     pub pairs: Vec<PairSlot>,
+    /// Shear spring and impact record of each pair (inactive when not touching), parallel to
+    /// `pairs`. Change them through [`NeighborList::set_history`] or keep `PairSlot::active`
+    /// equal to `active` here.
+    pub histories: Vec<ContactHistory>,
     reference: Vec<Vec3>,
     /// Number of rebuilds so far.
     pub rebuilds: u64,
@@ -34,24 +39,55 @@ pub struct NeighborList {
     cells: Vec<u32>,
     scratch: Vec<PairSlot>,
     merged: Vec<PairSlot>,
+    merged_histories: Vec<ContactHistory>,
+    /// An upper bound on how far any ball has moved since the last build [m], from the speeds
+    /// reported through [`NeighborList::drifted`].
+    drift_bound: f64,
 }
 
 impl NeighborList {
     /// Rebuild if any ball moved more than skin / 2 since the last build (always when skin = 0).
     pub fn update(&mut self, x: &[Vec3], radius: f64, skin: f64) {
         let needs = self.reference.len() != x.len() || skin == 0.0 || {
-            let half2 = 0.25 * skin * skin;
-            x.iter().zip(&self.reference).any(|(a, b)| (a - b).norm_squared() > half2)
+            let largest2 = x.iter().zip(&self.reference).map(|(a, b)| (a - b).norm_squared()).fold(0.0, f64::max);
+            // The bound restarts from the largest displacement found (rounded up).
+            self.drift_bound = largest2.sqrt() * (1.0 + 1e-9);
+            largest2 > 0.25 * skin * skin
         };
         if needs {
             self.rebuild(x, radius, skin);
         }
     }
 
+    /// [`NeighborList::update`] for a caller that reports every step through
+    /// [`NeighborList::drifted`]: the check over all balls is skipped while the reported drift
+    /// cannot have reached half the skin, so the list is rebuilt at the same steps as with the
+    /// check at every step, at a fraction of its cost.
+    pub fn update_tracked(&mut self, x: &[Vec3], radius: f64, skin: f64) {
+        if self.reference.len() == x.len() && skin > 0.0 && self.drift_bound <= 0.5 * skin {
+            return;
+        }
+        self.update(x, radius, skin);
+    }
+
+    /// Record a step in which no ball moved faster than `max_speed` [m/s] for `dt` [s].
+    pub fn drifted(&mut self, max_speed: f64, dt: f64) {
+        // The margins cover the rounding of x += v dt (relative 1e-9, absolute 1e-15 m a step).
+        self.drift_bound += max_speed * dt * (1.0 + 1e-9) + 1e-15;
+    }
+
+    /// Set the contact history of listed pair `k` (and its `active` flag with it).
+    pub fn set_history(&mut self, k: usize, history: ContactHistory) {
+        self.pairs[k].active = history.active;
+        self.histories[k] = history;
+    }
+
     /// Heap bytes held by the list now.
     pub fn heap_bytes(&self) -> usize {
         let slot = std::mem::size_of::<PairSlot>();
+        let history = std::mem::size_of::<ContactHistory>();
         (self.pairs.capacity() + self.scratch.capacity() + self.merged.capacity()) * slot
+            + (self.histories.capacity() + self.merged_histories.capacity()) * history
             + self.reference.capacity() * std::mem::size_of::<Vec3>()
             + (self.cells.capacity() + self.adjacency_start.capacity() + self.adjacency.capacity()) * 4
     }
@@ -63,7 +99,7 @@ impl NeighborList {
         let mut fresh = std::mem::take(&mut self.scratch);
         fresh.clear();
         let n = x.len();
-        let new_slot = |i: usize, j: usize| PairSlot { i: i as u32, j: j as u32, history: ContactHistory::default() };
+        let new_slot = |i: usize, j: usize| PairSlot { i: i as u32, j: j as u32, active: false };
         if n <= 64 {
             for i in 0..n {
                 for j in (i + 1)..n {
@@ -79,25 +115,39 @@ impl NeighborList {
         // stays listed even beyond the cutoff (possible only with a skin of ~0), so that the
         // step loop sees it separate and records its impact event.
         let mut merged = std::mem::take(&mut self.merged);
+        let mut merged_histories = std::mem::take(&mut self.merged_histories);
         merged.clear();
-        let mut old = self.pairs.iter().peekable();
+        merged_histories.clear();
+        let mut old = self.pairs.iter().zip(&self.histories).peekable();
         for slot in fresh.drain(..) {
-            while let Some(o) = old.next_if(|o| (o.i, o.j) < (slot.i, slot.j)) {
-                if o.history.active {
-                    merged.push(o.clone());
+            while let Some((o, h)) = old.next_if(|(o, _)| (o.i, o.j) < (slot.i, slot.j)) {
+                if o.active {
+                    merged.push(*o);
+                    merged_histories.push(h.clone());
                 }
             }
-            match old.next_if(|o| (o.i, o.j) == (slot.i, slot.j)) {
-                Some(o) => merged.push(PairSlot { history: o.history.clone(), ..slot }),
-                None => merged.push(slot),
+            match old.next_if(|(o, _)| (o.i, o.j) == (slot.i, slot.j)) {
+                Some((o, h)) => {
+                    merged.push(*o);
+                    merged_histories.push(h.clone());
+                }
+                None => {
+                    merged.push(slot);
+                    merged_histories.push(ContactHistory::default());
+                }
             }
         }
-        merged.extend(old.filter(|o| o.history.active).cloned());
+        for (o, h) in old.filter(|(o, _)| o.active) {
+            merged.push(*o);
+            merged_histories.push(h.clone());
+        }
         self.scratch = fresh;
         self.merged = std::mem::replace(&mut self.pairs, merged);
+        self.merged_histories = std::mem::replace(&mut self.histories, merged_histories);
         self.build_adjacency(n);
         self.reference.clear();
         self.reference.extend_from_slice(x);
+        self.drift_bound = 0.0;
         self.rebuilds += 1;
     }
 
@@ -175,7 +225,7 @@ impl NeighborList {
                 }
             }
             near.sort_unstable();
-            out.extend(near.iter().map(|&j| PairSlot { i: i as u32, j, history: ContactHistory::default() }));
+            out.extend(near.iter().map(|&j| PairSlot { i: i as u32, j, active: false }));
         }
     }
 }
@@ -210,11 +260,26 @@ mod tests {
         let mut list = NeighborList::default();
         list.update(&x, 0.01, 0.001);
         assert_eq!(list.pairs.len(), 1);
-        list.pairs[0].history.shear = Vec3::new(1.0, 2.0, 3.0);
+        list.set_history(0, ContactHistory { shear: Vec3::new(1.0, 2.0, 3.0), active: true, ..ContactHistory::default() });
         let moved = vec![Vec3::zeros(), Vec3::new(0.0195, 0.0, 0.0), Vec3::new(0.02, 0.005, 0.0)];
         list.update(&moved, 0.01, 0.001);
         assert_eq!(list.pairs.len(), 3);
-        assert_eq!(list.pairs[0].history.shear, Vec3::new(1.0, 2.0, 3.0));
-        assert_eq!(list.pairs[1].history.shear, Vec3::zeros());
+        assert_eq!(list.histories[0].shear, Vec3::new(1.0, 2.0, 3.0));
+        assert!(list.pairs[0].active && !list.pairs[1].active);
+        // Tracked updates wait for the reported drift to reach half the skin.
+        let nudged = vec![Vec3::zeros(), Vec3::new(0.0195, 0.0, 0.0), Vec3::new(0.5, 0.0, 0.0)];
+        list.update_tracked(&nudged, 0.01, 0.001);
+        assert_eq!(list.pairs.len(), 3, "no drift reported: the list stays");
+        list.drifted(1.0, 0.0006);
+        list.update_tracked(&nudged, 0.01, 0.001);
+        assert_eq!(list.pairs.len(), 1, "0.6 mm > skin / 2 reported: checked and rebuilt");
+        list.update(&moved, 0.01, 0.001);
+        list.set_history(0, ContactHistory { shear: Vec3::new(1.0, 2.0, 3.0), active: true, ..ContactHistory::default() });
+        assert_eq!(list.histories[1].shear, Vec3::zeros());
+        // A pair still touching stays listed beyond the cutoff, with its history.
+        let apart = vec![Vec3::zeros(), Vec3::new(0.5, 0.0, 0.0), Vec3::new(0.02, 0.005, 0.0)];
+        list.update(&apart, 0.01, 0.001);
+        assert_eq!(list.pairs, vec![PairSlot { i: 0, j: 1, active: true }, PairSlot { i: 0, j: 2, active: false }]);
+        assert_eq!(list.histories[0].shear, Vec3::new(1.0, 2.0, 3.0));
     }
 }

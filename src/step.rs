@@ -18,7 +18,7 @@
 
 use crate::contact::{LinearContactLaw, rolling_torque};
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
-use crate::integrator::{kick, local_damping};
+use crate::integrator::{kick, local_damping, local_damping_component};
 use crate::kinematics::BowlState;
 use crate::math::Vec3;
 use crate::neighbors::{NeighborList, PairSlot};
@@ -62,6 +62,8 @@ pub(crate) struct StepSums {
     pub air_drag: f64,
     pub charge_damping: f64,
     pub strain: f64,
+    /// The largest ball speed |v_{n+1/2}| of the step [m/s] (for the neighbour list).
+    pub max_speed: f64,
 }
 
 /// A ball-ball contact active in this step.
@@ -109,6 +111,8 @@ struct BallTerms {
     drag: f64,
     charge: f64,
     body_work: f64,
+    /// |v_{n+1/2}|^2.
+    speed2: f64,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -142,6 +146,8 @@ pub(crate) struct Workspace {
     torque: Vec<Vec3>,
     serial: Chunk<PairContact>,
     serial_walls: Chunk<WallContactOut>,
+    /// Serial path: per-ball local damping force and torque, and the body-force terms.
+    body: BodyScratch,
     /// Mid-step velocities and spins.
     pub v_mid: Vec<Vec3>,
     pub w_mid: Vec<Vec3>,
@@ -167,6 +173,7 @@ impl Workspace {
             + chunk_bytes(&self.serial)
             + wall_bytes(&self.serial_walls)
             + (self.v_mid.capacity() + self.w_mid.capacity()) * std::mem::size_of::<Vec3>()
+            + self.body.heap_bytes()
     }
 }
 
@@ -213,16 +220,27 @@ fn end_contact(events: &mut Vec<ImpactEvent>, hist: &mut ContactHistory, kind: C
 }
 
 #[inline(always)]
-fn pair_contact(p: &StepParams, x: &[Vec3], v: &[Vec3], w: &[Vec3], slot: &mut PairSlot, k: usize, events: &mut Vec<ImpactEvent>) -> Result<Option<PairContact>, (usize, String)> {
+#[allow(clippy::too_many_arguments)]
+fn pair_contact(
+    p: &StepParams,
+    x: &[Vec3],
+    v: &[Vec3],
+    w: &[Vec3],
+    slot: &mut PairSlot,
+    hist: &mut ContactHistory,
+    k: usize,
+    events: &mut Vec<ImpactEvent>,
+) -> Result<Option<PairContact>, (usize, String)> {
     let r = p.radius;
     let contact_distance = 2.0 * r;
     let (i, j) = (slot.i as usize, slot.j as usize);
     let d = x[j] - x[i];
     let dist2 = d.norm_squared();
-    let hist = &mut slot.history;
     if dist2 >= contact_distance * contact_distance {
-        if hist.active {
+        // The history is read only here and for touching pairs: far pairs cost 12 bytes.
+        if slot.active {
             end_contact(events, hist, ContactKind::BallBall, p.t, 0.5 * p.mass);
+            slot.active = false;
         }
         return Ok(None);
     }
@@ -237,6 +255,7 @@ fn pair_contact(p: &StepParams, x: &[Vec3], v: &[Vec3], w: &[Vec3], slot: &mut P
     let v_rel = v[i] + w[i].cross(&lever_a) - v[j] - w[j].cross(&lever_b);
     if !hist.active {
         start_contact(hist, p.t, v_rel.dot(&nrm));
+        slot.active = true;
     }
     let o = p.law_ball_ball.apply(&mut hist.shear, overlap, &nrm, &v_rel, p.dt);
     hist.peak_force = hist.peak_force.max(o.normal_total);
@@ -333,7 +352,8 @@ fn advance_ball(p: &StepParams, mut f: Vec3, mut q: Vec3, x: &mut Vec3, v: &mut 
     let q_local = local_damping(&q, w, p.alpha);
     let v_new = kick(v, &(f + f_local), 1.0 / p.mass, p.dt);
     let w_new = kick(w, &(q + q_local), 1.0 / p.inertia, p.dt);
-    if !(v_new.norm_squared() + w_new.norm_squared()).is_finite() {
+    let speed2 = v_new.norm_squared();
+    if !(speed2 + w_new.norm_squared()).is_finite() {
         return Err(());
     }
     let vm = (*v + v_new) * 0.5;
@@ -341,6 +361,7 @@ fn advance_ball(p: &StepParams, mut f: Vec3, mut q: Vec3, x: &mut Vec3, v: &mut 
     let mut term = BallTerms {
         gravity: p.mass * p.gravity * vm.z * p.dt,
         local: (f_local.dot(&vm) + q_local.dot(&wm)) * p.dt,
+        speed2,
         ..BallTerms::default()
     };
     if body_forces {
@@ -352,6 +373,114 @@ fn advance_ball(p: &StepParams, mut f: Vec3, mut q: Vec3, x: &mut Vec3, v: &mut 
     *w = w_new;
     *x += v_new * p.dt;
     Ok((vm, wm, term))
+}
+
+/// Scratch of the serial ball update, reused from step to step.
+#[derive(Clone, Debug, Default)]
+struct BodyScratch {
+    /// Local damping force and torque of each ball this step.
+    f_local: Vec<Vec3>,
+    q_local: Vec<Vec3>,
+    /// Air drag and charge damping forces, and the medium's velocity at each ball (used only
+    /// when those body forces are on).
+    drag: Vec<Vec3>,
+    charge: Vec<Vec3>,
+    medium: Vec<Vec3>,
+}
+
+impl BodyScratch {
+    fn heap_bytes(&self) -> usize {
+        let b = [&self.f_local, &self.q_local, &self.drag, &self.charge, &self.medium];
+        b.iter().map(|v| v.capacity()).sum::<usize>() * std::mem::size_of::<Vec3>()
+    }
+}
+
+/// The x, y, z components of a slice of vectors as one flat slice.
+fn components(v: &[Vec3]) -> &[f64] {
+    bytemuck::cast_slice(v)
+}
+
+fn components_mut(v: &mut [Vec3]) -> &mut [f64] {
+    bytemuck::cast_slice_mut(v)
+}
+
+/// Local damping and the leapfrog kick of one component: the operations of [`advance_ball`]
+/// in the same order, over flat components, which the compiler vectorises.
+#[inline(always)]
+fn kick_components(f: &[f64], v: &mut [f64], v_mid: &mut [f64], f_local: &mut [f64], scale: f64, alpha: f64) {
+    for (((&f, v), vm), fl) in f.iter().zip(v.iter_mut()).zip(v_mid.iter_mut()).zip(f_local.iter_mut()) {
+        let damping = local_damping_component(f, *v, alpha);
+        let v_new = *v + (f + damping) * scale;
+        *fl = damping;
+        *vm = (*v + v_new) * 0.5;
+        *v = v_new;
+    }
+}
+
+/// [`advance_ball`] for every ball, bit for bit, arranged for speed: body forces per ball, then
+/// local damping, kick and drift over the flat components of all balls, then the per-ball
+/// energy terms summed in ball order. Returns the first ball whose velocity is not finite.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn advance_balls(
+    p: &StepParams,
+    force: &mut [Vec3],
+    torque: &mut [Vec3],
+    scratch: &mut BodyScratch,
+    x: &mut [Vec3],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+    v_mid: &mut [Vec3],
+    w_mid: &mut [Vec3],
+    sums: &mut StepSums,
+) -> Result<(), usize> {
+    let n = x.len();
+    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
+    let BodyScratch { f_local, q_local, drag, charge, medium } = scratch;
+    f_local.resize(n, Vec3::zeros());
+    q_local.resize(n, Vec3::zeros());
+    if body_forces {
+        for buffer in [&mut *drag, &mut *charge, &mut *medium] {
+            buffer.resize(n, Vec3::zeros());
+        }
+        for i in 0..n {
+            medium[i] = p.bowl.point_velocity(&x[i]);
+            let u = v[i] - medium[i];
+            drag[i] = u * (-p.drag_factor * u.norm());
+            charge[i] = u * (-p.charge_rate);
+            force[i] += drag[i] + charge[i];
+        }
+    }
+    if p.drag_rate > 0.0 {
+        let rate = p.drag_rate * p.inertia;
+        for (q, &w) in components_mut(torque).iter_mut().zip(components(w)) {
+            *q -= w * rate;
+        }
+    }
+    kick_components(components(force), components_mut(v), components_mut(v_mid), components_mut(f_local), (1.0 / p.mass) * p.dt, p.alpha);
+    kick_components(components(torque), components_mut(w), components_mut(w_mid), components_mut(q_local), (1.0 / p.inertia) * p.dt, p.alpha);
+    for (x, &v) in components_mut(x).iter_mut().zip(components(v)) {
+        *x += v * p.dt;
+    }
+    let mut max_speed2 = 0.0f64;
+    for i in 0..n {
+        let speed2 = v[i].norm_squared();
+        if !(speed2 + w[i].norm_squared()).is_finite() {
+            return Err(i);
+        }
+        max_speed2 = max_speed2.max(speed2);
+        let (vm, wm) = (v_mid[i], w_mid[i]);
+        sums.gravity_work -= p.mass * p.gravity * vm.z * p.dt;
+        sums.local_damping -= (f_local[i].dot(&vm) + q_local[i].dot(&wm)) * p.dt;
+        if body_forces {
+            let relative = vm - medium[i];
+            sums.air_drag -= drag[i].dot(&relative) * p.dt;
+            sums.charge_damping -= charge[i].dot(&relative) * p.dt;
+            sums.wall_work += (drag[i] + charge[i]).dot(&medium[i]) * p.dt;
+        }
+    }
+    sums.max_speed = max_speed2.sqrt();
+    Ok(())
 }
 
 const NOT_FINITE: &str = "velocity is not finite: dt too large for the stiffness, or a bad setting";
@@ -397,10 +526,50 @@ pub(crate) fn step(
     }
 }
 
-/// The plain loop: contacts scatter into per-ball force and torque sums as they are found.
+/// Whether the serial step may use AVX2 where the CPU has it (default: yes). The AVX2 copy is
+/// the same code compiled for wider registers: no fused multiply-add, the same operations in
+/// the same order, so the results are bit-identical either way (tested); turning it off only
+/// serves that test and comparisons of speed.
+static AVX2_ALLOWED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+
+/// Allow or forbid the AVX2 copy of the serial step (process-wide).
+pub fn allow_avx2(allowed: bool) {
+    AVX2_ALLOWED.store(allowed, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Whether the serial step runs its AVX2 copy now.
+pub fn uses_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        AVX2_ALLOWED.load(std::sync::atomic::Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The plain loop, dispatched to the AVX2 copy when the CPU has it.
 fn step_fused(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+    #[cfg(target_arch = "x86_64")]
+    if uses_avx2() {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { step_fused_avx2(p, s, ws) };
+    }
+    fused_loop(p, s, ws)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn step_fused_avx2(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+    fused_loop(p, s, ws)
+}
+
+/// The plain loop: contacts scatter into per-ball force and torque sums as they are found.
+#[inline(always)]
+fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     let n = s.x.len();
-    let Workspace { force, torque, serial, serial_walls, v_mid, w_mid, .. } = ws;
+    let Workspace { force, torque, serial, serial_walls, v_mid, w_mid, body, .. } = ws;
     serial.clear();
     serial_walls.clear();
     let weight = Vec3::new(0.0, 0.0, -p.mass * p.gravity);
@@ -414,8 +583,9 @@ fn step_fused(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
     let mut sums = StepSums::default();
     {
         let (x, v, w): (&[Vec3], &[Vec3], &[Vec3]) = (s.x, s.v, s.w);
-        for (k, slot) in s.neighbors.pairs.iter_mut().enumerate() {
-            let Some(pc) = pair_contact(p, x, v, w, slot, k, &mut serial.events)? else { continue };
+        let list = &mut *s.neighbors;
+        for (k, (slot, hist)) in list.pairs.iter_mut().zip(list.histories.iter_mut()).enumerate() {
+            let Some(pc) = pair_contact(p, x, v, w, slot, hist, k, &mut serial.events)? else { continue };
             let (i, j) = (pc.a as usize, pc.b as usize);
             sums.friction += pc.friction;
             sums.strain += pc.strain;
@@ -429,10 +599,13 @@ fn step_fused(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
             }
             serial.contacts.push(pc);
         }
-        let hists = &mut s.wall_history[..3 * n];
-        for i in 0..n {
-            for wi in 0..3 {
-                let Some(wc) = wall_contact(p, x, v, w, i, wi, &mut hists[3 * i + wi], &mut serial_walls.events)? else { continue };
+        for (i, (hists, xi)) in s.wall_history[..3 * n].chunks_exact_mut(3).zip(x).enumerate() {
+            let open = hists[0].active | hists[1].active | hists[2].active;
+            if !open && !p.geometry.may_touch(xi, p.radius, &p.bowl) {
+                continue;
+            }
+            for (wi, hist) in hists.iter_mut().enumerate() {
+                let Some(wc) = wall_contact(p, x, v, w, i, wi, hist, &mut serial_walls.events)? else { continue };
                 sums.friction += wc.friction;
                 sums.strain += wc.strain;
                 force[i] += wc.force;
@@ -446,28 +619,15 @@ fn step_fused(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
             }
         }
     }
-    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
     let (x, v, w) = (&mut s.x[..n], &mut s.v[..n], &mut s.w[..n]);
-    let (force, torque, v_mid, w_mid) = (&force[..n], &torque[..n], &mut v_mid[..n], &mut w_mid[..n]);
-    for i in 0..n {
-        let (vm, wm, term) = advance_ball(p, force[i], torque[i], &mut x[i], &mut v[i], &mut w[i]).map_err(|()| (i, NOT_FINITE.to_string()))?;
-        sums.gravity_work -= term.gravity;
-        sums.local_damping -= term.local;
-        if body_forces {
-            sums.air_drag -= term.drag;
-            sums.charge_damping -= term.charge;
-            sums.wall_work += term.body_work;
-        }
-        v_mid[i] = vm;
-        w_mid[i] = wm;
-    }
+    advance_balls(p, force, torque, body, x, v, w, v_mid, w_mid, &mut sums).map_err(|i| (i, NOT_FINITE.to_string()))?;
     let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
     for pc in &serial.contacts {
         let [e_n, e_s, e_r] = pair_dissipation(pc, v_mid, w_mid, p.dt);
         sums.viscous_normal += e_n;
         sums.viscous_shear += e_s;
         sums.rolling += e_r;
-        s.neighbors.pairs[pc.slot as usize].history.dissipated += e_n + e_s + e_r;
+        s.neighbors.histories[pc.slot as usize].dissipated += e_n + e_s + e_r;
     }
     for wc in &serial_walls.contacts {
         let [e_n, e_s, e_r] = wall_dissipation(wc, v_mid, w_mid, &omega_bowl, p.dt);
@@ -507,12 +667,19 @@ fn step_phased(
     let mu_r = p.rolling_friction;
 
     // 1. Ball-ball contacts.
-    let views = s.neighbors.pairs.chunks_mut(pair_len).zip(pair_active.chunks_mut(pair_len)).zip(pair_chunks.iter_mut());
-    drive(pool, views, |c, ((slots, active), out): ((&mut [PairSlot], &mut [u32]), &mut Chunk<PairContact>)| {
+    let list = &mut *s.neighbors;
+    let views = list
+        .pairs
+        .chunks_mut(pair_len)
+        .zip(list.histories.chunks_mut(pair_len))
+        .zip(pair_active.chunks_mut(pair_len))
+        .zip(pair_chunks.iter_mut());
+    type PairView<'v> = (((&'v mut [PairSlot], &'v mut [ContactHistory]), &'v mut [u32]), &'v mut Chunk<PairContact>);
+    drive(pool, views, |c, (((slots, hists), active), out): PairView<'_>| {
         let base = c * pair_len;
-        for (k, (slot, act)) in slots.iter_mut().zip(active.iter_mut()).enumerate() {
+        for (k, ((slot, hist), act)) in slots.iter_mut().zip(hists.iter_mut()).zip(active.iter_mut()).enumerate() {
             *act = NONE;
-            match pair_contact(p, x, v, w, slot, base + k, &mut out.events) {
+            match pair_contact(p, x, v, w, slot, hist, base + k, &mut out.events) {
                 Ok(None) => {}
                 Ok(Some(pc)) => {
                     *act = out.contacts.len() as u32;
@@ -630,13 +797,13 @@ fn step_phased(
     // 4. Dashpot and rolling dissipation at the mid-step velocities.
     let (v_mid, w_mid): (&[Vec3], &[Vec3]) = (v_mid, w_mid);
     let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
-    let views = s.neighbors.pairs.chunks_mut(pair_len).zip(pair_chunks.iter_mut());
-    drive(pool, views, |c, (slots, out): (&mut [PairSlot], &mut Chunk<PairContact>)| {
+    let views = s.neighbors.histories.chunks_mut(pair_len).zip(pair_chunks.iter_mut());
+    drive(pool, views, |c, (hists, out): (&mut [ContactHistory], &mut Chunk<PairContact>)| {
         let base = c * pair_len;
         for pc in out.contacts.iter_mut() {
             pc.dissipation = pair_dissipation(pc, v_mid, w_mid, p.dt);
             let [e_n, e_s, e_r] = pc.dissipation;
-            slots[pc.slot as usize - base].history.dissipated += e_n + e_s + e_r;
+            hists[pc.slot as usize - base].dissipated += e_n + e_s + e_r;
         }
     });
     let views = s.wall_history.chunks_mut(3 * ball_len).zip(wall_chunks.iter_mut());
@@ -667,6 +834,7 @@ fn step_phased(
             }
         }
     }
+    sums.max_speed = terms.iter().fold(0.0f64, |m, t| m.max(t.speed2)).sqrt();
     if body_forces {
         for term in terms.iter() {
             sums.gravity_work -= term.gravity;

@@ -51,6 +51,21 @@ impl Bowl {
     }
 }
 
+impl Bowl {
+    /// False only when [`Bowl::contact`] finds no contact with any of the three walls: the same
+    /// tests with the same expressions, without the normals. The step skips balls far from all
+    /// walls with it (most of the charge at any instant).
+    #[inline(always)]
+    pub fn may_touch(&self, x: &Vec3, r: f64, bowl: &BowlState) -> bool {
+        let px = x.x - bowl.centre.x;
+        let py = x.y - bowl.centre.y;
+        let reach = self.radius - r;
+        let rel_z = x.z - bowl.centre.z;
+        // Negated forms, so that a NaN position counts as touching, as in `contact`.
+        !(px * px + py * py <= reach * reach) | !(rel_z >= r) | !(self.height - rel_z >= r)
+    }
+}
+
 /// Sphere inside a cylinder of radius `radius` about the bowl axis: overlap |p_xy| + r - R_bowl.
 #[inline]
 pub fn contact_sphere_cylinder(x: &Vec3, r: f64, bowl: &BowlState, radius: f64) -> Option<WallContact> {
@@ -95,6 +110,26 @@ mod tests {
         assert!(bowl.contact(Wall::Bottom, &x, 0.01, &s).is_none());
         let inside = s.to_lab(&Vec3::new(0.02, 0.0, 0.04));
         assert!(bowl.contact(Wall::Cylinder, &inside, 0.01, &s).is_none());
+    }
+
+    #[test]
+    fn may_touch_is_false_only_without_any_contact() {
+        let motion = BowlMotion::new(&MillConfig::default());
+        let bowl = Bowl { radius: 0.03725, height: 0.0867 };
+        let mut rng = crate::math::SplitMix64::new(11);
+        let mut touching = 0;
+        for k in 0..20_000 {
+            let s = motion.at(1e-4 * k as f64);
+            // bowl coordinates spread a little beyond the bowl, so that all cases occur
+            let p = Vec3::new(rng.uniform() * 0.08 - 0.04, rng.uniform() * 0.08 - 0.04, rng.uniform() * 0.1 - 0.005);
+            let x = s.to_lab(&p);
+            let any = WALLS.iter().any(|&w| bowl.contact(w, &x, 0.01, &s).is_some());
+            assert_eq!(bowl.may_touch(&x, 0.01, &s), any, "{p:?}");
+            touching += any as usize;
+        }
+        assert!(touching > 2_000 && touching < 18_000, "{touching}");
+        let s = motion.at(0.0);
+        assert!(bowl.may_touch(&Vec3::new(f64::NAN, 0.0, 0.04), 0.01, &s));
     }
 
     #[test]

@@ -87,7 +87,39 @@ fn pool_sized_charge() -> MillConfig {
 
 #[test]
 fn threads_give_the_serial_result_bit_for_bit() {
-    let cfg = pool_sized_charge();
+    // The second charge has the body forces on, whose serial update is arranged differently
+    // from the threaded one (flat over components there, per ball here).
+    let with_body_forces = MillConfig { air_drag_cd: 0.47, charge_damping: 2.0, ..pool_sized_charge() };
+    for cfg in [pool_sized_charge(), with_body_forces] {
+        assert_threads_give_serial_result(cfg);
+    }
+}
+
+#[test]
+fn avx2_copy_is_bit_identical_to_the_baseline_copy() {
+    if !planetmill::uses_avx2() {
+        eprintln!("this CPU has no AVX2: only the baseline copy runs here, nothing to compare");
+        return;
+    }
+    let cfg = MillConfig {
+        settle_seconds: 0.02,
+        rolling_friction: 0.02,
+        air_drag_cd: 0.47,
+        charge_damping: 2.0,
+        dashpot_mode: DashpotMode::NoTensionNoShearWhileSliding,
+        ramp_seconds: 0.005,
+        ..MillConfig::default()
+    };
+    let (avx2, events) = run(&cfg, 0.01);
+    planetmill::allow_avx2(false);
+    let baseline = run(&cfg, 0.01);
+    planetmill::allow_avx2(true);
+    assert!(events > 0, "the run must exercise ball-ball contacts");
+    let first_diff = avx2.iter().zip(&baseline.0).position(|(a, b)| a != b);
+    assert_eq!((avx2.len(), first_diff), (baseline.0.len(), None), "AVX2 and baseline copies differ");
+}
+
+fn assert_threads_give_serial_result(cfg: MillConfig) {
     let run_on = |threads: usize| {
         let mut mill = Mill::new(cfg.clone()).expect("valid config");
         mill.set_threads(threads).expect("a pool");
