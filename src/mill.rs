@@ -71,6 +71,8 @@ pub struct Mill {
     w: Vec<Vec3>,
     neighbors: NeighborList,
     wall_history: Vec<ContactHistory>,
+    /// Per ball, which of its three wall histories are active (bit k: `wall_history[3 i + k]`).
+    wall_open: Vec<u8>,
     workspace: Workspace,
     threads: usize,
     pool: Option<Arc<rayon::ThreadPool>>,
@@ -161,6 +163,7 @@ impl Mill {
             w: vec![Vec3::zeros(); n],
             neighbors: NeighborList::default(),
             wall_history: vec![ContactHistory::default(); 3 * n],
+            wall_open: vec![0; n],
             workspace: Workspace::default(),
             threads: 1,
             pool: None,
@@ -463,6 +466,7 @@ impl Mill {
         let v3 = std::mem::size_of::<Vec3>();
         3 * self.x.capacity() * v3
             + self.wall_history.capacity() * std::mem::size_of::<ContactHistory>()
+            + self.wall_open.capacity()
             + self.neighbors.heap_bytes()
             + self.workspace.heap_bytes()
     }
@@ -500,6 +504,7 @@ impl Mill {
             w: &mut self.w,
             neighbors: &mut self.neighbors,
             wall_history: &mut self.wall_history,
+            wall_open: &mut self.wall_open,
             impacts: &mut self.impacts,
         };
         let sums = crate::step::step(&params, balls, &mut self.workspace, self.pool.as_deref(), chunks)
@@ -580,6 +585,7 @@ impl Mill {
         self.v = state.velocities;
         self.w = state.spins;
         self.wall_history = state.wall_contacts;
+        self.wall_open = self.wall_history.chunks_exact(3).map(|h| h.iter().enumerate().map(|(k, h)| (h.active as u8) << k).sum()).collect();
         self.ledger = state.ledger;
         self.milling = state.milling;
         // The list would be rebuilt at the next step anyway when skin = 0; rebuild it now and

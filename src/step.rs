@@ -184,6 +184,9 @@ pub(crate) struct Balls<'a> {
     pub w: &'a mut [Vec3],
     pub neighbors: &'a mut NeighborList,
     pub wall_history: &'a mut [ContactHistory],
+    /// Per ball, bit k set when `wall_history[3 i + k]` is active (a compact copy of the flags,
+    /// so that balls away from the walls cost one byte here instead of three histories).
+    pub wall_open: &'a mut [u8],
     pub impacts: &'a mut ImpactStats,
 }
 
@@ -282,13 +285,24 @@ fn pair_contact(
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn wall_contact(p: &StepParams, x: &[Vec3], v: &[Vec3], w: &[Vec3], i: usize, wi: usize, hist: &mut ContactHistory, events: &mut Vec<ImpactEvent>) -> Result<Option<WallContactOut>, (usize, String)> {
+fn wall_contact(
+    p: &StepParams,
+    x: &[Vec3],
+    v: &[Vec3],
+    w: &[Vec3],
+    i: usize,
+    wi: usize,
+    hist: &mut ContactHistory,
+    open: &mut u8,
+    events: &mut Vec<ImpactEvent>,
+) -> Result<Option<WallContactOut>, (usize, String)> {
     let r = p.radius;
     let bowl = &p.bowl;
     let wall = WALLS[wi];
     let Some(cw) = p.geometry.contact(wall, &x[i], r, bowl) else {
-        if hist.active {
+        if *open & (1 << wi) != 0 {
             end_contact(events, hist, ContactKind::BallWall, p.t, p.mass);
+            *open &= !(1 << wi);
         }
         return Ok(None);
     };
@@ -301,6 +315,7 @@ fn wall_contact(p: &StepParams, x: &[Vec3], v: &[Vec3], w: &[Vec3], i: usize, wi
     let v_rel = v[i] + w[i].cross(&lever_a) - wall_velocity;
     if !hist.active {
         start_contact(hist, p.t, v_rel.dot(&cw.normal));
+        *open |= 1 << wi;
     }
     let o = p.law_ball_wall.apply(&mut hist.shear, cw.overlap, &cw.normal, &v_rel, p.dt);
     hist.peak_force = hist.peak_force.max(o.normal_total);
@@ -375,7 +390,7 @@ fn advance_ball(p: &StepParams, mut f: Vec3, mut q: Vec3, x: &mut Vec3, v: &mut 
     Ok((vm, wm, term))
 }
 
-/// Scratch of the serial ball update, reused from step to step.
+/// Scratch of the serial ball update (one block of balls), reused from step to step.
 #[derive(Clone, Debug, Default)]
 struct BodyScratch {
     /// Local damping force and torque of each ball this step.
@@ -417,9 +432,14 @@ fn kick_components(f: &[f64], v: &mut [f64], v_mid: &mut [f64], f_local: &mut [f
     }
 }
 
-/// [`advance_ball`] for every ball, bit for bit, arranged for speed: body forces per ball, then
-/// local damping, kick and drift over the flat components of all balls, then the per-ball
-/// energy terms summed in ball order. Returns the first ball whose velocity is not finite.
+/// Balls per block of the serial update: a block's vectors stay in the L1 cache through all
+/// of its passes (with the whole charge in one block, large charges would stream every array
+/// from memory once per pass).
+const BLOCK: usize = 64;
+
+/// [`advance_ball`] for every ball, bit for bit, arranged for speed: blocks of [`BLOCK`] balls
+/// in ball order, each through [`advance_block`]. Returns the first ball whose velocity is not
+/// finite.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn advance_balls(
@@ -435,14 +455,56 @@ fn advance_balls(
     sums: &mut StepSums,
 ) -> Result<(), usize> {
     let n = x.len();
+    let block_len = n.min(BLOCK);
     let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
-    let BodyScratch { f_local, q_local, drag, charge, medium } = scratch;
-    f_local.resize(n, Vec3::zeros());
-    q_local.resize(n, Vec3::zeros());
+    for buffer in [&mut scratch.f_local, &mut scratch.q_local] {
+        buffer.resize(block_len, Vec3::zeros());
+    }
     if body_forces {
-        for buffer in [&mut *drag, &mut *charge, &mut *medium] {
-            buffer.resize(n, Vec3::zeros());
+        for buffer in [&mut scratch.drag, &mut scratch.charge, &mut scratch.medium] {
+            buffer.resize(block_len, Vec3::zeros());
         }
+    }
+    let mut max_speed2 = 0.0f64;
+    for start in (0..n).step_by(BLOCK) {
+        let r = start..(start + BLOCK).min(n);
+        let block = BallBlock {
+            force: &mut force[r.clone()],
+            torque: &mut torque[r.clone()],
+            x: &mut x[r.clone()],
+            v: &mut v[r.clone()],
+            w: &mut w[r.clone()],
+            v_mid: &mut v_mid[r.clone()],
+            w_mid: &mut w_mid[r.clone()],
+        };
+        advance_block(p, block, scratch, sums, &mut max_speed2).map_err(|k| start + k)?;
+    }
+    sums.max_speed = max_speed2.sqrt();
+    Ok(())
+}
+
+/// The per-ball slices of one block of balls.
+struct BallBlock<'a> {
+    force: &'a mut [Vec3],
+    torque: &'a mut [Vec3],
+    x: &'a mut [Vec3],
+    v: &'a mut [Vec3],
+    w: &'a mut [Vec3],
+    v_mid: &'a mut [Vec3],
+    w_mid: &'a mut [Vec3],
+}
+
+/// One block: body forces per ball, then local damping, kick and drift over the flat
+/// components of the block, then the per-ball energy terms summed in ball order.
+#[inline(always)]
+fn advance_block(p: &StepParams, b: BallBlock<'_>, scratch: &mut BodyScratch, sums: &mut StepSums, max_speed2: &mut f64) -> Result<(), usize> {
+    let BallBlock { force, torque, x, v, w, v_mid, w_mid } = b;
+    let n = x.len();
+    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
+    let f_local = &mut scratch.f_local[..n];
+    let q_local = &mut scratch.q_local[..n];
+    if body_forces {
+        let (drag, charge, medium) = (&mut scratch.drag[..n], &mut scratch.charge[..n], &mut scratch.medium[..n]);
         for i in 0..n {
             medium[i] = p.bowl.point_velocity(&x[i]);
             let u = v[i] - medium[i];
@@ -462,24 +524,22 @@ fn advance_balls(
     for (x, &v) in components_mut(x).iter_mut().zip(components(v)) {
         *x += v * p.dt;
     }
-    let mut max_speed2 = 0.0f64;
     for i in 0..n {
         let speed2 = v[i].norm_squared();
         if !(speed2 + w[i].norm_squared()).is_finite() {
             return Err(i);
         }
-        max_speed2 = max_speed2.max(speed2);
+        *max_speed2 = max_speed2.max(speed2);
         let (vm, wm) = (v_mid[i], w_mid[i]);
         sums.gravity_work -= p.mass * p.gravity * vm.z * p.dt;
         sums.local_damping -= (f_local[i].dot(&vm) + q_local[i].dot(&wm)) * p.dt;
         if body_forces {
-            let relative = vm - medium[i];
-            sums.air_drag -= drag[i].dot(&relative) * p.dt;
-            sums.charge_damping -= charge[i].dot(&relative) * p.dt;
-            sums.wall_work += (drag[i] + charge[i]).dot(&medium[i]) * p.dt;
+            let relative = vm - scratch.medium[i];
+            sums.air_drag -= scratch.drag[i].dot(&relative) * p.dt;
+            sums.charge_damping -= scratch.charge[i].dot(&relative) * p.dt;
+            sums.wall_work += (scratch.drag[i] + scratch.charge[i]).dot(&scratch.medium[i]) * p.dt;
         }
     }
-    sums.max_speed = max_speed2.sqrt();
     Ok(())
 }
 
@@ -599,13 +659,13 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
             }
             serial.contacts.push(pc);
         }
-        for (i, (hists, xi)) in s.wall_history[..3 * n].chunks_exact_mut(3).zip(x).enumerate() {
-            let open = hists[0].active | hists[1].active | hists[2].active;
-            if !open && !p.geometry.may_touch(xi, p.radius, &p.bowl) {
+        let balls = s.wall_history[..3 * n].chunks_exact_mut(3).zip(&mut s.wall_open[..n]).zip(x);
+        for (i, ((hists, open), xi)) in balls.enumerate() {
+            if *open == 0 && !p.geometry.may_touch(xi, p.radius, &p.bowl) {
                 continue;
             }
             for (wi, hist) in hists.iter_mut().enumerate() {
-                let Some(wc) = wall_contact(p, x, v, w, i, wi, hist, &mut serial_walls.events)? else { continue };
+                let Some(wc) = wall_contact(p, x, v, w, i, wi, hist, open, &mut serial_walls.events)? else { continue };
                 sums.friction += wc.friction;
                 sums.strain += wc.strain;
                 force[i] += wc.force;
@@ -697,13 +757,22 @@ fn step_phased(
     }
 
     // 2. Ball-wall contacts.
-    let views = s.wall_history.chunks_mut(3 * ball_len).zip(wall_active.chunks_mut(ball_len)).zip(wall_chunks.iter_mut());
-    drive(pool, views, |c, ((hists, active), out): ((&mut [ContactHistory], &mut [[u32; 3]]), &mut Chunk<WallContactOut>)| {
+    let views = s
+        .wall_history
+        .chunks_mut(3 * ball_len)
+        .zip(s.wall_open.chunks_mut(ball_len))
+        .zip(wall_active.chunks_mut(ball_len))
+        .zip(wall_chunks.iter_mut());
+    type WallView<'v> = (((&'v mut [ContactHistory], &'v mut [u8]), &'v mut [[u32; 3]]), &'v mut Chunk<WallContactOut>);
+    drive(pool, views, |c, (((hists, open), active), out): WallView<'_>| {
         let base = c * ball_len;
-        for (k, (hists, act)) in hists.chunks_exact_mut(3).zip(active.iter_mut()).enumerate() {
+        for (k, ((hists, open), act)) in hists.chunks_exact_mut(3).zip(open.iter_mut()).zip(active.iter_mut()).enumerate() {
+            *act = [NONE; 3];
+            if *open == 0 && !p.geometry.may_touch(&x[base + k], p.radius, &p.bowl) {
+                continue;
+            }
             for wi in 0..3 {
-                act[wi] = NONE;
-                match wall_contact(p, x, v, w, base + k, wi, &mut hists[wi], &mut out.events) {
+                match wall_contact(p, x, v, w, base + k, wi, &mut hists[wi], open, &mut out.events) {
                     Ok(None) => {}
                     Ok(Some(wc)) => {
                         act[wi] = out.contacts.len() as u32;

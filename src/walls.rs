@@ -56,6 +56,7 @@ impl Bowl {
     /// tests with the same expressions, without the normals. The step skips balls far from all
     /// walls with it (most of the charge at any instant).
     #[inline(always)]
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub fn may_touch(&self, x: &Vec3, r: f64, bowl: &BowlState) -> bool {
         let px = x.x - bowl.centre.x;
         let py = x.y - bowl.centre.y;
