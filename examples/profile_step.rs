@@ -51,6 +51,8 @@ fn main() {
     let start = std::time::Instant::now();
     measure(&mut mill, steps);
     let seconds = start.elapsed().as_secs_f64();
+    let touching = mill.state().pair_contacts.iter().filter(|(_, _, h)| h.active).count();
+    println!("listed pairs per ball {:.2}, touching pairs per ball {:.2}, rebuilds {}", mill.listed_pairs() as f64 / n as f64, touching as f64 / n as f64, mill.neighbor_rebuilds());
     let l = mill.ledger();
     println!(
         "N={n}: {steps} steps in {seconds:.3} s: {:.4} M steps/s, {:.1} ns/ball-step; wall work {:?} J, friction {:?} J, residual {:.3e} J",

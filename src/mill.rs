@@ -248,6 +248,12 @@ impl Mill {
         &mut self.series
     }
 
+    /// Ball pairs in the neighbour list now (closer than 2 r + skin at the last build, or
+    /// touching).
+    pub fn listed_pairs(&self) -> usize {
+        self.neighbors.pairs.len()
+    }
+
     /// Neighbour-list rebuilds so far.
     pub fn neighbor_rebuilds(&self) -> u64 {
         self.neighbors.rebuilds

@@ -31,11 +31,6 @@ pub struct NeighborList {
     reference: Vec<Vec3>,
     /// Number of rebuilds so far.
     pub rebuilds: u64,
-    /// Per ball b, `adjacency[adjacency_start[b]..adjacency_start[b + 1]]` lists the pairs of b
-    /// in pair-list order, each as `slot << 1 | side` (side 0: b is the pair's i, 1: its j).
-    pub adjacency_start: Vec<u32>,
-    /// See `adjacency_start`.
-    pub adjacency: Vec<u32>,
     cells: Vec<u32>,
     scratch: Vec<PairSlot>,
     merged: Vec<PairSlot>,
@@ -89,7 +84,7 @@ impl NeighborList {
         (self.pairs.capacity() + self.scratch.capacity() + self.merged.capacity()) * slot
             + (self.histories.capacity() + self.merged_histories.capacity()) * history
             + self.reference.capacity() * std::mem::size_of::<Vec3>()
-            + (self.cells.capacity() + self.adjacency_start.capacity() + self.adjacency.capacity()) * 4
+            + self.cells.capacity() * 4
     }
 
     /// Build the list anew, keeping the history of pairs that stay listed.
@@ -144,35 +139,10 @@ impl NeighborList {
         self.scratch = fresh;
         self.merged = std::mem::replace(&mut self.pairs, merged);
         self.merged_histories = std::mem::replace(&mut self.histories, merged_histories);
-        self.build_adjacency(n);
         self.reference.clear();
         self.reference.extend_from_slice(x);
         self.drift_bound = 0.0;
         self.rebuilds += 1;
-    }
-
-    /// Per-ball lists of pair slots, in slot order (a counting sort of the sorted pair list).
-    fn build_adjacency(&mut self, n: usize) {
-        let starts = &mut self.adjacency_start;
-        starts.clear();
-        starts.resize(n + 1, 0);
-        for p in &self.pairs {
-            starts[p.i as usize + 1] += 1;
-            starts[p.j as usize + 1] += 1;
-        }
-        for b in 0..n {
-            starts[b + 1] += starts[b];
-        }
-        self.adjacency.clear();
-        self.adjacency.resize(2 * self.pairs.len(), 0);
-        let mut fill: Vec<u32> = starts[..n].to_vec();
-        for (k, p) in self.pairs.iter().enumerate() {
-            let k = k as u32;
-            self.adjacency[fill[p.i as usize] as usize] = k << 1;
-            fill[p.i as usize] += 1;
-            self.adjacency[fill[p.j as usize] as usize] = k << 1 | 1;
-            fill[p.j as usize] += 1;
-        }
     }
 
     /// Cell-list search for large charges: cells of edge >= cutoff, 27-cell stencil.

@@ -3,18 +3,20 @@
 //! 1. ball-ball contacts, over chunks of the pair list: forces, shear histories, finished
 //!    contacts -> a list of active contacts per chunk;
 //! 2. ball-wall contacts, over chunks of balls, likewise;
-//! 3. per ball: gather the forces of its contacts in pair-list order, then its walls (exactly
-//!    the order in which the plain loop adds them), body forces, local damping, leapfrog;
-//! 4. dashpot and rolling dissipation at the mid-step velocities, per contact;
-//! 5. the energy sums, serially over the stored per-contact and per-ball terms in the plain
+//! 3. serially: the contacts' forces into per-ball sums, pairs in list order then walls ball by
+//!    ball (exactly the order in which the plain loop adds them);
+//! 4. per ball: body forces, local damping, leapfrog;
+//! 5. dashpot and rolling dissipation at the mid-step velocities, per contact;
+//! 6. the energy sums, serially over the stored per-contact and per-ball terms in the plain
 //!    loop's order.
 //!
 //! No floating-point sum is split between chunks: every sum is taken in one fixed order, so the
 //! result does not depend on the number of chunks or threads at all.
 //!
 //! With one thread the same per-contact and per-ball kernels run in the fused loop of the plain
-//! algorithm (contacts scatter their forces straight into per-ball sums), which is cheaper for
-//! small charges; each ball receives the same additions in the same order either way.
+//! algorithm (contacts scatter their forces straight into per-ball sums as they are found, the
+//! ball update runs in cache-sized blocks over flat components), which is cheaper; each ball
+//! receives the same additions in the same order either way.
 
 use crate::contact::{LinearContactLaw, rolling_torque};
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
@@ -24,9 +26,6 @@ use crate::math::Vec3;
 use crate::neighbors::{NeighborList, PairSlot};
 use crate::walls::{Bowl, WALLS};
 use rayon::prelude::*;
-
-/// Marks a slot without an active contact.
-const NONE: u32 = u32::MAX;
 
 /// The settings of one step.
 #[derive(Clone, Copy, Debug)]
@@ -136,12 +135,8 @@ impl<C> Chunk<C> {
 pub(crate) struct Workspace {
     pair_chunks: Vec<Chunk<PairContact>>,
     wall_chunks: Vec<Chunk<WallContactOut>>,
-    /// Per pair slot: index of its active contact in its chunk, or NONE.
-    pair_active: Vec<u32>,
-    /// Per ball and wall: index of the active contact in the ball's chunk, or NONE.
-    wall_active: Vec<[u32; 3]>,
     terms: Vec<BallTerms>,
-    /// Serial path: forces and torques scattered from the contacts, and the active contacts.
+    /// Forces and torques scattered from the contacts; serial path: the active contacts.
     force: Vec<Vec3>,
     torque: Vec<Vec3>,
     serial: Chunk<PairContact>,
@@ -166,8 +161,6 @@ impl Workspace {
         };
         self.pair_chunks.iter().map(chunk_bytes).sum::<usize>()
             + self.wall_chunks.iter().map(wall_bytes).sum::<usize>()
-            + self.pair_active.capacity() * 4
-            + self.wall_active.capacity() * 12
             + self.terms.capacity() * std::mem::size_of::<BallTerms>()
             + (self.force.capacity() + self.torque.capacity()) * std::mem::size_of::<Vec3>()
             + chunk_bytes(&self.serial)
@@ -543,6 +536,39 @@ fn advance_block(p: &StepParams, b: BallBlock<'_>, scratch: &mut BodyScratch, su
     Ok(())
 }
 
+/// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain
+/// energy to the step's sums.
+#[inline(always)]
+fn scatter_pair(pc: &PairContact, force: &mut [Vec3], torque: &mut [Vec3], mu_r: f64, sums: &mut StepSums) {
+    let (i, j) = (pc.a as usize, pc.b as usize);
+    sums.friction += pc.friction;
+    sums.strain += pc.strain;
+    force[i] += pc.force;
+    force[j] -= pc.force;
+    torque[i] += pc.lever_a.cross(&pc.force);
+    torque[j] -= pc.lever_b.cross(&pc.force);
+    if mu_r > 0.0 {
+        torque[i] += pc.rolling;
+        torque[j] -= pc.rolling;
+    }
+}
+
+/// Add a ball-wall contact's force and torque to its ball's sums, and its slip and strain
+/// energy and the wall's work to the step's sums.
+#[inline(always)]
+fn scatter_wall(wc: &WallContactOut, force: &mut [Vec3], torque: &mut [Vec3], mu_r: f64, sums: &mut StepSums) {
+    let i = wc.ball as usize;
+    sums.friction += wc.friction;
+    sums.strain += wc.strain;
+    force[i] += wc.force;
+    torque[i] += wc.lever_a.cross(&wc.force);
+    sums.wall_work += wc.work[0];
+    if mu_r > 0.0 {
+        torque[i] += wc.rolling;
+        sums.wall_work += wc.work[1];
+    }
+}
+
 const NOT_FINITE: &str = "velocity is not finite: dt too large for the stiffness, or a bad setting";
 
 /// Dashpot and rolling dissipation of a ball-ball contact at the mid-step velocities.
@@ -646,17 +672,7 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
         let list = &mut *s.neighbors;
         for (k, (slot, hist)) in list.pairs.iter_mut().zip(list.histories.iter_mut()).enumerate() {
             let Some(pc) = pair_contact(p, x, v, w, slot, hist, k, &mut serial.events)? else { continue };
-            let (i, j) = (pc.a as usize, pc.b as usize);
-            sums.friction += pc.friction;
-            sums.strain += pc.strain;
-            force[i] += pc.force;
-            force[j] -= pc.force;
-            torque[i] += pc.lever_a.cross(&pc.force);
-            torque[j] -= pc.lever_b.cross(&pc.force);
-            if mu_r > 0.0 {
-                torque[i] += pc.rolling;
-                torque[j] -= pc.rolling;
-            }
+            scatter_pair(&pc, force, torque, mu_r, &mut sums);
             serial.contacts.push(pc);
         }
         let balls = s.wall_history[..3 * n].chunks_exact_mut(3).zip(&mut s.wall_open[..n]).zip(x);
@@ -666,15 +682,7 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
             }
             for (wi, hist) in hists.iter_mut().enumerate() {
                 let Some(wc) = wall_contact(p, x, v, w, i, wi, hist, open, &mut serial_walls.events)? else { continue };
-                sums.friction += wc.friction;
-                sums.strain += wc.strain;
-                force[i] += wc.force;
-                torque[i] += wc.lever_a.cross(&wc.force);
-                sums.wall_work += wc.work[0];
-                if mu_r > 0.0 {
-                    torque[i] += wc.rolling;
-                    sums.wall_work += wc.work[1];
-                }
+                scatter_wall(&wc, force, torque, mu_r, &mut sums);
                 serial_walls.contacts.push(wc);
             }
         }
@@ -713,13 +721,11 @@ fn step_phased(
     let n_pairs = s.neighbors.pairs.len();
     let pair_len = n_pairs.div_ceil(chunks).max(1);
     let ball_len = n.div_ceil(chunks).max(1);
-    let Workspace { pair_chunks, wall_chunks, pair_active, wall_active, terms, v_mid, w_mid, .. } = ws;
+    let Workspace { pair_chunks, wall_chunks, terms, force, torque, v_mid, w_mid, .. } = ws;
     pair_chunks.resize_with(chunks, Default::default);
     wall_chunks.resize_with(chunks, Default::default);
     pair_chunks.iter_mut().for_each(Chunk::clear);
     wall_chunks.iter_mut().for_each(Chunk::clear);
-    pair_active.resize(n_pairs, NONE);
-    wall_active.resize(n, [NONE; 3]);
     terms.resize(n, BallTerms::default());
     v_mid.resize(n, Vec3::zeros());
     w_mid.resize(n, Vec3::zeros());
@@ -728,23 +734,14 @@ fn step_phased(
 
     // 1. Ball-ball contacts.
     let list = &mut *s.neighbors;
-    let views = list
-        .pairs
-        .chunks_mut(pair_len)
-        .zip(list.histories.chunks_mut(pair_len))
-        .zip(pair_active.chunks_mut(pair_len))
-        .zip(pair_chunks.iter_mut());
-    type PairView<'v> = (((&'v mut [PairSlot], &'v mut [ContactHistory]), &'v mut [u32]), &'v mut Chunk<PairContact>);
-    drive(pool, views, |c, (((slots, hists), active), out): PairView<'_>| {
+    let views = list.pairs.chunks_mut(pair_len).zip(list.histories.chunks_mut(pair_len)).zip(pair_chunks.iter_mut());
+    type PairView<'v> = ((&'v mut [PairSlot], &'v mut [ContactHistory]), &'v mut Chunk<PairContact>);
+    drive(pool, views, |c, ((slots, hists), out): PairView<'_>| {
         let base = c * pair_len;
-        for (k, ((slot, hist), act)) in slots.iter_mut().zip(hists.iter_mut()).zip(active.iter_mut()).enumerate() {
-            *act = NONE;
+        for (k, (slot, hist)) in slots.iter_mut().zip(hists.iter_mut()).enumerate() {
             match pair_contact(p, x, v, w, slot, hist, base + k, &mut out.events) {
                 Ok(None) => {}
-                Ok(Some(pc)) => {
-                    *act = out.contacts.len() as u32;
-                    out.contacts.push(pc);
-                }
+                Ok(Some(pc)) => out.contacts.push(pc),
                 Err(e) => {
                     out.error = Some(e);
                     return;
@@ -757,27 +754,18 @@ fn step_phased(
     }
 
     // 2. Ball-wall contacts.
-    let views = s
-        .wall_history
-        .chunks_mut(3 * ball_len)
-        .zip(s.wall_open.chunks_mut(ball_len))
-        .zip(wall_active.chunks_mut(ball_len))
-        .zip(wall_chunks.iter_mut());
-    type WallView<'v> = (((&'v mut [ContactHistory], &'v mut [u8]), &'v mut [[u32; 3]]), &'v mut Chunk<WallContactOut>);
-    drive(pool, views, |c, (((hists, open), active), out): WallView<'_>| {
+    let views = s.wall_history.chunks_mut(3 * ball_len).zip(s.wall_open.chunks_mut(ball_len)).zip(wall_chunks.iter_mut());
+    type WallView<'v> = ((&'v mut [ContactHistory], &'v mut [u8]), &'v mut Chunk<WallContactOut>);
+    drive(pool, views, |c, ((hists, open), out): WallView<'_>| {
         let base = c * ball_len;
-        for (k, ((hists, open), act)) in hists.chunks_exact_mut(3).zip(open.iter_mut()).zip(active.iter_mut()).enumerate() {
-            *act = [NONE; 3];
+        for (k, (hists, open)) in hists.chunks_exact_mut(3).zip(open.iter_mut()).enumerate() {
             if *open == 0 && !p.geometry.may_touch(&x[base + k], p.radius, &p.bowl) {
                 continue;
             }
-            for wi in 0..3 {
-                match wall_contact(p, x, v, w, base + k, wi, &mut hists[wi], open, &mut out.events) {
+            for (wi, hist) in hists.iter_mut().enumerate() {
+                match wall_contact(p, x, v, w, base + k, wi, hist, open, &mut out.events) {
                     Ok(None) => {}
-                    Ok(Some(wc)) => {
-                        act[wi] = out.contacts.len() as u32;
-                        out.contacts.push(wc);
-                    }
+                    Ok(Some(wc)) => out.contacts.push(wc),
                     Err(e) => {
                         out.error = Some(e);
                         return;
@@ -790,11 +778,23 @@ fn step_phased(
         return Err(e);
     }
 
-    // 3. Gather (pairs in list order, then walls), body forces, local damping, leapfrog.
-    let weight = Vec3::new(0.0, 0.0, -p.mass * p.gravity);
+    // 3. The contacts' forces into per-ball sums, serially in the plain loop's order (pairs in
+    //    list order, then walls ball by ball): cheap next to finding them.
+    let mut sums = StepSums::default();
+    force.clear();
+    force.resize(n, Vec3::new(0.0, 0.0, -p.mass * p.gravity));
+    torque.clear();
+    torque.resize(n, Vec3::zeros());
+    for pc in pair_chunks.iter().flat_map(|c| &c.contacts) {
+        scatter_pair(pc, force, torque, mu_r, &mut sums);
+    }
+    for wc in wall_chunks.iter().flat_map(|c| &c.contacts) {
+        scatter_wall(wc, force, torque, mu_r, &mut sums);
+    }
+
+    // 4. Body forces, local damping, leapfrog, per ball.
     let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
-    let (pair_chunks_ro, wall_chunks_ro, pair_active_ro, wall_active_ro) = (&*pair_chunks, &*wall_chunks, &*pair_active, &*wall_active);
-    let (starts, adjacency) = (&s.neighbors.adjacency_start, &s.neighbors.adjacency);
+    let (force, torque): (&[Vec3], &[Vec3]) = (force, torque);
     let views = s
         .x
         .chunks_mut(ball_len)
@@ -806,44 +806,9 @@ fn step_phased(
     let first_failure = std::sync::Mutex::new(None::<usize>);
     drive(pool, views, |c, (((((xs, vs), ws_), vms), wms), ts)| {
         let base = c * ball_len;
-        let walls = &wall_chunks_ro[c].contacts;
         for k in 0..xs.len() {
             let i = base + k;
-            let mut f = weight;
-            let mut q = Vec3::zeros();
-            for &e in &adjacency[starts[i] as usize..starts[i + 1] as usize] {
-                let slot = (e >> 1) as usize;
-                let idx = pair_active_ro[slot];
-                if idx == NONE {
-                    continue;
-                }
-                let pc = &pair_chunks_ro[slot / pair_len].contacts[idx as usize];
-                if e & 1 == 0 {
-                    f += pc.force;
-                    q += pc.lever_a.cross(&pc.force);
-                    if mu_r > 0.0 {
-                        q += pc.rolling;
-                    }
-                } else {
-                    f -= pc.force;
-                    q -= pc.lever_b.cross(&pc.force);
-                    if mu_r > 0.0 {
-                        q -= pc.rolling;
-                    }
-                }
-            }
-            for &idx in &wall_active_ro[i] {
-                if idx == NONE {
-                    continue;
-                }
-                let wc = &walls[idx as usize];
-                f += wc.force;
-                q += wc.lever_a.cross(&wc.force);
-                if mu_r > 0.0 {
-                    q += wc.rolling;
-                }
-            }
-            match advance_ball(p, f, q, &mut xs[k], &mut vs[k], &mut ws_[k]) {
+            match advance_ball(p, force[i], torque[i], &mut xs[k], &mut vs[k], &mut ws_[k]) {
                 Ok((vm, wm, term)) => {
                     vms[k] = vm;
                     wms[k] = wm;
@@ -863,7 +828,7 @@ fn step_phased(
         return Err((i, NOT_FINITE.to_string()));
     }
 
-    // 4. Dashpot and rolling dissipation at the mid-step velocities.
+    // 5. Dashpot and rolling dissipation at the mid-step velocities.
     let (v_mid, w_mid): (&[Vec3], &[Vec3]) = (v_mid, w_mid);
     let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
     let views = s.neighbors.histories.chunks_mut(pair_len).zip(pair_chunks.iter_mut());
@@ -885,37 +850,15 @@ fn step_phased(
         }
     });
 
-    // 5. The sums, in the plain loop's order: pairs, walls, balls; events likewise.
-    let mut sums = StepSums::default();
-    for chunk in pair_chunks.iter() {
-        for pc in &chunk.contacts {
-            sums.friction += pc.friction;
-            sums.strain += pc.strain;
-        }
-    }
-    for chunk in wall_chunks.iter() {
-        for wc in &chunk.contacts {
-            sums.friction += wc.friction;
-            sums.strain += wc.strain;
-            sums.wall_work += wc.work[0];
-            if mu_r > 0.0 {
-                sums.wall_work += wc.work[1];
-            }
-        }
-    }
+    // 6. The remaining sums, in the plain loop's order: balls, then pairs and walls; events likewise.
     sums.max_speed = terms.iter().fold(0.0f64, |m, t| m.max(t.speed2)).sqrt();
-    if body_forces {
-        for term in terms.iter() {
-            sums.gravity_work -= term.gravity;
-            sums.local_damping -= term.local;
+    for term in terms.iter() {
+        sums.gravity_work -= term.gravity;
+        sums.local_damping -= term.local;
+        if body_forces {
             sums.air_drag -= term.drag;
             sums.charge_damping -= term.charge;
             sums.wall_work += term.body_work;
-        }
-    } else {
-        for term in terms.iter() {
-            sums.gravity_work -= term.gravity;
-            sums.local_damping -= term.local;
         }
     }
     let mut add_dissipation = |[e_n, e_s, e_r]: [f64; 3]| {
