@@ -3,7 +3,8 @@
 //! `measure`, so that callgrind can count only those. With `PLANETMILL_PROFILE_BALLS=n`: a
 //! large charge instead, as in `benches/`: a lattice of n balls in a bowl filled to 35 %,
 //! settled 1 ms and milled 0.25 ms at dt = 1.5e-7 s, then `PLANETMILL_PROFILE_STEPS` steps
-//! (default 2e7 / n) on `PLANETMILL_PROFILE_THREADS` threads (default 1).
+//! (default 2e7 / n) on `PLANETMILL_PROFILE_THREADS` threads (default 1), with a neighbour
+//! skin of `PLANETMILL_PROFILE_SKIN` metres (default 1e-3).
 //!
 //!     cargo build --release --example profile_step
 //!     target/release/examples/profile_step
@@ -35,7 +36,8 @@ fn main() {
             mill
         }
         Some(n) => {
-            let base = MillConfig { settle_seconds: 0.001, dt: 1.5e-7, ..MillConfig::default() };
+            let skin = std::env::var("PLANETMILL_PROFILE_SKIN").ok().map_or(1e-3, |s| s.parse().expect("PLANETMILL_PROFILE_SKIN in metres"));
+            let base = MillConfig { settle_seconds: 0.001, dt: 1.5e-7, neighbor_skin: skin, ..MillConfig::default() };
             let cfg = scaled_bowl(&base, n as usize, 0.35).expect("a valid filling");
             let positions = lattice_pile(&cfg).expect("a lattice that fits");
             let mut mill = Mill::with_positions(cfg, positions).expect("valid config");

@@ -160,16 +160,20 @@ def simulate_many(
     seconds: float = DEFAULT_SECONDS,
     sample_interval: float = DEFAULT_SAMPLE_INTERVAL,
     threads: int = 0,
+    record_balls: bool = False,
+    keep_impact_log: bool = False,
 ) -> list[SimulationResult]:
     """Run independent simulations on ``threads`` cores (0: all) from one call, the GIL
-    released. A run that fails raises its error after all runs end."""
+    released. A run that fails raises its error after all runs end. ``record_balls`` and
+    ``keep_impact_log`` as in :func:`simulate`, for every run."""
     resolved = [c.resolved() for c in configs]
-    mills = _core.run_many([c.core_dict() for c in resolved], seconds, sample_interval, threads)
+    flags = {"record_balls": record_balls, "keep_impact_log": keep_impact_log}
+    mills = _core.run_many([{**c.core_dict(), **flags} for c in resolved], seconds, sample_interval, threads)
     out = []
     for cfg, m in zip(resolved, mills):
         if isinstance(m, BaseException):
             raise m
-        out.append(result_of(cfg, m))
+        out.append(result_of(cfg, m, keep_impact_log))
     return out
 
 

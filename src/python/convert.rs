@@ -76,8 +76,9 @@ fn integer(key: &str, value: &Bound<'_, PyAny>, allowed: &str) -> PyResult<i64> 
     }
 }
 
-/// A config from a dict of settings; missing keys take the defaults. Keys that only the Python
-/// layer uses (`keep_impact_log`, `record_balls`, `sample_interval`) are accepted and ignored.
+/// A config from a dict of settings; missing keys take the defaults. Keys that are not part of
+/// the model (`keep_impact_log`, `record_balls`, `sample_interval`) are accepted and ignored
+/// here; `run_many` reads the first two itself, a `Mill` takes them as attributes.
 pub fn config_from_dict(d: &Bound<'_, PyDict>) -> PyResult<MillConfig> {
     let mut c = MillConfig::default();
     for (k, value) in d.iter() {

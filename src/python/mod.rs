@@ -3,7 +3,7 @@
 
 mod convert;
 
-use crate::batch::run_batch;
+use crate::batch::run_batch_with;
 use crate::config::MillConfig;
 use crate::error::Error;
 use crate::kinematics::BowlMotion;
@@ -372,7 +372,27 @@ fn run_many<'py>(
         .iter()
         .map(|c| config_from_dict(c.cast::<PyDict>()?))
         .collect::<PyResult<Vec<_>>>()?;
-    let results = py.detach(|| run_batch(&cfgs, seconds, sample_interval, threads));
+    // Per run: (record_balls, keep_impact_log), as the dict gives them (default off).
+    let flags = configs
+        .iter()
+        .map(|c| {
+            let d = c.cast::<PyDict>()?;
+            let flag = |key: &str| -> PyResult<bool> {
+                match d.get_item(key)? {
+                    None => Ok(false),
+                    Some(v) if v.is_instance_of::<pyo3::types::PyBool>() => v.extract(),
+                    Some(v) => Err(ConfigError::new_err(format!("invalid config: {key} = {}: True or False", v.repr()?))),
+                }
+            };
+            Ok((flag("record_balls")?, flag("keep_impact_log")?))
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    let prepare = |k: usize, mill: &mut Mill| {
+        let (record_balls, keep_impact_log) = flags[k];
+        mill.series_mut().record_balls = record_balls;
+        mill.set_keep_impact_log(keep_impact_log);
+    };
+    let results = py.detach(|| run_batch_with(&cfgs, seconds, sample_interval, threads, prepare));
     let out = PyList::empty(py);
     for r in results {
         match r {

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from planetmill import MillConfig, simulate, simulate_many
+from planetmill import MillConfig, _core, simulate, simulate_many
+from planetmill.exceptions import ConfigError
 from planetmill.simulate import RESIDUAL_WARNING, EnergyResidualWarning, block_power
 
 CONTRACT_KEYS = {
@@ -48,6 +49,24 @@ def test_batch_equals_single_runs(tiny):
     for b, s in zip(batch, single):
         assert b.summary["power_w"] == s.summary["power_w"]
         np.testing.assert_array_equal(b.series["wall_work"], s.series["wall_work"])
+
+
+def test_batch_keeps_ball_paths_and_impact_log_like_single_runs(tiny):
+    kw = dict(seconds=0.01, sample_interval=2e-3, record_balls=True, keep_impact_log=True)
+    (batch,) = simulate_many([tiny], threads=1, **kw)
+    single = simulate(tiny, **kw)
+    np.testing.assert_array_equal(batch.series["positions_bowl"], single.series["positions_bowl"])
+    assert batch.series["positions_bowl"].shape == (len(single.series["time"]), 15, 3)
+    assert len(batch.impact_log["t_start"]) == len(single.impact_log["t_start"]) > 0
+    np.testing.assert_array_equal(batch.impact_log["dissipated"], single.impact_log["dissipated"])
+    # Without the flags, nothing is kept.
+    (plain,) = simulate_many([tiny], seconds=0.01, sample_interval=2e-3, threads=1)
+    assert "positions_bowl" not in plain.series and plain.impact_log is None
+
+
+def test_run_many_refuses_a_flag_that_is_not_a_bool(tiny):
+    with pytest.raises(ConfigError, match="record_balls"):
+        _core.run_many([{**tiny.resolved().core_dict(), "record_balls": "yes"}], 0.001, 0.0, 1)
 
 
 def test_ball_records_stay_in_the_bowl(tiny):
