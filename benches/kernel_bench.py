@@ -27,21 +27,56 @@ LARGE_DT = 1.5e-7
 
 
 def _median_seconds(run, repeats: int) -> float:
-    times = []
+    """Median wall-clock seconds of ``repeats`` calls of ``run``."""
+    return _median_times(run, repeats)[0]
+
+
+def _median_times(run, repeats: int) -> tuple[float, float]:
+    """Median wall-clock and median process-CPU seconds of ``repeats`` calls of ``run``. On a
+    shared machine the CPU time of a one-thread run is the steadier number: it leaves out the
+    time the process waited for a core."""
+    walls, cpus = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         run()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        walls.append(time.perf_counter() - start)
+        cpus.append(time.process_time() - start_cpu)
+    return statistics.median(walls), statistics.median(cpus)
+
+
+_PROBE = """
+import time
+from planetmill import _core
+mill = _core.Mill({"settle_seconds": 0.0})
+start = time.perf_counter()
+mill.run_steps(%d, 0)
+print(time.perf_counter() - start)
+"""
+
+
+def core_capacity(steps: int) -> float:
+    """Throughput of two independent one-thread processes run at once, relative to one alone:
+    2.0 when the second core is free and as fast as the first, 1.0 when there is no second
+    core to be had. Threaded and batch speed-ups cannot exceed it."""
+    import subprocess
+    import sys
+
+    def launch():
+        return subprocess.Popen([sys.executable, "-c", _PROBE % steps], stdout=subprocess.PIPE, text=True)
+
+    alone = float(launch().communicate()[0])
+    pair = [launch(), launch()]
+    together = [float(p.communicate()[0]) for p in pair]
+    return sum(alone / t for t in together)
 
 
 def paper_mill(steps: int, repeats: int) -> dict:
     """The paper's mill, settled briefly, milling at 400 r/min on one thread."""
     mill = _core.Mill({"settle_seconds": 0.05})
     mill.run(0.01, 0.0)
-    seconds = _median_seconds(lambda: mill.run_steps(steps, 0), repeats)
+    seconds, cpu = _median_times(lambda: mill.run_steps(steps, 0), repeats)
     return {"case": "paper mill, N=15", "n": 15, "threads": 1, "steps_per_s": steps / seconds,
-            "bytes_per_ball": mill.heap_bytes / 15}
+            "cpu_steps_per_s": steps / cpu, "bytes_per_ball": mill.heap_bytes / 15}
 
 
 def large_charges(n: int, steps: int, repeats: int) -> list[dict]:
@@ -59,9 +94,10 @@ def large_charges(n: int, steps: int, repeats: int) -> list[dict]:
     for threads in (1, 2):
         mill.threads = threads
         mill.run_steps(max(5, steps // 5), 0)  # warm-up: pool and caches
-        seconds = _median_seconds(lambda: mill.run_steps(steps, 0), repeats)
+        seconds, cpu = _median_times(lambda: mill.run_steps(steps, 0), repeats)
         rows.append({"case": f"large charge, N={n}", "n": n, "threads": threads, "steps_per_s": steps / seconds,
-                     "bytes_per_ball": mill.heap_bytes / n, "contacts_per_ball": contacts})
+                     "cpu_steps_per_s": steps / cpu, "bytes_per_ball": mill.heap_bytes / n,
+                     "contacts_per_ball": contacts})
     return rows
 
 
@@ -71,9 +107,9 @@ def batch(k: int, seconds: float, repeats: int) -> dict:
     dt = _core.recommended_dt(configs[0])
     steps = k * round((0.01 + seconds) / dt)
     threads = 1 if k == 1 else 0
-    elapsed = _median_seconds(lambda: _core.run_many(configs, seconds, 0.0, threads), repeats)
+    elapsed, cpu = _median_times(lambda: _core.run_many(configs, seconds, 0.0, threads), repeats)
     return {"case": f"batch of K={k} paper mills", "n": 15, "threads": 1 if k == 1 else os.cpu_count(),
-            "steps_per_s": steps / elapsed}
+            "steps_per_s": steps / elapsed, "cpu_steps_per_s": steps / cpu}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -94,8 +130,10 @@ def main(argv: list[str] | None = None) -> None:
         rows.append(batch(k, 0.05 * scale, repeats))
 
     serial = {}
+    capacity = core_capacity(max(20_000, int(PAPER_STEPS * scale)))
     for row in rows:
         row["ns_per_ball_step"] = 1e9 / (row["steps_per_s"] * row["n"])
+        row["cpu_ns_per_ball_step"] = 1e9 / (row["cpu_steps_per_s"] * row["n"])
         key = row["case"] if not row["case"].startswith("batch") else "batch"
         if row["threads"] == 1:
             serial[key] = row["steps_per_s"]
@@ -105,13 +143,17 @@ def main(argv: list[str] | None = None) -> None:
 
     load = os.getloadavg()[0]
     print(f"planetmill kernel benchmark: {os.cpu_count()} cores, load average {load:.2f} at start of output, "
-          f"median of {repeats} run(s)")
-    header = f"{'case':<30} {'steps/s':>12} {'ns/ball-step':>13} {'threads':>8} {'speed-up':>9} {'efficiency':>11}"
+          f"median of {repeats} run(s); AVX2 copy of the serial step: {'yes' if _core.uses_avx2() else 'no'}")
+    print(f"core capacity (two one-thread processes at once / one alone): {capacity:.2f} "
+          "(2.00: a second free core; speed-ups below cannot exceed this)")
+    header = (f"{'case':<30} {'steps/s':>12} {'ns/ball-step':>13} {'CPU ns/b-s':>11} {'threads':>8} "
+              f"{'speed-up':>9} {'efficiency':>11}")
     print(header)
     print("-" * len(header))
     for row in rows:
-        print(f"{row['case']:<30} {row['steps_per_s']:>12.4g} {row['ns_per_ball_step']:>13.1f} {row['threads']:>8d} "
-              f"{row['speedup']:>9.2f} {row['efficiency']:>11.2f}")
+        print(f"{row['case']:<30} {row['steps_per_s']:>12.4g} {row['ns_per_ball_step']:>13.1f} "
+              f"{row['cpu_ns_per_ball_step']:>11.1f} {row['threads']:>8d} {row['speedup']:>9.2f} {row['efficiency']:>11.2f}")
+    print("(CPU ns/b-s: process CPU time, all threads, per ball-step; for one thread the steadier number)")
     print()
     print("memory (heap bytes per ball, series and impact log excluded) and ball-ball contacts per ball:")
     for row in rows:

@@ -286,8 +286,10 @@ impl Mill {
     /// among awake workers, instead of waking the pool five times a step.
     fn in_pool<R: Send>(&mut self, f: impl FnOnce(&mut Self) -> R + Send) -> R {
         match self.pool.clone() {
-            Some(pool) => pool.install(|| f(self)),
-            None => f(self),
+            // A charge that steps serially runs on the caller's thread: moving it onto a pool
+            // worker gains nothing and, on a shared machine, costs (measured 2x at N = 100).
+            Some(pool) if self.x.len() >= PARALLEL_MIN_BALLS => pool.install(|| f(self)),
+            _ => f(self),
         }
     }
 

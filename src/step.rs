@@ -416,12 +416,15 @@ fn components_mut(v: &mut [Vec3]) -> &mut [f64] {
 /// in the same order, over flat components, which the compiler vectorises.
 #[inline(always)]
 fn kick_components(f: &[f64], v: &mut [f64], v_mid: &mut [f64], f_local: &mut [f64], scale: f64, alpha: f64) {
-    for (((&f, v), vm), fl) in f.iter().zip(v.iter_mut()).zip(v_mid.iter_mut()).zip(f_local.iter_mut()) {
-        let damping = local_damping_component(f, *v, alpha);
-        let v_new = *v + (f + damping) * scale;
-        *fl = damping;
-        *vm = (*v + v_new) * 0.5;
-        *v = v_new;
+    // Equal lengths made plain to the compiler: no bounds checks, one vectorised loop.
+    let n = f.len();
+    let (v, v_mid, f_local) = (&mut v[..n], &mut v_mid[..n], &mut f_local[..n]);
+    for c in 0..n {
+        let damping = local_damping_component(f[c], v[c], alpha);
+        let v_new = v[c] + (f[c] + damping) * scale;
+        f_local[c] = damping;
+        v_mid[c] = (v[c] + v_new) * 0.5;
+        v[c] = v_new;
     }
 }
 
@@ -514,8 +517,10 @@ fn advance_block(p: &StepParams, b: BallBlock<'_>, scratch: &mut BodyScratch, su
     }
     kick_components(components(force), components_mut(v), components_mut(v_mid), components_mut(f_local), (1.0 / p.mass) * p.dt, p.alpha);
     kick_components(components(torque), components_mut(w), components_mut(w_mid), components_mut(q_local), (1.0 / p.inertia) * p.dt, p.alpha);
-    for (x, &v) in components_mut(x).iter_mut().zip(components(v)) {
-        *x += v * p.dt;
+    let (xc, vc) = (components_mut(x), components(v));
+    let vc = &vc[..xc.len()];
+    for c in 0..xc.len() {
+        xc[c] += vc[c] * p.dt;
     }
     for i in 0..n {
         let speed2 = v[i].norm_squared();

@@ -299,6 +299,18 @@ fn validate_config<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResul
 }
 
 /// The default config (the paper's mill at 400 r/min) as a dict.
+/// Whether the serial step runs its AVX2 copy (bit-identical to the baseline copy; only faster).
+#[pyfunction]
+fn uses_avx2() -> bool {
+    crate::uses_avx2()
+}
+
+/// Allow (default) or forbid the AVX2 copy of the serial step, process-wide; for comparisons.
+#[pyfunction]
+fn allow_avx2(allowed: bool) {
+    crate::allow_avx2(allowed)
+}
+
 #[pyfunction]
 fn default_config(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     config_to_dict(py, &MillConfig::default())
@@ -416,6 +428,8 @@ fn planetmill_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_many, m)?)?;
     m.add_function(wrap_pyfunction!(scaled_bowl, m)?)?;
     m.add_function(wrap_pyfunction!(lattice_pile, m)?)?;
+    m.add_function(wrap_pyfunction!(uses_avx2, m)?)?;
+    m.add_function(wrap_pyfunction!(allow_avx2, m)?)?;
     let py = m.py();
     m.add("PlanetmillError", py.get_type::<PlanetmillError>())?;
     m.add("ConfigError", py.get_type::<ConfigError>())?;
