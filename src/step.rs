@@ -18,7 +18,7 @@
 //! ball update runs in cache-sized blocks over flat components), which is cheaper; each ball
 //! receives the same additions in the same order either way.
 
-use crate::contact::{LinearContactLaw, rolling_torque};
+use crate::contact::{ContactForces, LinearContactLaw, rolling_torque};
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
 use crate::integrator::{kick, local_damping, local_damping_component};
 use crate::kinematics::BowlState;
@@ -143,6 +143,11 @@ pub(crate) struct Workspace {
     serial_walls: Chunk<WallContactOut>,
     /// Serial path: per-ball local damping force and torque, and the body-force terms.
     body: BodyScratch,
+    /// Serial path: the wall contacts of the step ((ball, wall), geometry), their shear springs
+    /// and their contact-law results.
+    touches: Vec<((u32, u32), WallTouch)>,
+    shears: Vec<Vec3>,
+    laws: Vec<ContactForces>,
     /// Mid-step velocities and spins.
     pub v_mid: Vec<Vec3>,
     pub w_mid: Vec<Vec3>,
@@ -167,6 +172,9 @@ impl Workspace {
             + wall_bytes(&self.serial_walls)
             + (self.v_mid.capacity() + self.w_mid.capacity()) * std::mem::size_of::<Vec3>()
             + self.body.heap_bytes()
+            + self.touches.capacity() * std::mem::size_of::<((u32, u32), WallTouch)>()
+            + self.shears.capacity() * std::mem::size_of::<Vec3>()
+            + self.laws.capacity() * std::mem::size_of::<ContactForces>()
     }
 }
 
@@ -215,18 +223,28 @@ fn end_contact(events: &mut Vec<ImpactEvent>, hist: &mut ContactHistory, kind: C
     *hist = ContactHistory::default();
 }
 
+/// The geometry of a ball-ball contact before the contact law.
+#[derive(Clone, Copy, Debug)]
+struct PairTouch {
+    normal: Vec3,
+    overlap: f64,
+    lever_a: Vec3,
+    lever_b: Vec3,
+    v_rel: Vec3,
+}
+
+/// A listed pair up to the contact law: ends a finished contact (its event), starts a new one,
+/// and returns the geometry, or `None` when the balls do not touch.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn pair_contact(
+fn pair_touch(
     p: &StepParams,
     x: &[Vec3],
     v: &[Vec3],
     w: &[Vec3],
     slot: &mut PairSlot,
     hist: &mut ContactHistory,
-    k: usize,
     events: &mut Vec<ImpactEvent>,
-) -> Result<Option<PairContact>, (usize, String)> {
+) -> Result<Option<PairTouch>, (usize, String)> {
     let r = p.radius;
     let contact_distance = 2.0 * r;
     let (i, j) = (slot.i as usize, slot.j as usize);
@@ -253,19 +271,26 @@ fn pair_contact(
         start_contact(hist, p.t, v_rel.dot(&nrm));
         slot.active = true;
     }
-    let o = p.law_ball_ball.apply(&mut hist.shear, overlap, &nrm, &v_rel, p.dt);
+    Ok(Some(PairTouch { normal: nrm, overlap, lever_a, lever_b, v_rel }))
+}
+
+/// A ball-ball contact after the contact law `o`: its history, the rolling torque, and the
+/// record of the step.
+#[inline(always)]
+fn pair_finish(p: &StepParams, w: &[Vec3], slot: &PairSlot, k: usize, t: &PairTouch, o: &ContactForces, hist: &mut ContactHistory) -> PairContact {
+    let (i, j) = (slot.i as usize, slot.j as usize);
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
     let mut rolling = Vec3::zeros();
     if p.rolling_friction > 0.0 {
-        rolling = rolling_torque(p.rolling_friction, 0.5 * r, o.normal_spring, &(w[i] - w[j]), 0.5 * p.inertia, p.dt);
+        rolling = rolling_torque(p.rolling_friction, 0.5 * p.radius, o.normal_spring, &(w[i] - w[j]), 0.5 * p.inertia, p.dt);
     }
-    Ok(Some(PairContact {
+    PairContact {
         slot: k as u32,
         a: i as u32,
         b: j as u32,
-        lever_a,
-        lever_b,
+        lever_a: t.lever_a,
+        lever_b: t.lever_b,
         force: o.force,
         rolling,
         dashpot_normal: o.dashpot_normal,
@@ -273,12 +298,43 @@ fn pair_contact(
         friction: o.friction,
         strain: o.strain_energy,
         dissipation: [0.0; 3],
-    }))
+    }
 }
 
+/// One listed pair in one step: its contact, or `None` when the balls do not touch.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn wall_contact(
+fn pair_contact(
+    p: &StepParams,
+    x: &[Vec3],
+    v: &[Vec3],
+    w: &[Vec3],
+    slot: &mut PairSlot,
+    hist: &mut ContactHistory,
+    k: usize,
+    events: &mut Vec<ImpactEvent>,
+) -> Result<Option<PairContact>, (usize, String)> {
+    let Some(t) = pair_touch(p, x, v, w, slot, hist, events)? else { return Ok(None) };
+    let o = p.law_ball_ball.apply(&mut hist.shear, t.overlap, &t.normal, &t.v_rel, p.dt);
+    Ok(Some(pair_finish(p, w, slot, k, &t, &o, hist)))
+}
+
+/// The geometry of a ball-wall contact before the contact law: where it acts and how fast the
+/// surfaces slide there.
+#[derive(Clone, Copy, Debug)]
+struct WallTouch {
+    normal: Vec3,
+    overlap: f64,
+    lever_a: Vec3,
+    wall_velocity: Vec3,
+    v_rel: Vec3,
+}
+
+/// A ball-wall contact up to the contact law: ends a finished contact (its event), starts a
+/// new one, and returns the geometry, or `None` when the ball does not touch the wall.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn wall_touch(
     p: &StepParams,
     x: &[Vec3],
     v: &[Vec3],
@@ -288,7 +344,7 @@ fn wall_contact(
     hist: &mut ContactHistory,
     open: &mut u8,
     events: &mut Vec<ImpactEvent>,
-) -> Result<Option<WallContactOut>, (usize, String)> {
+) -> Result<Option<WallTouch>, (usize, String)> {
     let r = p.radius;
     let bowl = &p.bowl;
     let wall = WALLS[wi];
@@ -310,22 +366,28 @@ fn wall_contact(
         start_contact(hist, p.t, v_rel.dot(&cw.normal));
         *open |= 1 << wi;
     }
-    let o = p.law_ball_wall.apply(&mut hist.shear, cw.overlap, &cw.normal, &v_rel, p.dt);
+    Ok(Some(WallTouch { normal: cw.normal, overlap: cw.overlap, lever_a, wall_velocity, v_rel }))
+}
+
+/// A ball-wall contact after the contact law `o`: its history, the wall's work, the rolling
+/// torque, and the record of the step.
+#[inline(always)]
+fn wall_finish(p: &StepParams, w: &[Vec3], i: usize, wi: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallContactOut {
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
-    let mut work = [o.force.dot(&wall_velocity) * p.dt, 0.0];
+    let mut work = [o.force.dot(&t.wall_velocity) * p.dt, 0.0];
     let mut rolling = Vec3::zeros();
     if p.rolling_friction > 0.0 {
-        let omega_bowl = Vec3::new(0.0, 0.0, bowl.spin);
-        rolling = rolling_torque(p.rolling_friction, r, o.normal_spring, &(w[i] - omega_bowl), p.inertia, p.dt);
+        let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
+        rolling = rolling_torque(p.rolling_friction, p.radius, o.normal_spring, &(w[i] - omega_bowl), p.inertia, p.dt);
         // The wall turning at the bowl spin does work against the rolling torque.
         work[1] = rolling.dot(&omega_bowl) * p.dt;
     }
-    Ok(Some(WallContactOut {
+    WallContactOut {
         ball: i as u32,
         wall: wi as u32,
-        lever_a,
-        wall_velocity,
+        lever_a: t.lever_a,
+        wall_velocity: t.wall_velocity,
         force: o.force,
         rolling,
         dashpot_normal: o.dashpot_normal,
@@ -334,7 +396,26 @@ fn wall_contact(
         strain: o.strain_energy,
         work,
         dissipation: [0.0; 3],
-    }))
+    }
+}
+
+/// One ball-wall contact of one step, or `None` when the ball does not touch the wall.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn wall_contact(
+    p: &StepParams,
+    x: &[Vec3],
+    v: &[Vec3],
+    w: &[Vec3],
+    i: usize,
+    wi: usize,
+    hist: &mut ContactHistory,
+    open: &mut u8,
+    events: &mut Vec<ImpactEvent>,
+) -> Result<Option<WallContactOut>, (usize, String)> {
+    let Some(t) = wall_touch(p, x, v, w, i, wi, hist, open, events)? else { return Ok(None) };
+    let o = p.law_ball_wall.apply(&mut hist.shear, t.overlap, &t.normal, &t.v_rel, p.dt);
+    Ok(Some(wall_finish(p, w, i, wi, &t, &o, hist)))
 }
 
 /// Body forces, local damping and the leapfrog update of one ball under the contact force `f`
@@ -660,7 +741,9 @@ fn step_fused_avx2(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<S
 #[inline(always)]
 fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     let n = s.x.len();
-    let Workspace { force, torque, serial, serial_walls, v_mid, w_mid, body, .. } = ws;
+    let Workspace { force, torque, serial, serial_walls, v_mid, w_mid, body, touches, shears, laws, .. } = ws;
+    touches.clear();
+    shears.clear();
     serial.clear();
     serial_walls.clear();
     let weight = Vec3::new(0.0, 0.0, -p.mass * p.gravity);
@@ -686,10 +769,22 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
                 continue;
             }
             for (wi, hist) in hists.iter_mut().enumerate() {
-                let Some(wc) = wall_contact(p, x, v, w, i, wi, hist, open, &mut serial_walls.events)? else { continue };
-                scatter_wall(&wc, force, torque, mu_r, &mut sums);
-                serial_walls.contacts.push(wc);
+                let Some(t) = wall_touch(p, x, v, w, i, wi, hist, open, &mut serial_walls.events)? else { continue };
+                touches.push(((i as u32, wi as u32), t));
+                shears.push(hist.shear);
             }
+        }
+        // The contact law over all wall contacts of the step in one loop without branches
+        // between contacts, which keeps several in flight at once; then the contacts in order.
+        laws.clear();
+        laws.extend(touches.iter().zip(shears.iter_mut()).map(|((_, t), shear)| p.law_ball_wall.apply(shear, t.overlap, &t.normal, &t.v_rel, p.dt)));
+        for ((((i, wi), t), shear), o) in touches.iter().zip(shears.iter()).zip(laws.iter()) {
+            let (i, wi) = (*i as usize, *wi as usize);
+            let hist = &mut s.wall_history[3 * i + wi];
+            hist.shear = *shear;
+            let wc = wall_finish(p, w, i, wi, t, o, hist);
+            scatter_wall(&wc, force, torque, mu_r, &mut sums);
+            serial_walls.contacts.push(wc);
         }
     }
     let (x, v, w) = (&mut s.x[..n], &mut s.v[..n], &mut s.w[..n]);
