@@ -114,7 +114,10 @@ struct BallTerms {
     speed2: f64,
 }
 
+/// Aligned to two cache lines: the threads push into neighbouring chunks at once, and chunks
+/// sharing a line would pass it to and fro at every push.
 #[derive(Clone, Debug, Default)]
+#[repr(align(128))]
 struct Chunk<C> {
     contacts: Vec<C>,
     events: Vec<ImpactEvent>,
