@@ -6,8 +6,9 @@ threads; batches
 of K paper mills stepped by one ``run_many`` call on all cores. Prints one table (case, steps
 per second, ns per ball-step, threads, speed-up, efficiency) and the memory per ball.
 
-Times are wall-clock medians of ``--repeats`` runs. Run it with nothing else heavy on the
-machine: ``python benches/kernel_bench.py`` (``--quick`` for a short smoke run).
+Times are medians over ``--repeats`` rounds, each round timing every case once, so that a change
+of the machine's load falls on all cases alike. Run it with nothing else heavy on the machine:
+``python benches/kernel_bench.py`` (``--quick`` for a short smoke run).
 """
 
 from __future__ import annotations
@@ -26,22 +27,34 @@ BATCH_SIZES = [1, 4, 8]
 LARGE_DT = 1.5e-7
 
 
-def _median_seconds(run, repeats: int) -> float:
-    """Median wall-clock seconds of ``repeats`` calls of ``run``."""
-    return _median_times(run, repeats)[0]
+class Case:
+    """One row of the table: a prepared run and the times of its rounds."""
 
+    def __init__(self, row: dict, run):
+        self.row, self.run = row, run
+        self.walls: list[float] = []
+        self.cpus: list[float] = []
 
-def _median_times(run, repeats: int) -> tuple[float, float]:
-    """Median wall-clock and median process-CPU seconds of ``repeats`` calls of ``run``. On a
-    shared machine the CPU time of a one-thread run is the steadier number: it leaves out the
-    time the process waited for a core."""
-    walls, cpus = [], []
-    for _ in range(repeats):
+    def time_once(self) -> None:
         start, start_cpu = time.perf_counter(), time.process_time()
-        run()
-        walls.append(time.perf_counter() - start)
-        cpus.append(time.process_time() - start_cpu)
-    return statistics.median(walls), statistics.median(cpus)
+        self.run()
+        self.walls.append(time.perf_counter() - start)
+        self.cpus.append(time.process_time() - start_cpu)
+
+
+def measure_in_rounds(cases: list[Case], repeats: int) -> None:
+    """Time every case once per round, round after round, and keep the medians: a change of
+    the machine's load during the benchmark then falls on all cases alike, instead of on
+    whichever case was running (on a shared host the load changes by 2x within minutes)."""
+    for case in cases:
+        case.run()  # warm-up: pools, caches, buffers
+    for _ in range(repeats):
+        for case in cases:
+            case.time_once()
+    for case in cases:
+        steps = case.row.pop("steps")
+        case.row["steps_per_s"] = steps / statistics.median(case.walls)
+        case.row["cpu_steps_per_s"] = steps / statistics.median(case.cpus)
 
 
 _PROBE = """
@@ -54,32 +67,35 @@ print(time.perf_counter() - start)
 """
 
 
-def core_capacity(steps: int) -> float:
-    """Throughput of two independent one-thread processes run at once, relative to one alone:
-    2.0 when the second core is free and as fast as the first, 1.0 when there is no second
-    core to be had. Threaded and batch speed-ups cannot exceed it."""
+def core_capacity(steps: int, repeats: int) -> float:
+    """Throughput of two independent one-thread processes run at once, relative to one alone
+    (median over ``repeats`` rounds): 2.0 when the second core is free and as fast as the
+    first, 1.0 when there is no second core to be had. Threaded and batch speed-ups cannot
+    exceed it."""
     import subprocess
     import sys
 
     def launch():
         return subprocess.Popen([sys.executable, "-c", _PROBE % steps], stdout=subprocess.PIPE, text=True)
 
-    alone = float(launch().communicate()[0])
-    pair = [launch(), launch()]
-    together = [float(p.communicate()[0]) for p in pair]
-    return sum(alone / t for t in together)
+    ratios = []
+    for _ in range(repeats):
+        alone = float(launch().communicate()[0])
+        pair = [launch(), launch()]
+        together = [float(p.communicate()[0]) for p in pair]
+        ratios.append(sum(alone / t for t in together))
+    return statistics.median(ratios)
 
 
-def paper_mill(steps: int, repeats: int) -> dict:
+def paper_mill(steps: int) -> list[Case]:
     """The paper's mill, settled briefly, milling at 400 r/min on one thread."""
     mill = _core.Mill({"settle_seconds": 0.05})
     mill.run(0.01, 0.0)
-    seconds, cpu = _median_times(lambda: mill.run_steps(steps, 0), repeats)
-    return {"case": "paper mill, N=15", "n": 15, "threads": 1, "steps_per_s": steps / seconds,
-            "cpu_steps_per_s": steps / cpu, "bytes_per_ball": mill.heap_bytes / 15}
+    row = {"case": "paper mill, N=15", "n": 15, "threads": 1, "steps": steps, "bytes_per_ball": mill.heap_bytes / 15}
+    return [Case(row, lambda: mill.run_steps(steps, 0))]
 
 
-def large_charges(n: int, steps: int, repeats: int) -> list[dict]:
+def large_charges(n: int, steps: int) -> list[Case]:
     """``n`` balls on a stacked lattice in a bowl scaled to a 35 % filling, settled 1 ms (the
     contact network forms under gravity), milled 0.25 ms from rest at 400 r/min, then timed
     on 1 and 2 threads (the same mill: results do not depend on the thread count)."""
@@ -90,47 +106,49 @@ def large_charges(n: int, steps: int, repeats: int) -> list[dict]:
     mill.threads = 0
     mill.run(0.00025, 0.0)
     contacts = len(mill.state()["pair_index"]) / n
-    rows = []
+    cases = []
     for threads in (1, 2):
-        mill.threads = threads
-        mill.run_steps(max(5, steps // 5), 0)  # warm-up: pool and caches
-        seconds, cpu = _median_times(lambda: mill.run_steps(steps, 0), repeats)
-        rows.append({"case": f"large charge, N={n}", "n": n, "threads": threads, "steps_per_s": steps / seconds,
-                     "cpu_steps_per_s": steps / cpu, "bytes_per_ball": mill.heap_bytes / n,
-                     "contacts_per_ball": contacts})
-    return rows
+        def run(threads=threads):
+            mill.threads = threads
+            mill.run_steps(steps, 0)
+        row = {"case": f"large charge, N={n}", "n": n, "threads": threads, "steps": steps,
+               "bytes_per_ball": mill.heap_bytes / n, "contacts_per_ball": contacts}
+        cases.append(Case(row, run))
+    return cases
 
 
-def batch(k: int, seconds: float, repeats: int) -> dict:
+def batch(k: int, seconds: float) -> list[Case]:
     """K paper mills (different seeds) settled and milled by one ``run_many`` call."""
     configs = [{"settle_seconds": 0.01, "seed": 1 + i} for i in range(k)]
     dt = _core.recommended_dt(configs[0])
     steps = k * round((0.01 + seconds) / dt)
     threads = 1 if k == 1 else 0
-    elapsed, cpu = _median_times(lambda: _core.run_many(configs, seconds, 0.0, threads), repeats)
-    return {"case": f"batch of K={k} paper mills", "n": 15, "threads": 1 if k == 1 else os.cpu_count(),
-            "steps_per_s": steps / elapsed, "cpu_steps_per_s": steps / cpu}
+    row = {"case": f"batch of K={k} paper mills", "n": 15, "threads": 1 if k == 1 else os.cpu_count(), "steps": steps}
+    return [Case(row, lambda: _core.run_many(configs, seconds, 0.0, threads))]
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3, help="runs per case; the median is shown (default 3)")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="rounds over all cases; each case's median is shown (default 3)")
     parser.add_argument("--quick", action="store_true", help="short runs, to check that the script works")
     parser.add_argument("--max-balls", type=int, default=50_000, help="skip larger charges (default 50000)")
     args = parser.parse_args(argv)
     scale = 0.05 if args.quick else 1.0
     repeats = 1 if args.quick else args.repeats
 
-    rows = [paper_mill(max(1000, int(PAPER_STEPS * scale)), repeats)]
+    cases = paper_mill(max(1000, int(PAPER_STEPS * scale)))
     for n, steps in LARGE:
         if n > args.max_balls:
             continue
-        rows.extend(large_charges(n, max(5, int(steps * scale)), repeats))
+        cases.extend(large_charges(n, max(5, int(steps * scale))))
     for k in BATCH_SIZES:
-        rows.append(batch(k, 0.05 * scale, repeats))
+        cases.extend(batch(k, 0.05 * scale))
+    measure_in_rounds(cases, repeats)
+    rows = [case.row for case in cases]
 
     serial = {}
-    capacity = core_capacity(max(20_000, int(PAPER_STEPS * scale)))
+    capacity = core_capacity(max(20_000, int(PAPER_STEPS * scale)), repeats)
     for row in rows:
         row["ns_per_ball_step"] = 1e9 / (row["steps_per_s"] * row["n"])
         row["cpu_ns_per_ball_step"] = 1e9 / (row["cpu_steps_per_s"] * row["n"])
@@ -143,7 +161,7 @@ def main(argv: list[str] | None = None) -> None:
 
     load = os.getloadavg()[0]
     print(f"planetmill kernel benchmark: {os.cpu_count()} cores, load average {load:.2f} at start of output, "
-          f"median of {repeats} run(s); AVX2 copy of the serial step: {'yes' if _core.uses_avx2() else 'no'}")
+          f"median of {repeats} round(s) over all cases; AVX2 copy of the serial step: {'yes' if _core.uses_avx2() else 'no'}")
     print(f"core capacity (two one-thread processes at once / one alone): {capacity:.2f} "
           "(2.00: a second free core; speed-ups below cannot exceed this)")
     header = (f"{'case':<30} {'steps/s':>12} {'ns/ball-step':>13} {'CPU ns/b-s':>11} {'threads':>8} "
