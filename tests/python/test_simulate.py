@@ -64,6 +64,18 @@ def test_batch_keeps_ball_paths_and_impact_log_like_single_runs(tiny):
     assert "positions_bowl" not in plain.series and plain.impact_log is None
 
 
+def test_avx2_switch_changes_the_speed_only(tiny):
+    on = simulate(tiny, seconds=0.01, sample_interval=1e-3)
+    _core.allow_avx2(False)
+    try:
+        assert not _core.uses_avx2()
+        off = simulate(tiny, seconds=0.01, sample_interval=1e-3)
+    finally:
+        _core.allow_avx2(True)
+    for name in on.series:
+        np.testing.assert_array_equal(on.series[name], off.series[name])
+
+
 def test_run_many_refuses_a_flag_that_is_not_a_bool(tiny):
     with pytest.raises(ConfigError, match="record_balls"):
         _core.run_many([{**tiny.resolved().core_dict(), "record_balls": "yes"}], 0.001, 0.0, 1)
