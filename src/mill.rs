@@ -287,7 +287,7 @@ impl Mill {
     fn in_pool<R: Send>(&mut self, f: impl FnOnce(&mut Self) -> R + Send) -> R {
         match self.pool.clone() {
             // A charge that steps serially runs on the caller's thread: moving it onto a pool
-            // worker gains nothing and, on a shared machine, costs (measured 2x at N = 100).
+            // worker gains nothing and hands the whole run to another thread.
             Some(pool) if self.x.len() >= PARALLEL_MIN_BALLS => pool.install(|| f(self)),
             _ => f(self),
         }
