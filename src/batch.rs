@@ -13,6 +13,10 @@ pub fn run_batch(configs: &[MillConfig], seconds: f64, sample_interval: f64, thr
 
 /// [`run_batch`], calling `prepare(k, mill)` on the k-th mill before it runs (to switch on its
 /// ball paths or impact log, say).
+///
+/// Runs that differ only in their disc speed (and speed ramp) share one settle: the disc is at
+/// rest until milling starts, so their settled charges are the same bit for bit, and each run
+/// continues from a copy. A run's `wall_seconds` then includes the shared settle's.
 pub fn run_batch_with(
     configs: &[MillConfig],
     seconds: f64,
@@ -20,14 +24,94 @@ pub fn run_batch_with(
     threads: usize,
     prepare: impl Fn(usize, &mut Mill) + Sync,
 ) -> Vec<Result<Mill>> {
-    let job = |(k, cfg): (usize, &MillConfig)| -> Result<Mill> {
-        let mut mill = Mill::new(cfg.clone())?;
+    // Group the runs: the first run of each group settles, the others copy it.
+    let keys: Vec<(MillConfig, (bool, bool))> = (0..configs.len()).map(|k| (settle_key(&configs[k]), setup(&prepare, k))).collect();
+    // An invalid config settles (fails) on its own, so that its error stays its own.
+    let valid: Vec<bool> = configs.iter().map(|c| c.validate().is_ok()).collect();
+    let mut leader = vec![0usize; configs.len()];
+    for k in 0..configs.len() {
+        leader[k] = (0..k).find(|&j| valid[j] && valid[k] && leader[j] == j && keys[j] == keys[k]).unwrap_or(k);
+    }
+    let leaders: Vec<usize> = (0..configs.len()).filter(|&k| leader[k] == k).collect();
+    let settle = |k: usize| -> Result<Mill> {
+        let mut mill = Mill::new(configs[k].clone())?;
         prepare(k, &mut mill);
+        mill.settle()?;
+        Ok(mill)
+    };
+    let finish = |k: usize, settled: &[(usize, Result<Mill>)]| -> Result<Mill> {
+        let (_, base) = settled.iter().find(|(j, _)| *j == leader[k]).expect("every group has a leader");
+        let mut mill = base.as_ref().map_err(Clone::clone)?.settled_copy_for(configs[k].clone())?;
         mill.run(seconds, sample_interval)?;
         Ok(mill)
     };
+    let run = || -> Vec<Result<Mill>> {
+        let settled: Vec<(usize, Result<Mill>)> = leaders.par_iter().map(|&k| (k, settle(k))).collect();
+        (0..configs.len()).into_par_iter().map(|k| finish(k, &settled)).collect()
+    };
     match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
-        Ok(pool) => pool.install(|| configs.par_iter().enumerate().map(job).collect()),
-        Err(_) => configs.iter().enumerate().map(job).collect(),
+        Ok(pool) => pool.install(run),
+        Err(_) => run(),
+    }
+}
+
+/// The config with the settings the settle phase does not read set to fixed values.
+fn settle_key(cfg: &MillConfig) -> MillConfig {
+    MillConfig { speed_rpm: 0.0, ramp_seconds: 0.0, ..cfg.clone() }
+}
+
+/// What `prepare` switches on for run `k` (ball paths, impact log): it shows in the first
+/// sample, taken at the end of the settle, so only runs set up alike share a settle.
+fn setup(prepare: &(impl Fn(usize, &mut Mill) + Sync), k: usize) -> (bool, bool) {
+    let mut probe = Mill::new(MillConfig { n_balls: 1, ..MillConfig::default() }).expect("a one-ball mill is valid");
+    prepare(k, &mut probe);
+    (probe.series().record_balls, probe.impacts().keep_log)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::error::Error;
+
+    /// Everything a run leaves behind that the shared settle could change, as bit patterns.
+    fn bits(mill: &mut Mill) -> Vec<u64> {
+        let mut out: Vec<u64> = mill.ledger().values().map(f64::to_bits).to_vec();
+        let s = mill.state();
+        out.extend(s.positions.iter().chain(&s.velocities).chain(&s.spins).flat_map(|p| p.iter().map(|c| c.to_bits()).collect::<Vec<_>>()));
+        out.extend(mill.series().columns.iter().flat_map(|c| c.iter().map(|v| v.to_bits()).collect::<Vec<_>>()));
+        out.push(mill.impacts().kinds[0].count);
+        out
+    }
+
+    #[test]
+    fn runs_that_share_a_settle_equal_runs_that_settle_alone() {
+        let base = MillConfig { settle_seconds: 0.02, ..MillConfig::default() };
+        let configs = vec![
+            MillConfig { speed_rpm: 200.0, ..base.clone() },
+            MillConfig { speed_rpm: 500.0, ramp_seconds: 0.002, ..base.clone() },
+            MillConfig { speed_rpm: 300.0, seed: 9, ..base.clone() },
+            MillConfig { speed_rpm: 400.0, ..base.clone() },
+        ];
+        let keys: Vec<MillConfig> = configs.iter().map(settle_key).collect();
+        assert!(keys[0] == keys[1] && keys[1] == keys[3] && keys[2] != keys[0], "three runs share a settle");
+        // Impact log on for run 1 only: it settles on its own.
+        let batch = run_batch_with(&configs, 0.005, 1e-3, 2, |k, m| m.set_keep_impact_log(k == 1));
+        for (k, (cfg, shared)) in configs.iter().zip(batch).enumerate() {
+            let mut alone = Mill::new(cfg.clone()).expect("valid");
+            alone.set_keep_impact_log(k == 1);
+            alone.run(0.005, 1e-3).expect("stable");
+            let mut shared = shared.expect("stable");
+            assert_eq!(bits(&mut shared), bits(&mut alone), "run {k}");
+            assert_eq!(shared.impacts().log.len(), alone.impacts().log.len());
+        }
+    }
+
+    #[test]
+    fn an_invalid_run_fails_alone_in_a_shared_settle() {
+        let base = MillConfig { settle_seconds: 0.005, ..MillConfig::default() };
+        let configs = vec![MillConfig { speed_rpm: -1.0, ..base.clone() }, base.clone(), MillConfig { speed_rpm: 300.0, ..base }];
+        let out = run_batch(&configs, 0.001, 0.0, 1);
+        assert!(matches!(&out[0], Err(Error::Config { field, .. }) if field == "speed_rpm"));
+        assert!(out[1].is_ok() && out[2].is_ok());
     }
 }

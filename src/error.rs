@@ -1,7 +1,7 @@
 //! Errors of the planetmill core.
 
 /// Everything that can go wrong in the core; the binding maps each variant to a Python exception.
-#[derive(Debug, thiserror::Error)]
+#[derive(Clone, Debug, thiserror::Error)]
 pub enum Error {
     /// A setting is outside its allowed range.
     #[error("invalid config: {field} = {value}: {allowed}")]

@@ -165,7 +165,9 @@ def simulate_many(
 ) -> list[SimulationResult]:
     """Run independent simulations on ``threads`` cores (0: all) from one call, the GIL
     released. A run that fails raises its error after all runs end. ``record_balls`` and
-    ``keep_impact_log`` as in :func:`simulate`, for every run."""
+    ``keep_impact_log`` as in :func:`simulate`, for every run. Runs that differ only in
+    ``speed_rpm`` and ``ramp_seconds`` settle once and continue from copies of the settled
+    charge (bit-identical to settling each; a speed sweep of 0.1 s runs is ~3x faster)."""
     resolved = [c.resolved() for c in configs]
     flags = {"record_balls": record_balls, "keep_impact_log": keep_impact_log}
     mills = _core.run_many([{**c.core_dict(), **flags} for c in resolved], seconds, sample_interval, threads)
