@@ -25,7 +25,7 @@ pub fn run_batch_with(
     prepare: impl Fn(usize, &mut Mill) + Sync,
 ) -> Vec<Result<Mill>> {
     // Group the runs: the first run of each group settles, the others copy it.
-    let keys: Vec<(MillConfig, (bool, bool))> = (0..configs.len()).map(|k| (settle_key(&configs[k]), setup(&prepare, k))).collect();
+    let keys: Vec<(MillConfig, (bool, bool))> = (0..configs.len()).map(|k| (configs[k].settle_key(), setup(&prepare, k))).collect();
     // An invalid config settles (fails) on its own, so that its error stays its own.
     let valid: Vec<bool> = configs.iter().map(|c| c.validate().is_ok()).collect();
     let mut leader = vec![0usize; configs.len()];
@@ -53,11 +53,6 @@ pub fn run_batch_with(
         Ok(pool) => pool.install(run),
         Err(_) => run(),
     }
-}
-
-/// The config with the settings the settle phase does not read set to fixed values.
-fn settle_key(cfg: &MillConfig) -> MillConfig {
-    MillConfig { speed_rpm: 0.0, ramp_seconds: 0.0, ..cfg.clone() }
 }
 
 /// What `prepare` switches on for run `k` (ball paths, impact log): it shows in the first
@@ -92,7 +87,7 @@ mod tests {
             MillConfig { speed_rpm: 300.0, seed: 9, ..base.clone() },
             MillConfig { speed_rpm: 400.0, ..base.clone() },
         ];
-        let keys: Vec<MillConfig> = configs.iter().map(settle_key).collect();
+        let keys: Vec<MillConfig> = configs.iter().map(MillConfig::settle_key).collect();
         assert!(keys[0] == keys[1] && keys[1] == keys[3] && keys[2] != keys[0], "three runs share a settle");
         // Impact log on for run 1 only: it settles on its own.
         let batch = run_batch_with(&configs, 0.005, 1e-3, 2, |k, m| m.set_keep_impact_log(k == 1));
@@ -104,6 +99,18 @@ mod tests {
             assert_eq!(bits(&mut shared), bits(&mut alone), "run {k}");
             assert_eq!(shared.impacts().log.len(), alone.impacts().log.len());
         }
+    }
+
+    #[test]
+    fn a_settled_copy_needs_a_settled_mill_and_may_change_only_the_speed() {
+        let cfg = MillConfig { settle_seconds: 0.002, ..MillConfig::default() };
+        let fresh = Mill::new(cfg.clone()).expect("valid");
+        assert!(matches!(fresh.settled_copy_for(cfg.clone()), Err(Error::State(_))));
+        let mut settled = Mill::new(cfg.clone()).expect("valid");
+        settled.settle().expect("stable");
+        assert!(settled.settled_copy_for(MillConfig { speed_rpm: 250.0, ramp_seconds: 0.1, ..cfg.clone() }).is_ok());
+        assert!(matches!(settled.settled_copy_for(MillConfig { seed: 5, ..cfg.clone() }), Err(Error::State(m)) if m.contains("speed_rpm")));
+        assert!(matches!(settled.settled_copy_for(MillConfig { speed_rpm: -3.0, ..cfg }), Err(Error::Config { field, .. }) if field == "speed_rpm"));
     }
 
     #[test]

@@ -215,6 +215,13 @@ impl MillConfig {
         0.4 * self.ball_mass() * self.ball_radius * self.ball_radius
     }
 
+    /// This config with the settings that the settle phase does not read (the disc is at rest
+    /// until milling starts) set to fixed values: configs with equal keys settle alike, bit for
+    /// bit.
+    pub fn settle_key(&self) -> MillConfig {
+        MillConfig { speed_rpm: 0.0, ramp_seconds: 0.0, ..self.clone() }
+    }
+
     /// Disc angular speed w at full speed [rad/s].
     pub fn omega_disc(&self) -> f64 {
         self.speed_rpm * 2.0 * std::f64::consts::PI / 60.0

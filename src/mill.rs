@@ -441,11 +441,10 @@ impl Mill {
     /// one's config in the disc speed and speed ramp only (the settle reads neither). Refused
     /// if the mill has not settled or the configs differ otherwise.
     pub fn settled_copy_for(&self, cfg: MillConfig) -> Result<Mill> {
-        let neutral = |c: &MillConfig| MillConfig { speed_rpm: 0.0, ramp_seconds: 0.0, ..c.clone() };
         if !self.milling || self.step_index != 0 {
             return Err(Error::State("a settled copy needs a mill settled and not yet milling".into()));
         }
-        if neutral(&cfg) != neutral(&self.cfg) {
+        if cfg.settle_key() != self.cfg.settle_key() {
             return Err(Error::State("a settled copy may change only speed_rpm and ramp_seconds".into()));
         }
         cfg.validate()?;
