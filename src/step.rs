@@ -131,6 +131,26 @@ impl<C> Chunk<C> {
         self.events.clear();
         self.error = None;
     }
+
+    /// Run `find` on the chunk's contact and event lists, keeping its failure (the first of
+    /// the chunk: `find` stops there).
+    fn fill(&mut self, find: impl FnOnce(&mut Vec<C>, &mut Vec<ImpactEvent>) -> Result<(), (usize, String)>) {
+        if let Err(e) = find(&mut self.contacts, &mut self.events) {
+            self.error = Some(e);
+        }
+    }
+}
+
+/// The first failure over the chunks, in chunk order (the plain loop's order).
+fn first_failure<C>(chunks: &mut [Chunk<C>]) -> Result<(), (usize, String)> {
+    chunks.iter_mut().find_map(|c| c.error.take()).map_or(Ok(()), Err)
+}
+
+/// Whether ball `x` needs its wall tests this step: a wall contact of it is open (and must be
+/// seen to end), or it is close enough to touch a wall.
+#[inline(always)]
+fn needs_wall_tests(p: &StepParams, x: &Vec3, open: u8) -> bool {
+    open != 0 || p.geometry.may_touch(x, p.radius, &p.bowl)
 }
 
 /// Scratch space of the step, reused from step to step (nothing here grows with the steps).
@@ -768,7 +788,7 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
         }
         let balls = s.wall_history[..3 * n].chunks_exact_mut(3).zip(&mut s.wall_open[..n]).zip(x);
         for (i, ((hists, open), xi)) in balls.enumerate() {
-            if *open == 0 && !p.geometry.may_touch(xi, p.radius, &p.bowl) {
+            if !needs_wall_tests(p, xi, *open) {
                 continue;
             }
             for (wi, hist) in hists.iter_mut().enumerate() {
@@ -841,45 +861,33 @@ fn step_phased(
     type PairView<'v> = ((&'v mut [PairSlot], &'v mut [ContactHistory]), &'v mut Chunk<PairContact>);
     drive(pool, views, |c, ((slots, hists), out): PairView<'_>| {
         let base = c * pair_len;
-        for (k, (slot, hist)) in slots.iter_mut().zip(hists.iter_mut()).enumerate() {
-            match pair_contact(p, x, v, w, slot, hist, base + k, &mut out.events) {
-                Ok(None) => {}
-                Ok(Some(pc)) => out.contacts.push(pc),
-                Err(e) => {
-                    out.error = Some(e);
-                    return;
-                }
+        out.fill(|contacts, events| {
+            for (k, (slot, hist)) in slots.iter_mut().zip(hists.iter_mut()).enumerate() {
+                contacts.extend(pair_contact(p, x, v, w, slot, hist, base + k, events)?);
             }
-        }
+            Ok(())
+        });
     });
-    if let Some(e) = pair_chunks.iter_mut().find_map(|c| c.error.take()) {
-        return Err(e);
-    }
+    first_failure(pair_chunks)?;
 
     // 2. Ball-wall contacts.
     let views = s.wall_history.chunks_mut(3 * ball_len).zip(s.wall_open.chunks_mut(ball_len)).zip(wall_chunks.iter_mut());
     type WallView<'v> = ((&'v mut [ContactHistory], &'v mut [u8]), &'v mut Chunk<WallContactOut>);
     drive(pool, views, |c, ((hists, open), out): WallView<'_>| {
         let base = c * ball_len;
-        for (k, (hists, open)) in hists.chunks_exact_mut(3).zip(open.iter_mut()).enumerate() {
-            if *open == 0 && !p.geometry.may_touch(&x[base + k], p.radius, &p.bowl) {
-                continue;
-            }
-            for (wi, hist) in hists.iter_mut().enumerate() {
-                match wall_contact(p, x, v, w, base + k, wi, hist, open, &mut out.events) {
-                    Ok(None) => {}
-                    Ok(Some(wc)) => out.contacts.push(wc),
-                    Err(e) => {
-                        out.error = Some(e);
-                        return;
-                    }
+        out.fill(|contacts, events| {
+            for (k, (hists, open)) in hists.chunks_exact_mut(3).zip(open.iter_mut()).enumerate() {
+                if !needs_wall_tests(p, &x[base + k], *open) {
+                    continue;
+                }
+                for (wi, hist) in hists.iter_mut().enumerate() {
+                    contacts.extend(wall_contact(p, x, v, w, base + k, wi, hist, open, events)?);
                 }
             }
-        }
+            Ok(())
+        });
     });
-    if let Some(e) = wall_chunks.iter_mut().find_map(|c| c.error.take()) {
-        return Err(e);
-    }
+    first_failure(wall_chunks)?;
 
     // 3. The contacts' forces into per-ball sums, serially in the plain loop's order (pairs in
     //    list order, then walls ball by ball): cheap next to finding them.

@@ -50,9 +50,10 @@ fn paper_mill_verlet_list_is_bit_identical_to_all_pairs() {
     assert_list_equals_all_pairs(cfg, 0.02);
 }
 
-#[test]
-fn optional_effects_verlet_list_is_bit_identical_to_all_pairs() {
-    let cfg = MillConfig {
+/// The paper mill with every optional effect on: rolling resistance, air drag, charge damping,
+/// dashpot mode 3 and a speed ramp.
+fn optional_effects() -> MillConfig {
+    MillConfig {
         settle_seconds: 0.02,
         rolling_friction: 0.02,
         air_drag_cd: 0.47,
@@ -60,8 +61,12 @@ fn optional_effects_verlet_list_is_bit_identical_to_all_pairs() {
         dashpot_mode: DashpotMode::NoTensionNoShearWhileSliding,
         ramp_seconds: 0.005,
         ..MillConfig::default()
-    };
-    assert_list_equals_all_pairs(cfg, 0.01);
+    }
+}
+
+#[test]
+fn optional_effects_verlet_list_is_bit_identical_to_all_pairs() {
+    assert_list_equals_all_pairs(optional_effects(), 0.01);
 }
 
 #[test]
@@ -101,15 +106,7 @@ fn avx2_copy_is_bit_identical_to_the_baseline_copy() {
         eprintln!("this CPU has no AVX2: only the baseline copy runs here, nothing to compare");
         return;
     }
-    let cfg = MillConfig {
-        settle_seconds: 0.02,
-        rolling_friction: 0.02,
-        air_drag_cd: 0.47,
-        charge_damping: 2.0,
-        dashpot_mode: DashpotMode::NoTensionNoShearWhileSliding,
-        ramp_seconds: 0.005,
-        ..MillConfig::default()
-    };
+    let cfg = optional_effects();
     let (avx2, events) = run(&cfg, 0.01);
     planetmill::allow_avx2(false);
     let baseline = run(&cfg, 0.01);
