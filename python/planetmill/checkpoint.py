@@ -30,7 +30,7 @@ import numpy as np
 
 from . import _core
 from .config import MillConfig
-from .exceptions import StateError
+from .exceptions import StateError, read_input
 
 MAGIC = b"PLANETMILL-CKPT\n"
 FORMAT_VERSION = 1
@@ -74,12 +74,7 @@ def save(path: str | Path, mill: Any, config: MillConfig, sample_interval: float
 def read(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The header and arrays of a checkpoint, after checking magic, version, length and checksum."""
     p = Path(path)
-    try:
-        blob = p.read_bytes()
-    except FileNotFoundError:
-        raise StateError(f"checkpoint not found: {p}") from None
-    except OSError as e:
-        raise StateError(f"checkpoint {p} cannot be read: {e.strerror}") from None
+    blob = read_input(p, "checkpoint", StateError)
     if not blob.startswith(MAGIC):
         raise StateError(f"{p} is not a planetmill checkpoint (no magic header)")
     if len(blob) < len(MAGIC) + 8:

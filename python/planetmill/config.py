@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from . import _core
-from .exceptions import ConfigError
+from .exceptions import ConfigError, read_input
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -155,12 +155,7 @@ def run_settings(path: str | Path) -> dict[str, float]:
 
 def _read_toml(path: str | Path) -> dict[str, Any]:
     p = Path(path)
-    try:
-        text = p.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"config file not found: {p}") from None
-    except OSError as e:
-        raise ConfigError(f"config file {p} cannot be read: {e.strerror}") from None
+    text = read_input(p, "config file", ConfigError)
     try:
         return tomllib.loads(text.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:

@@ -6,11 +6,27 @@ StateError: a saved state or checkpoint cannot be restored.
 DataError: a measured-data file is malformed (also a ConfigError subclass of ValueError's kind).
 """
 
+from __future__ import annotations
+
+from pathlib import Path
+
 from ._core import ConfigError, InstabilityError, PlanetmillError, StateError
 
 
 class DataError(PlanetmillError, ValueError):
     """A measured-data or results file is malformed; the message names the file, row and column."""
+
+
+def read_input(path: str | Path, what: str, error: type[PlanetmillError]) -> bytes:
+    """The bytes of an input file, or ``error`` naming ``what`` and the path when the file is
+    missing or cannot be read."""
+    p = Path(path)
+    try:
+        return p.read_bytes()
+    except FileNotFoundError:
+        raise error(f"{what} not found: {p}") from None
+    except OSError as e:
+        raise error(f"{what} {p} cannot be read: {e.strerror}") from None
 
 
 __all__ = ["PlanetmillError", "ConfigError", "InstabilityError", "StateError", "DataError"]
