@@ -84,22 +84,24 @@ struct PairContact {
     dissipation: [f64; 3],
 }
 
-/// A ball-wall contact active in this step.
+/// A ball-wall contact active in this step (phased path): its geometry, the contact law's
+/// result, the extras of [`wall_finish`] and its dissipation.
 #[derive(Clone, Copy, Debug, Default)]
 struct WallContactOut {
     ball: u32,
     wall: u32,
-    lever_a: Vec3,
-    wall_velocity: Vec3,
-    force: Vec3,
-    rolling: Vec3,
-    dashpot_normal: Vec3,
-    dashpot_shear: Vec3,
-    friction: f64,
-    strain: f64,
-    /// Work of the contact force and of the rolling torque on the balls, this step.
-    work: [f64; 2],
+    touch: WallTouch,
+    law: ContactForces,
+    extras: WallExtras,
     dissipation: [f64; 3],
+}
+
+/// What a ball-wall contact adds to the contact law's result.
+#[derive(Clone, Copy, Debug, Default)]
+struct WallExtras {
+    /// Work of the contact force and of the rolling torque on the ball, this step.
+    work: [f64; 2],
+    rolling: Vec3,
 }
 
 /// Per-ball energy terms of the update.
@@ -163,14 +165,16 @@ pub(crate) struct Workspace {
     force: Vec<Vec3>,
     torque: Vec<Vec3>,
     serial: Chunk<PairContact>,
-    serial_walls: Chunk<WallContactOut>,
+    /// Serial path: the impact events of the wall contacts that ended.
+    wall_events: Vec<ImpactEvent>,
     /// Serial path: per-ball local damping force and torque, and the body-force terms.
     body: BodyScratch,
-    /// Serial path: the wall contacts of the step ((ball, wall), geometry), their shear springs
-    /// and their contact-law results.
+    /// Serial path: the wall contacts of the step ((ball, wall), geometry), their shear springs,
+    /// their contact-law results and the extras of [`wall_finish`].
     touches: Vec<((u32, u32), WallTouch)>,
     shears: Vec<Vec3>,
     laws: Vec<ContactForces>,
+    extras: Vec<WallExtras>,
     /// Mid-step velocities and spins.
     pub v_mid: Vec<Vec3>,
     pub w_mid: Vec<Vec3>,
@@ -192,12 +196,13 @@ impl Workspace {
             + self.terms.capacity() * std::mem::size_of::<BallTerms>()
             + (self.force.capacity() + self.torque.capacity()) * std::mem::size_of::<Vec3>()
             + chunk_bytes(&self.serial)
-            + wall_bytes(&self.serial_walls)
+            + self.wall_events.capacity() * std::mem::size_of::<ImpactEvent>()
             + (self.v_mid.capacity() + self.w_mid.capacity()) * std::mem::size_of::<Vec3>()
             + self.body.heap_bytes()
             + self.touches.capacity() * std::mem::size_of::<((u32, u32), WallTouch)>()
             + self.shears.capacity() * std::mem::size_of::<Vec3>()
             + self.laws.capacity() * std::mem::size_of::<ContactForces>()
+            + self.extras.capacity() * std::mem::size_of::<WallExtras>()
     }
 }
 
@@ -344,7 +349,7 @@ fn pair_contact(
 
 /// The geometry of a ball-wall contact before the contact law: where it acts and how fast the
 /// surfaces slide there.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 struct WallTouch {
     normal: Vec3,
     overlap: f64,
@@ -392,10 +397,10 @@ fn wall_touch(
     Ok(Some(WallTouch { normal: cw.normal, overlap: cw.overlap, lever_a, wall_velocity, v_rel }))
 }
 
-/// A ball-wall contact after the contact law `o`: its history, the wall's work, the rolling
-/// torque, and the record of the step.
+/// A ball-wall contact after the contact law `o`: its history, the wall's work and the
+/// rolling torque.
 #[inline(always)]
-fn wall_finish(p: &StepParams, w: &[Vec3], i: usize, wi: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallContactOut {
+fn wall_finish(p: &StepParams, w: &[Vec3], i: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallExtras {
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
     let mut work = [o.force.dot(&t.wall_velocity) * p.dt, 0.0];
@@ -406,20 +411,7 @@ fn wall_finish(p: &StepParams, w: &[Vec3], i: usize, wi: usize, t: &WallTouch, o
         // The wall turning at the bowl spin does work against the rolling torque.
         work[1] = rolling.dot(&omega_bowl) * p.dt;
     }
-    WallContactOut {
-        ball: i as u32,
-        wall: wi as u32,
-        lever_a: t.lever_a,
-        wall_velocity: t.wall_velocity,
-        force: o.force,
-        rolling,
-        dashpot_normal: o.dashpot_normal,
-        dashpot_shear: o.dashpot_shear,
-        friction: o.friction,
-        strain: o.strain_energy,
-        work,
-        dissipation: [0.0; 3],
-    }
+    WallExtras { work, rolling }
 }
 
 /// One ball-wall contact of one step, or `None` when the ball does not touch the wall.
@@ -436,9 +428,10 @@ fn wall_contact(
     open: &mut u8,
     events: &mut Vec<ImpactEvent>,
 ) -> Result<Option<WallContactOut>, (usize, String)> {
-    let Some(t) = wall_touch(p, x, v, w, i, wi, hist, open, events)? else { return Ok(None) };
-    let o = p.law_ball_wall.apply(&mut hist.shear, t.overlap, &t.normal, &t.v_rel, p.dt);
-    Ok(Some(wall_finish(p, w, i, wi, &t, &o, hist)))
+    let Some(touch) = wall_touch(p, x, v, w, i, wi, hist, open, events)? else { return Ok(None) };
+    let law = p.law_ball_wall.apply(&mut hist.shear, touch.overlap, &touch.normal, &touch.v_rel, p.dt);
+    let extras = wall_finish(p, w, i, &touch, &law, hist);
+    Ok(Some(WallContactOut { ball: i as u32, wall: wi as u32, touch, law, extras, dissipation: [0.0; 3] }))
 }
 
 /// Body forces, local damping and the leapfrog update of one ball under the contact force `f`
@@ -665,16 +658,15 @@ fn scatter_pair(pc: &PairContact, force: &mut [Vec3], torque: &mut [Vec3], mu_r:
 /// Add a ball-wall contact's force and torque to its ball's sums, and its slip and strain
 /// energy and the wall's work to the step's sums.
 #[inline(always)]
-fn scatter_wall(wc: &WallContactOut, force: &mut [Vec3], torque: &mut [Vec3], mu_r: f64, sums: &mut StepSums) {
-    let i = wc.ball as usize;
-    sums.friction += wc.friction;
-    sums.strain += wc.strain;
-    force[i] += wc.force;
-    torque[i] += wc.lever_a.cross(&wc.force);
-    sums.wall_work += wc.work[0];
+fn scatter_wall(i: usize, t: &WallTouch, o: &ContactForces, e: &WallExtras, force: &mut [Vec3], torque: &mut [Vec3], mu_r: f64, sums: &mut StepSums) {
+    sums.friction += o.friction;
+    sums.strain += o.strain_energy;
+    force[i] += o.force;
+    torque[i] += t.lever_a.cross(&o.force);
+    sums.wall_work += e.work[0];
     if mu_r > 0.0 {
-        torque[i] += wc.rolling;
-        sums.wall_work += wc.work[1];
+        torque[i] += e.rolling;
+        sums.wall_work += e.work[1];
     }
 }
 
@@ -693,15 +685,14 @@ fn pair_dissipation(pc: &PairContact, v_mid: &[Vec3], w_mid: &[Vec3], dt: f64) -
     [e_n, e_s, e_r]
 }
 
-/// Dashpot and rolling dissipation of a ball-wall contact at the mid-step velocities.
+/// Dashpot and rolling dissipation of ball `a`'s wall contact at the mid-step velocities.
 #[inline(always)]
-fn wall_dissipation(wc: &WallContactOut, v_mid: &[Vec3], w_mid: &[Vec3], omega_bowl: &Vec3, dt: f64) -> [f64; 3] {
-    let a = wc.ball as usize;
-    let va = v_mid[a] + w_mid[a].cross(&wc.lever_a);
-    let v_rel = va - wc.wall_velocity;
-    let e_n = -wc.dashpot_normal.dot(&v_rel) * dt;
-    let e_s = -wc.dashpot_shear.dot(&v_rel) * dt;
-    let e_r = -wc.rolling.dot(&(w_mid[a] - omega_bowl)) * dt;
+fn wall_dissipation(a: usize, t: &WallTouch, o: &ContactForces, rolling: &Vec3, v_mid: &[Vec3], w_mid: &[Vec3], omega_bowl: &Vec3, dt: f64) -> [f64; 3] {
+    let va = v_mid[a] + w_mid[a].cross(&t.lever_a);
+    let v_rel = va - t.wall_velocity;
+    let e_n = -o.dashpot_normal.dot(&v_rel) * dt;
+    let e_s = -o.dashpot_shear.dot(&v_rel) * dt;
+    let e_r = -rolling.dot(&(w_mid[a] - omega_bowl)) * dt;
     [e_n, e_s, e_r]
 }
 
@@ -764,11 +755,11 @@ fn step_fused_avx2(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<S
 #[inline(always)]
 fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     let n = s.x.len();
-    let Workspace { force, torque, serial, serial_walls, v_mid, w_mid, body, touches, shears, laws, .. } = ws;
+    let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, laws, extras, .. } = ws;
     touches.clear();
     shears.clear();
     serial.clear();
-    serial_walls.clear();
+    wall_events.clear();
     let weight = Vec3::new(0.0, 0.0, -p.mass * p.gravity);
     force.clear();
     force.resize(n, weight);
@@ -792,7 +783,7 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
                 continue;
             }
             for (wi, hist) in hists.iter_mut().enumerate() {
-                let Some(t) = wall_touch(p, x, v, w, i, wi, hist, open, &mut serial_walls.events)? else { continue };
+                let Some(t) = wall_touch(p, x, v, w, i, wi, hist, open, wall_events)? else { continue };
                 touches.push(((i as u32, wi as u32), t));
                 shears.push(hist.shear);
             }
@@ -801,13 +792,14 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
         // between contacts, which keeps several in flight at once; then the contacts in order.
         laws.clear();
         laws.extend(touches.iter().zip(shears.iter_mut()).map(|((_, t), shear)| p.law_ball_wall.apply(shear, t.overlap, &t.normal, &t.v_rel, p.dt)));
+        extras.clear();
         for ((((i, wi), t), shear), o) in touches.iter().zip(shears.iter()).zip(laws.iter()) {
             let (i, wi) = (*i as usize, *wi as usize);
             let hist = &mut s.wall_history[3 * i + wi];
             hist.shear = *shear;
-            let wc = wall_finish(p, w, i, wi, t, o, hist);
-            scatter_wall(&wc, force, torque, mu_r, &mut sums);
-            serial_walls.contacts.push(wc);
+            let e = wall_finish(p, w, i, t, o, hist);
+            scatter_wall(i, t, o, &e, force, torque, mu_r, &mut sums);
+            extras.push(e);
         }
     }
     let (x, v, w) = (&mut s.x[..n], &mut s.v[..n], &mut s.w[..n]);
@@ -820,14 +812,15 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
         sums.rolling += e_r;
         s.neighbors.histories[pc.slot as usize].dissipated += e_n + e_s + e_r;
     }
-    for wc in &serial_walls.contacts {
-        let [e_n, e_s, e_r] = wall_dissipation(wc, v_mid, w_mid, &omega_bowl, p.dt);
+    for ((((i, wi), t), o), e) in touches.iter().zip(laws.iter()).zip(extras.iter()) {
+        let (i, wi) = (*i as usize, *wi as usize);
+        let [e_n, e_s, e_r] = wall_dissipation(i, t, o, &e.rolling, v_mid, w_mid, &omega_bowl, p.dt);
         sums.viscous_normal += e_n;
         sums.viscous_shear += e_s;
         sums.rolling += e_r;
-        s.wall_history[3 * wc.ball as usize + wc.wall as usize].dissipated += e_n + e_s + e_r;
+        s.wall_history[3 * i + wi].dissipated += e_n + e_s + e_r;
     }
-    serial.events.iter().chain(&serial_walls.events).for_each(|e| s.impacts.record(*e));
+    serial.events.iter().chain(wall_events.iter()).for_each(|e| s.impacts.record(*e));
     Ok(sums)
 }
 
@@ -900,7 +893,7 @@ fn step_phased(
         scatter_pair(pc, force, torque, mu_r, &mut sums);
     }
     for wc in wall_chunks.iter().flat_map(|c| &c.contacts) {
-        scatter_wall(wc, force, torque, mu_r, &mut sums);
+        scatter_wall(wc.ball as usize, &wc.touch, &wc.law, &wc.extras, force, torque, mu_r, &mut sums);
     }
 
     // 4. Body forces, local damping, leapfrog, per ball.
@@ -955,7 +948,7 @@ fn step_phased(
     drive(pool, views, |c, (hists, out): (&mut [ContactHistory], &mut Chunk<WallContactOut>)| {
         let base = 3 * c * ball_len;
         for wc in out.contacts.iter_mut() {
-            wc.dissipation = wall_dissipation(wc, v_mid, w_mid, &omega_bowl, p.dt);
+            wc.dissipation = wall_dissipation(wc.ball as usize, &wc.touch, &wc.law, &wc.extras.rolling, v_mid, w_mid, &omega_bowl, p.dt);
             let [e_n, e_s, e_r] = wc.dissipation;
             hists[3 * wc.ball as usize + wc.wall as usize - base].dissipated += e_n + e_s + e_r;
         }
