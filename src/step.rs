@@ -777,7 +777,7 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
             scatter_pair(&pc, force, torque, mu_r, &mut sums);
             serial.contacts.push(pc);
         }
-        let balls = s.wall_history[..3 * n].chunks_exact_mut(3).zip(&mut s.wall_open[..n]).zip(x);
+        let balls = s.wall_history[..3 * n].as_chunks_mut::<3>().0.iter_mut().zip(&mut s.wall_open[..n]).zip(x);
         for (i, ((hists, open), xi)) in balls.enumerate() {
             if !needs_wall_tests(p, xi, *open) {
                 continue;
@@ -869,7 +869,7 @@ fn step_phased(
     drive(pool, views, |c, ((hists, open), out): WallView<'_>| {
         let base = c * ball_len;
         out.fill(|contacts, events| {
-            for (k, (hists, open)) in hists.chunks_exact_mut(3).zip(open.iter_mut()).enumerate() {
+            for (k, (hists, open)) in hists.as_chunks_mut::<3>().0.iter_mut().zip(open.iter_mut()).enumerate() {
                 if !needs_wall_tests(p, &x[base + k], *open) {
                     continue;
                 }
