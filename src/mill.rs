@@ -454,6 +454,113 @@ impl Mill {
         Ok(copy)
     }
 
+    /// [`Mill::settle`] for a charge that other processes continue from (with
+    /// [`Mill::continue_settled`]): also returns the ball centres at the neighbour list's last
+    /// build during the settle (empty if it was never built). The list is rebuilt once a ball
+    /// has moved half the skin from there, so a continuation needs them to rebuild at the same
+    /// steps as this mill would (and report the same `neighbor_rebuilds`). Refused once milling
+    /// has begun.
+    pub fn settle_for_transfer(&mut self) -> Result<Vec<Vec3>> {
+        if self.milling {
+            return Err(Error::State("settle_for_transfer needs a mill that has not settled yet".into()));
+        }
+        let start = std::time::Instant::now();
+        let outcome = self.in_pool(|mill| -> Result<Vec<Vec3>> {
+            // The loop of `settle_here`, keeping the positions each step starts from: a step that
+            // rebuilds the list builds it from them.
+            let alpha = mill.cfg.local_damping.max(SETTLE_LOCAL_DAMPING);
+            let mut before = mill.x.clone();
+            let mut reference = Vec::new();
+            while mill.step_index < 0 {
+                before.copy_from_slice(&mill.x);
+                let builds = mill.neighbors.rebuilds;
+                mill.step(alpha, SETTLE_DRAG_RATE)?;
+                if mill.neighbors.rebuilds != builds {
+                    reference.clone_from(&before);
+                }
+            }
+            mill.begin_milling();
+            Ok(reference)
+        });
+        self.wall_seconds += start.elapsed().as_secs_f64();
+        outcome
+    }
+
+    /// Every pair in the neighbour list now, as (i, j) sorted, touching or not (for
+    /// [`Mill::continue_settled`]; [`Mill::state`] keeps only pairs with a contact history).
+    pub fn listed_pair_indices(&self) -> Vec<(u32, u32)> {
+        self.neighbors.pairs.iter().map(|p| (p.i, p.j)).collect()
+    }
+
+    /// The mill of `cfg` continuing from a charge settled by the mill of `source` in another
+    /// process, exactly as [`Mill::settled_copy_for`] of that mill would: `state` is its
+    /// [`Mill::state`] right after [`Mill::settle_for_transfer`], `list` the reference positions
+    /// that returned, its [`Mill::listed_pair_indices`] and its `neighbor_rebuilds`, and
+    /// `settle_wall_seconds` its wall time (counted in this mill's, as in a batch). `prepare`
+    /// sets up the mill (ball paths, impact log) before the first sample, taken at t = 0.
+    ///
+    /// Refused (a state error) if `cfg` differs from `source` in more than speed_rpm and
+    /// ramp_seconds, or the state is not one of a charge settled and not yet milling; a config
+    /// error if `cfg` is invalid.
+    pub fn continue_settled(
+        cfg: MillConfig,
+        source: &MillConfig,
+        state: MillState,
+        list: (Vec<Vec3>, Vec<(u32, u32)>, u64),
+        settle_wall_seconds: f64,
+        prepare: impl FnOnce(&mut Mill),
+    ) -> Result<Mill> {
+        cfg.validate()?;
+        if cfg.settle_key() != source.settle_key() {
+            return Err(Error::State("a settled charge may be continued with another speed_rpm and ramp_seconds only".into()));
+        }
+        if !state.milling || state.step_index != 0 {
+            return Err(Error::State(format!(
+                "a settled charge needs the state of a mill settled and not yet milling (this one: step {}, milling {})",
+                state.step_index, state.milling
+            )));
+        }
+        let (reference, pairs, rebuilds) = list;
+        let saved = state.pair_contacts.clone();
+        let mut mill = Mill::new(cfg)?;
+        mill.restore(state)?;
+        let n = mill.x.len();
+        if !(reference.is_empty() || reference.len() == n) || (reference.is_empty() && !pairs.is_empty()) {
+            return Err(Error::State(format!("the list reference has {} positions, the config needs {n}", reference.len())));
+        }
+        if pairs.windows(2).any(|w| w[0] >= w[1]) || pairs.iter().any(|&(i, j)| i >= j || j as usize >= n) {
+            return Err(Error::State(format!("listed pairs must be sorted (i, j) without repeats, 0 <= i < j < {n}")));
+        }
+        // The list as the settle left it: built at `reference` (which sets where drift counts
+        // from), holding `pairs` with the histories of `state`.
+        let (r, skin) = (mill.radius, mill.cfg.neighbor_skin);
+        let mut list = NeighborList::default();
+        if !reference.is_empty() {
+            list.rebuild(&reference, r, skin);
+        }
+        list.pairs = pairs.iter().map(|&(i, j)| crate::neighbors::PairSlot { i, j, active: false }).collect();
+        list.histories = vec![ContactHistory::default(); pairs.len()];
+        for (i, j, h) in saved {
+            let k = pairs
+                .binary_search(&(i, j))
+                .map_err(|_| Error::State(format!("the state has a contact of balls {i} and {j}, which are not listed")))?;
+            list.set_history(k, h);
+        }
+        list.rebuilds = rebuilds;
+        if !reference.is_empty() && skin > 0.0 {
+            // (With no skin the next step rebuilds anyway.) A drift bound from the true drift: the settled mill's own bound is only an upper
+            // bound of it, and the list is rebuilt at the steps where the true drift exceeds half
+            // the skin either way (now too, if the settled mill would rebuild at its next step).
+            list.update(&mill.x, r, skin);
+        }
+        mill.neighbors = list;
+        prepare(&mut mill);
+        mill.series.clear();
+        mill.sample();
+        mill.wall_seconds = settle_wall_seconds;
+        Ok(mill)
+    }
+
     /// Record one sample of the series now.
     pub fn sample(&mut self) {
         self.ledger.kinetic = self.kinetic_lab();

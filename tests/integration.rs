@@ -8,4 +8,5 @@ mod integration {
     mod fuzz;
     mod mill_energy;
     mod performance;
+    mod settled_charge;
 }
