@@ -140,19 +140,46 @@ def simulate(
     sample_interval: float = DEFAULT_SAMPLE_INTERVAL,
     record_balls: bool = False,
     keep_impact_log: bool = False,
+    settled: dict[str, Any] | None = None,
 ) -> SimulationResult:
     """Settle the charge, mill for ``seconds`` and return the series and the summary.
+
+    ``settled``: a charge settled already (``settle_charge`` of a config that differs from this
+    one in ``speed_rpm`` and ``ramp_seconds`` at most): the run continues from it instead of
+    settling, bit-identical to a run that settles itself (``wall_seconds`` counts that settle).
 
     >>> r = simulate(MillConfig(speed_rpm=200, settle_seconds=0.02), seconds=0.01)
     >>> sorted(r.summary)[:3]
     ['dashpot_mode', 'dt', 'energy_residual']
     """
     cfg = (config or MillConfig()).resolved()
-    mill = _core.Mill(cfg.core_dict())
-    mill.record_balls = record_balls
-    mill.keep_impact_log = keep_impact_log
+    if settled is None:
+        mill = _core.Mill(cfg.core_dict())
+        mill.record_balls = record_balls
+        mill.keep_impact_log = keep_impact_log
+    else:
+        mill = _core.Mill.from_settled(cfg.core_dict(), settled, record_balls, keep_impact_log)
     mill.run(seconds, sample_interval)
     return result_of(cfg, mill, keep_impact_log)
+
+
+def settle_key(config: MillConfig) -> tuple[tuple[str, Any], ...]:
+    """What the settle of a resolved config depends on: its settings but ``speed_rpm`` and
+    ``ramp_seconds`` (the disc is at rest until milling starts), as a hashable value. Runs with
+    equal keys can share one settle (``settle_charge``), as ``MillConfig::settle_key`` in the core."""
+    d = config.core_dict()
+    d["speed_rpm"] = 0.0
+    d["ramp_seconds"] = 0.0
+    return tuple(sorted(d.items()))
+
+
+def settle_charge(config: MillConfig) -> dict[str, Any]:
+    """Settle the charge of ``config`` (the disc at rest) and return it for ``simulate(...,
+    settled=)`` of any config with the same ``settle_key``: a dict of arrays and numbers, small
+    and picklable (``_core.Mill.settle_shared``)."""
+    cfg = config.resolved()
+    mill = _core.Mill(cfg.with_(speed_rpm=0.0, ramp_seconds=0.0).core_dict())
+    return dict(mill.settle_shared())
 
 
 def simulate_many(
@@ -179,4 +206,4 @@ def simulate_many(
     return out
 
 
-__all__ = ["SimulationResult", "simulate", "simulate_many", "summarize", "block_power", "PlanetmillError"]
+__all__ = ["SimulationResult", "simulate", "simulate_many", "settle_charge", "settle_key", "summarize", "block_power", "PlanetmillError"]

@@ -10,7 +10,7 @@ use crate::kinematics::BowlMotion;
 use crate::mill::Mill;
 use crate::monitor::SERIES_NAMES;
 use convert::{config_from_dict, config_to_dict, ledger_to_dict, state_from_dict, state_to_dict, vec3_array};
-use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyValueError};
 use pyo3::prelude::*;
@@ -287,6 +287,102 @@ impl PyMill {
     /// Restore a state taken with ``state()`` from a mill of the same config.
     fn restore(&mut self, state: &Bound<'_, PyDict>) -> PyResult<()> {
         Ok(self.inner.restore(state_from_dict(state)?)?)
+    }
+
+    /// Settle the charge (the disc at rest) and return it for ``Mill.from_settled``, which
+    /// continues it as the mill of any config that differs only in ``speed_rpm`` and
+    /// ``ramp_seconds``, bit for bit as if that mill had settled itself. A dict of plain arrays
+    /// and numbers (picklable): the ``state()`` after the settle, ``config`` (this mill's),
+    /// ``list_reference`` (N, 3) [m] (ball centres at the neighbour list's last build; (0, 3) if
+    /// never built), ``list_pairs`` (P, 2) int64 (every listed pair), ``list_rebuilds`` and
+    /// ``wall_seconds`` (of the settle). Refused once the mill has settled.
+    fn settle_shared<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let inner = &mut self.inner;
+        let reference = py.detach(|| inner.settle_for_transfer())?;
+        let d = state_to_dict(py, &self.inner.state())?;
+        d.set_item("config", config_to_dict(py, self.inner.config())?)?;
+        d.set_item("list_reference", vec3_array(py, &reference))?;
+        let pairs = self.inner.listed_pair_indices();
+        let flat: Vec<i64> = pairs.iter().flat_map(|&(i, j)| [i as i64, j as i64]).collect();
+        let pairs = numpy::ndarray::Array2::from_shape_vec((pairs.len(), 2), flat).map_err(|e| StateError::new_err(e.to_string()))?;
+        d.set_item("list_pairs", pairs.into_pyarray(py))?;
+        d.set_item("list_rebuilds", self.inner.neighbor_rebuilds())?;
+        d.set_item("wall_seconds", self.inner.wall_seconds())?;
+        Ok(d)
+    }
+
+    /// The mill of ``config`` continuing from ``settled`` (from ``Mill.settle_shared`` of a mill
+    /// whose config differs only in ``speed_rpm`` and ``ramp_seconds``): milling starts as after
+    /// its own settle (energy sums restarted, series sampled at t = 0, no impacts yet), and the
+    /// run is bit-identical to one that settled itself. ``record_balls`` and ``keep_impact_log``
+    /// as the attributes of that name (they must be known before the first sample).
+    ///
+    /// Raises ConfigError for an invalid config, StateError naming the settings that differ
+    /// for a charge of another config, or for a state that is not a settled, not yet milling one.
+    #[staticmethod]
+    #[pyo3(signature = (config, settled, record_balls = false, keep_impact_log = false))]
+    fn from_settled(
+        config: &Bound<'_, PyDict>,
+        settled: &Bound<'_, PyDict>,
+        record_balls: bool,
+        keep_impact_log: bool,
+    ) -> PyResult<Self> {
+        let py = config.py();
+        let cfg = config_from_dict(config)?;
+        cfg.validate()?;
+        let bad = |m: String| StateError::new_err(format!("invalid settled charge: {m}"));
+        let get = |key: &str| settled.get_item(key)?.ok_or_else(|| bad(format!("missing '{key}'")));
+        let source_item = get("config")?;
+        let source = config_from_dict(source_item.cast::<PyDict>().map_err(|_| bad("'config' must be a dict".into()))?)?;
+        let (mine, theirs) = (config_to_dict(py, &cfg.settle_key())?, config_to_dict(py, &source.settle_key())?);
+        let mut differ = Vec::new();
+        for (k, v) in mine.iter() {
+            let w = theirs.get_item(&k)?;
+            if !w.as_ref().is_some_and(|w| w.eq(&v).unwrap_or(false)) {
+                let there = w.map_or(Ok("missing".to_string()), |w| w.repr().map(|r| r.to_string()))?;
+                differ.push(format!("{} = {there} there, {} here", k.str()?, v.repr()?));
+            }
+        }
+        if !differ.is_empty() {
+            return Err(StateError::new_err(format!(
+                "the settled charge is of another config ({}); only speed_rpm and ramp_seconds may differ",
+                differ.join(", ")
+            )));
+        }
+        let state = state_from_dict(settled)?;
+        if !state.milling || state.step_index != 0 {
+            return Err(StateError::new_err(format!(
+                "not a settled charge: the state of a mill settled and not yet milling is needed (step_index {}, milling {})",
+                state.step_index, state.milling
+            )));
+        }
+        let reference_item = get("list_reference")?;
+        let reference: PyReadonlyArray2<'_, f64> =
+            reference_item.extract().map_err(|_| bad("'list_reference' must be a float64 array of shape (N, 3)".into()))?;
+        if reference.shape()[1] != 3 {
+            return Err(bad("'list_reference' must have shape (N, 3)".into()));
+        }
+        let reference = reference.as_array().rows().into_iter().map(|r| crate::math::Vec3::new(r[0], r[1], r[2])).collect();
+        let pairs_item = get("list_pairs")?;
+        let pairs: PyReadonlyArray2<'_, i64> =
+            pairs_item.extract().map_err(|_| bad("'list_pairs' must be an int64 array of shape (P, 2)".into()))?;
+        if pairs.shape()[1] != 2 {
+            return Err(bad("'list_pairs' must have shape (P, 2)".into()));
+        }
+        let mut list_pairs = Vec::with_capacity(pairs.shape()[0]);
+        for ij in pairs.as_array().rows() {
+            if ij.iter().any(|&v| v < 0 || v > u32::MAX as i64) {
+                return Err(bad("'list_pairs' entries must be ball indices".into()));
+            }
+            list_pairs.push((ij[0] as u32, ij[1] as u32));
+        }
+        let rebuilds: u64 = get("list_rebuilds")?.extract().map_err(|_| bad("'list_rebuilds' must be a whole number >= 0".into()))?;
+        let wall: f64 = get("wall_seconds")?.extract().map_err(|_| bad("'wall_seconds' must be a number".into()))?;
+        let inner = Mill::continue_settled(cfg, &source, state, (reference, list_pairs, rebuilds), wall, |m| {
+            m.series_mut().record_balls = record_balls;
+            m.set_keep_impact_log(keep_impact_log);
+        })?;
+        Ok(Self { inner })
     }
 }
 
