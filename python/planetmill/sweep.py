@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from .config import MillConfig, run_settings
 from .exceptions import ConfigError, PlanetmillError
-from .simulate import DEFAULT_SAMPLE_INTERVAL, simulate
+from .simulate import DEFAULT_SAMPLE_INTERVAL, settle_charge, settle_key, simulate
 from .store import CODE_VERSION, ResultStore, RunRecord, run_key
 
 #: The paper's speeds [r/min].
@@ -52,10 +52,13 @@ MAX_POOL_RESTARTS = 3
 # -- the work one worker does ------------------------------------------------------------------
 
 
-def _simulate_record(key: str, config: MillConfig, seconds: float, sample_interval: float) -> tuple[str, RunRecord]:
-    """One run, in whatever process or Dask worker executes it. Returns the code version that
+def _simulate_record(
+    key: str, config: MillConfig, seconds: float, sample_interval: float, settled: dict[str, Any] | None = None
+) -> tuple[str, RunRecord]:
+    """One run, in whatever process or Dask worker executes it, continuing from the ``settled``
+    charge of its settle group if given (else it settles itself). Returns the code version that
     made it too, so that a worker running other code is caught before its result is stored."""
-    result = simulate(config, seconds=seconds, sample_interval=sample_interval)
+    result = simulate(config, seconds=seconds, sample_interval=sample_interval, settled=settled)
     series = {k: np.asarray(v) for k, v in result.series.items()}
     record = RunRecord(
         key=key,
@@ -66,6 +69,21 @@ def _simulate_record(key: str, config: MillConfig, seconds: float, sample_interv
         series=series,
     )
     return CODE_VERSION, record
+
+
+def _settle_record(config: MillConfig) -> tuple[str, dict[str, Any]]:
+    """The settled charge shared by the runs of one settle group, with the code version that
+    made it (a charge from other code is not used: the runs then settle themselves)."""
+    return CODE_VERSION, settle_charge(config)
+
+
+def _simulate_after_settle(
+    key: str, config: MillConfig, seconds: float, sample_interval: float, settle: tuple[str, dict[str, Any]]
+) -> tuple[str, RunRecord]:
+    """``_simulate_record`` from the output of ``_settle_record`` (the Dask path, where it
+    arrives as a dependency)."""
+    version, charge = settle
+    return _simulate_record(key, config, seconds, sample_interval, charge if version == CODE_VERSION else None)
 
 
 def _alive(pid: int) -> bool:
@@ -112,12 +130,49 @@ def _mp_context() -> multiprocessing.context.BaseContext:
 
 Todo = list[tuple[str, MillConfig]]
 Finish = Callable[[str, Any], None]  # (key, (code_version, record) or an exception)
+#: Settle groups: per group, the keys of its runs (two or more, in sweep order).
+Groups = list[list[str]]
 
 
-def _run_serial(todo: Todo, seconds: float, sample_interval: float, finish: Finish) -> None:
+def _settle_groups(todo: Todo) -> Groups:
+    """The runs to make that can share a settle: those whose configs differ only in speed_rpm
+    and ramp_seconds (``settle_key``), two or more to a group. A run on its own, or with no
+    settle phase, settles (or not) inside its run as always."""
+    by_key: dict[Any, list[str]] = {}
     for key, cfg in todo:
+        if cfg.settle_seconds > 0:
+            by_key.setdefault(settle_key(cfg), []).append(key)
+    return [keys for keys in by_key.values() if len(keys) >= 2]
+
+
+def _usable(out: Any) -> dict[str, Any] | None:
+    """The charge of a settle's (code_version, charge), or None if other code made it."""
+    version, charge = out
+    return charge if version == CODE_VERSION else None
+
+
+def _run_serial(todo: Todo, groups: Groups, seconds: float, sample_interval: float, finish: Finish) -> None:
+    config_of = dict(todo)
+    group_of = {k: g for g, keys in enumerate(groups) for k in keys}
+    left = [len(keys) for keys in groups]
+    charges: dict[int, Any] = {}  # group -> its charge, None, or the settle's error
+    for key, cfg in todo:
+        g = group_of.get(key)
         try:
-            out = _simulate_record(key, cfg, seconds, sample_interval)
+            if g is None:
+                out: Any = _simulate_record(key, cfg, seconds, sample_interval)
+            else:
+                if g not in charges:
+                    try:
+                        charges[g] = _usable(_settle_record(config_of[groups[g][0]]))
+                    except PlanetmillError as e:
+                        charges[g] = e  # the settle every run of the group would make fails for each
+                left[g] -= 1
+                charge = charges[g] if left[g] else charges.pop(g)
+                if isinstance(charge, BaseException):
+                    raise charge
+                args = (key, cfg, seconds, sample_interval)
+                out = _simulate_record(*args, charge) if charge is not None else _simulate_record(*args)
         except PlanetmillError as e:
             out = e
         finish(key, out)
@@ -144,9 +199,9 @@ def _sigint_deferred() -> Iterator[None]:
 
 
 def _worker_main(conn: Any, main_pid: int) -> None:
-    """A worker process: take (key, config, seconds, sample_interval) from ``conn``, send back
-    ("ok", (code_version, record)) or ("err", exception); stop at None or when the sweep's end
-    of the pipe closes."""
+    """A worker process: take (function, arguments) from ``conn`` (``_simulate_record`` of one
+    run or ``_settle_record`` of one settle group), send back ("ok", its result) or ("err",
+    exception); stop at None or when the sweep's end of the pipe closes."""
     _worker_init(main_pid)
     while True:
         try:
@@ -156,7 +211,8 @@ def _worker_main(conn: Any, main_pid: int) -> None:
         if task is None:
             return
         try:
-            reply: tuple[str, Any] = ("ok", _simulate_record(*task))
+            func, args = task
+            reply: tuple[str, Any] = ("ok", func(*args))
         except Exception as e:  # noqa: BLE001 - sent to the sweep, which raises it
             reply = ("err", e)
         try:
@@ -167,15 +223,19 @@ def _worker_main(conn: Any, main_pid: int) -> None:
             conn.send(("err", PlanetmillError(f"{type(reply[1]).__name__}: {reply[1]}")))
 
 
+#: What a worker makes: ("run", key, settled charge or None) or ("settle", group index).
+Job = tuple[Any, ...]
+
+
 class _Worker:
-    """One worker process, its end of the pipe, and the run it is making (if any)."""
+    """One worker process, its end of the pipe, and the job it is doing (if any)."""
 
     def __init__(self, ctx: Any):
         self.conn, child = ctx.Pipe(duplex=True)
         self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True, name="planetmill-worker")
         self.proc.start()
         child.close()
-        self.task: tuple[str, MillConfig] | None = None
+        self.task: Job | None = None
 
     def stop(self, timeout: float) -> None:
         try:
@@ -195,27 +255,47 @@ class _Worker:
         self.conn.close()
 
 
-def _run_processes(todo: Todo, seconds: float, sample_interval: float, workers: int, finish: Finish) -> None:
-    """Local worker processes, one run each at a time. A worker that dies (SIGKILL, crash)
-    is replaced and its run given to another; after MAX_POOL_RESTARTS deaths in a row without
-    a finished run the sweep stops. Ctrl-C stops every worker at once.
+def _run_processes(todo: Todo, groups: Groups, seconds: float, sample_interval: float, workers: int, finish: Finish) -> None:
+    """Local worker processes, one job each at a time: first one settle per settle group (and
+    the runs of no group), then each run of a group once its group's charge has settled,
+    continuing from it. A worker that dies (SIGKILL, crash) is replaced and its job given to
+    another; after MAX_POOL_RESTARTS deaths in a row without a finished job the sweep stops.
+    Ctrl-C stops every worker at once.
 
     (A small pool of our own rather than concurrent.futures.ProcessPoolExecutor: on Python
     3.11 the executor can hang for good when a worker is killed while another one starts,
     which the kill-and-resume tests hit.)"""
     ctx = _mp_context()
-    queue = deque(todo)
+    config_of = dict(todo)
+    grouped = {k for keys in groups for k in keys}
+    # Settles first (the runs of a group wait for them), then the runs that settle themselves.
+    queue: deque[Job] = deque([("settle", g) for g in range(len(groups))] + [("run", k, None) for k, _ in todo if k not in grouped])
+    unfinished = len(todo)
     pool: list[_Worker] = []
     deaths = 0
+
+    def message(job: Job) -> tuple[Any, tuple[Any, ...]]:
+        if job[0] == "settle":
+            return _settle_record, (config_of[groups[job[1]][0]],)
+        key, charge = job[1], job[2]
+        args: tuple[Any, ...] = (key, config_of[key], seconds, sample_interval)
+        return _simulate_record, (args + (charge,) if charge is not None else args)
+
+    def describe(job: Job) -> str:
+        if job[0] == "settle":
+            speeds = ", ".join(f"{config_of[k].speed_rpm:g}" for k in groups[job[1]])
+            return f"settling the charge of the sweep entries with speed_rpm={speeds}"
+        return f"making sweep entry with speed_rpm={config_of[job[1]].speed_rpm:g}"
+
     try:
         with _sigint_deferred():  # a worker interrupted half-way through its start cannot be stopped cleanly
-            pool = [_Worker(ctx) for _ in range(min(workers, len(queue)))]
+            pool = [_Worker(ctx) for _ in range(min(workers, len(todo)))]
         while queue or any(w.task is not None for w in pool):
             for w in pool:
                 if w.task is None and queue:
                     w.task = queue.popleft()
                     try:
-                        w.conn.send((w.task[0], w.task[1], seconds, sample_interval))
+                        w.conn.send(message(w.task))
                     except (OSError, ValueError):
                         pass  # it died: seen below through its sentinel
             busy = [w for w in pool if w.task is not None]
@@ -229,25 +309,36 @@ def _run_processes(todo: Todo, seconds: float, sample_interval: float, workers: 
                         reply = None
                 elif w.proc.sentinel not in ready:
                     continue
-                key, task = w.task[0], w.task
+                job = w.task
                 if reply is not None:
                     w.task = None
                     deaths = 0
-                    finish(key, reply[1])
+                    if job[0] == "run":
+                        unfinished -= 1
+                        finish(job[1], reply[1])
+                    elif reply[0] == "err":
+                        # The settle that each run of the group would make fails: each run fails so.
+                        for k in groups[job[1]]:
+                            unfinished -= 1
+                            finish(k, reply[1])
+                    else:
+                        charge = _usable(reply[1])
+                        queue.extend(("run", k, charge) for k in groups[job[1]])
                     continue
-                # The worker died before answering: its run goes back to the front of the queue.
+                # The worker died before answering: its job goes back to the front of the queue.
                 w.kill()
                 pool.remove(w)
-                queue.appendleft(task)
+                queue.appendleft(job)
                 deaths += 1
                 if deaths > MAX_POOL_RESTARTS:
                     raise PlanetmillError(
                         f"sweep: worker processes died {deaths} times in a row (last exit code "
-                        f"{w.proc.exitcode}, making sweep entry with speed_rpm={task[1].speed_rpm:g}); "
-                        f"{len(queue)} runs not made (finished runs are in the store; rerun to resume)"
+                        f"{w.proc.exitcode}, {describe(job)}); "
+                        f"{unfinished} runs not made (finished runs are in the store; rerun to resume)"
                     )
+                what = "its run is made again" if job[0] == "run" else "its settle is made again"
                 warnings.warn(
-                    f"sweep: a worker process died (exit code {w.proc.exitcode}); its run is made again",
+                    f"sweep: a worker process died (exit code {w.proc.exitcode}); {what}",
                     RuntimeWarning,
                     stacklevel=2,
                 )
@@ -282,17 +373,30 @@ def _dask_client(scheduler: Any) -> tuple[Any, bool]:
         raise PlanetmillError(f"cannot reach the Dask scheduler at {scheduler} (--scheduler): {e}") from None
 
 
-def _run_dask(todo: Todo, seconds: float, sample_interval: float, scheduler: Any, finish: Finish) -> None:
+def _run_dask(todo: Todo, groups: Groups, seconds: float, sample_interval: float, scheduler: Any, finish: Finish) -> None:
+    """One Dask task per settle group and per run; a run of a group depends on its group's
+    settle task (Dask hands it the charge, or the settle's error)."""
     from dask.distributed import as_completed
 
     client, own = _dask_client(scheduler)
+    config_of = dict(todo)
     futures: list[Any] = []
+    settles: list[Any] = []
     try:
+        settle_of = {}
+        for keys in groups:
+            fut = client.submit(_settle_record, config_of[keys[0]], pure=False)
+            settles.append(fut)
+            settle_of.update(dict.fromkeys(keys, fut))
         keys = {}
         for k, c in todo:
-            fut = client.submit(_simulate_record, k, c, seconds, sample_interval, pure=False)
+            if k in settle_of:
+                fut = client.submit(_simulate_after_settle, k, c, seconds, sample_interval, settle_of[k], pure=False)
+            else:
+                fut = client.submit(_simulate_record, k, c, seconds, sample_interval, pure=False)
             keys[fut.key] = k
             futures.append(fut)
+        del settle_of
         for fut in as_completed(futures):
             try:
                 out = fut.result()
@@ -302,11 +406,13 @@ def _run_dask(todo: Todo, seconds: float, sample_interval: float, scheduler: Any
             fut.release()
     except BaseException:
         try:
-            client.cancel(futures)
+            client.cancel(futures + settles)
         except Exception:  # noqa: BLE001 - closing anyway
             pass
         raise
     finally:
+        for fut in settles:
+            fut.release()
         if own:
             client.close()
 
@@ -344,8 +450,11 @@ def run_sweep(
       A worker process that dies is replaced and its run made again.
     - ``progress``: a tqdm bar (stderr) with runs done / total and the time left.
 
-    Equal configs are run once. A run that fails does not stop the others: they finish and are
-    stored, then the first failure is raised (InstabilityError, ConfigError, ...).
+    Equal configs are run once. Runs still to make whose configs differ only in ``speed_rpm`` and
+    ``ramp_seconds`` settle their charge once, on every executor, and each continues from it
+    (bit-identical to settling alone; a settle that fails fails each of its runs). A run that
+    fails does not stop the others: they finish and are stored, then the first failure is
+    raised (InstabilityError, ConfigError, ...).
     """
     seconds = _check_positive("seconds", seconds)
     sample_interval = _check_positive("sample_interval", sample_interval)
@@ -407,14 +516,15 @@ def run_sweep(
                 results[key] = rec
             bar.update(1)
 
+        groups = _settle_groups(todo)
         if not todo:
             pass
         elif scheduler is not None:
-            _run_dask(todo, seconds, sample_interval, scheduler, finish)
+            _run_dask(todo, groups, seconds, sample_interval, scheduler, finish)
         elif workers == 1:
-            _run_serial(todo, seconds, sample_interval, finish)
+            _run_serial(todo, groups, seconds, sample_interval, finish)
         else:
-            _run_processes(todo, seconds, sample_interval, workers or os.cpu_count() or 1, finish)
+            _run_processes(todo, groups, seconds, sample_interval, workers or os.cpu_count() or 1, finish)
     finally:
         if bar is not None:
             bar.close()

@@ -254,3 +254,72 @@ def test_example_script_runs(tmp_path):
     assert "200" in out.stdout and "300" in out.stdout
     with ResultStore(tmp_path / "mine.sqlite") as st:
         assert len(st) == 2
+
+
+# -- shared settles -------------------------------------------------------------------------------
+
+SHARED = MillConfig(settle_seconds=0.02)
+SHARED_RUNS = [
+    SHARED.with_(speed_rpm=200.0),
+    SHARED.with_(speed_rpm=400.0, ramp_seconds=0.005),
+    SHARED.with_(speed_rpm=300.0, seed=4),  # a group of one: settles inside its run
+    SHARED.with_(speed_rpm=300.0),
+]
+
+
+@pytest.mark.parametrize("executor", ["serial", "processes", "dask"])
+def test_runs_that_share_a_settle_equal_runs_settled_alone(executor, request):
+    kw = {"serial": dict(workers=1), "processes": dict(workers=2)}.get(executor)
+    if kw is None:
+        kw = dict(scheduler=request.getfixturevalue("dask_address"))
+    recs = run_sweep(SHARED_RUNS, 0.02, progress=False, **kw)
+    for cfg, rec in zip(SHARED_RUNS, recs):
+        alone = simulate(cfg, seconds=0.02)
+        assert same(comparable(rec.summary), comparable(alone.summary)), cfg.speed_rpm
+        assert set(rec.series) == set(alone.series)
+        for name in alone.series:
+            assert np.array_equal(rec.series[name], alone.series[name]), name
+
+
+def test_each_settle_group_of_runs_still_to_make_settles_once(tmp_path, monkeypatch):
+    store = tmp_path / "s.sqlite"
+    settles = []
+    real = sweep_mod.settle_charge
+    monkeypatch.setattr(sweep_mod, "settle_charge", lambda cfg: settles.append(cfg) or real(cfg))
+    run_sweep(SHARED_RUNS[:1], 0.01, store=store, workers=1, progress=False)
+    assert settles == []  # one run: it settles itself
+    recs = run_sweep(SHARED_RUNS, 0.01, store=store, workers=1, progress=False)
+    # Entries 1 and 3 are still to make and share a settle; 0 is stored, 2 is a group of one.
+    assert [r.reused for r in recs] == [True, False, False, False]
+    assert len(settles) == 1 and settles[0].seed == SHARED.seed
+    assert sweep_mod._settle_groups([(str(k), c.resolved()) for k, c in enumerate(SHARED_RUNS)]) == [["0", "1", "3"]]
+    no_settle = [(str(s), SHARED.with_(speed_rpm=s, settle_seconds=0.0).resolved()) for s in (200, 300)]
+    assert sweep_mod._settle_groups(no_settle) == []
+
+
+def test_a_failed_settle_fails_each_run_of_its_group_alone(tmp_path):
+    store = tmp_path / "s.sqlite"
+    good = BASE.with_(speed_rpm=300.0)
+    bad = BASE.with_(speed_rpm=400.0, max_overlap_fraction=1e-4)  # trips the overlap guard at once
+    with pytest.raises(InstabilityError, match=r"sweep entry 1 \(speed_rpm=400\).*unstable.*\(1 more runs failed\)"):
+        run_sweep([good, bad, good.with_(speed_rpm=200.0), bad.with_(speed_rpm=500.0)], SECONDS, store=store, workers=2, progress=False)
+    with ResultStore(store) as st:
+        assert sorted(r.config.speed_rpm for r in st.records()) == [200.0, 300.0]
+
+
+def test_a_settled_charge_continues_only_a_run_of_the_same_charge():
+    from planetmill import _core
+    from planetmill.exceptions import StateError
+    from planetmill.simulate import settle_charge
+
+    charge = settle_charge(SHARED.with_(speed_rpm=250.0))
+    with pytest.raises(StateError, match=r"seed = 1 there, 2 here.*only speed_rpm and ramp_seconds"):
+        simulate(SHARED.with_(seed=2), seconds=0.001, settled=charge)
+    with pytest.raises(ConfigError, match="speed_rpm"):
+        _core.Mill.from_settled({**SHARED.resolved().core_dict(), "speed_rpm": -5.0}, charge)
+    milled = _core.Mill(SHARED.resolved().core_dict())
+    milled.run(0.001)
+    with pytest.raises(StateError, match="not a settled charge"):
+        _core.Mill.from_settled(SHARED.resolved().core_dict(), {**charge, **milled.state()})
+    with pytest.raises(StateError, match="not settled yet|has not settled"):
+        milled.settle_shared()
