@@ -465,25 +465,9 @@ impl Mill {
             return Err(Error::State("settle_for_transfer needs a mill that has not settled yet".into()));
         }
         let start = std::time::Instant::now();
-        let outcome = self.in_pool(|mill| -> Result<Vec<Vec3>> {
-            // The loop of `settle_here`, keeping the positions each step starts from: a step that
-            // rebuilds the list builds it from them.
-            let alpha = mill.cfg.local_damping.max(SETTLE_LOCAL_DAMPING);
-            let mut before = mill.x.clone();
-            let mut reference = Vec::new();
-            while mill.step_index < 0 {
-                before.copy_from_slice(&mill.x);
-                let builds = mill.neighbors.rebuilds;
-                mill.step(alpha, SETTLE_DRAG_RATE)?;
-                if mill.neighbors.rebuilds != builds {
-                    reference.clone_from(&before);
-                }
-            }
-            mill.begin_milling();
-            Ok(reference)
-        });
+        let outcome = self.settle();
         self.wall_seconds += start.elapsed().as_secs_f64();
-        outcome
+        outcome.map(|()| self.neighbors.reference().to_vec())
     }
 
     /// Every pair in the neighbour list now, as (i, j) sorted, touching or not (for

@@ -71,6 +71,11 @@ impl NeighborList {
         self.drift_bound += max_speed * dt * (1.0 + 1e-9) + 1e-15;
     }
 
+    /// Ball centres at the last build, from which the drift is counted (empty before the first).
+    pub fn reference(&self) -> &[Vec3] {
+        &self.reference
+    }
+
     /// Set the contact history of listed pair `k` (and its `active` flag with it).
     pub fn set_history(&mut self, k: usize, history: ContactHistory) {
         self.pairs[k].active = history.active;
