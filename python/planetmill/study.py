@@ -17,20 +17,17 @@ Python per step); each records the ball paths for the regime.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from . import _core
 from .config import MillConfig
 from .exceptions import ConfigError
 from .impacts import damping_from_restitution, impact_summary
 from .motion import classify
-from .simulate import DEFAULT_SAMPLE_INTERVAL, SimulationResult, result_of
+from .simulate import DEFAULT_SAMPLE_INTERVAL, SimulationResult, simulate_many
 
 #: Young's modulus behind the paper's per-entity stiffness k = 4 r E (Eq. 5) [Pa].
 YOUNG_MODULUS = 70e9
@@ -166,20 +163,10 @@ def study_configs(base: MillConfig, param: str, values: Sequence[float], speeds:
 def run_recorded(
     configs: Sequence[MillConfig], seconds: float, sample_interval: float = DEFAULT_SAMPLE_INTERVAL, threads: int = 0
 ) -> list[SimulationResult]:
-    """Like ``simulate_many`` but with the ball paths recorded: each run steps in the kernel on
-    its own thread with the GIL released. A run that fails raises after all runs end."""
-    workers = threads if threads > 0 else (os.cpu_count() or 1)
-
-    def job(cfg: MillConfig) -> SimulationResult:
-        mill = _core.Mill(cfg.core_dict())
-        mill.record_balls = True
-        mill.run(seconds, sample_interval)
-        return result_of(cfg, mill)
-
-    with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(workers, len(configs)))) as pool:
-        futures = [pool.submit(job, c.resolved()) for c in configs]
-        concurrent.futures.wait(futures)
-    return [f.result() for f in futures]
+    """``simulate_many`` with the ball paths recorded (the regime classification reads them):
+    the runs step in the kernel on ``threads`` cores with the GIL released, and runs that differ
+    only in speed settle once. A run that fails raises after all runs end."""
+    return simulate_many(configs, seconds, sample_interval, threads, record_balls=True)
 
 
 def row_of(param: str, value: float, res: SimulationResult) -> dict[str, Any]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from planetmill import cli, study
@@ -80,3 +81,18 @@ def test_end_to_end_json_and_plots(tmp_path, capsys):
     for _, _, _, name in study.PLOTS:
         assert (out / name).stat().st_size > 5_000
     assert json.loads((out / "study.json").read_text())["rows"][1]["n_balls"] == 4
+
+
+def test_recorded_runs_of_a_speed_study_equal_single_runs_with_ball_paths():
+    # Two speeds of one charge settle once in the batch; each run must still equal a run that
+    # settled itself, ball paths included (the regime classification reads them).
+    from planetmill.simulate import simulate
+
+    cfgs = [BASE.with_(speed_rpm=s) for s in (200.0, 450.0)]
+    recorded = study.run_recorded(cfgs, seconds=0.01, sample_interval=2e-3, threads=2)
+    for cfg, rec in zip(cfgs, recorded):
+        single = simulate(cfg, seconds=0.01, sample_interval=2e-3, record_balls=True)
+        assert rec.summary["power_w"] == single.summary["power_w"]
+        for name, values in single.series.items():
+            np.testing.assert_array_equal(rec.series[name], values, err_msg=name)
+        assert rec.series["positions_bowl"].shape == (len(single.series["time"]), 15, 3)
