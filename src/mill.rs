@@ -32,6 +32,19 @@ pub const ENERGY_GROWTH_LIMIT: f64 = 0.05;
 /// Smallest charge stepped on the thread pool: below it the phases are too short to share.
 pub const PARALLEL_MIN_BALLS: usize = 256;
 
+/// The neighbour list of a settled charge, as [`Mill::continue_settled`] needs it to rebuild
+/// the list at the same steps as the settled mill would: the ball centres at its last build
+/// (empty if never built), every listed pair (i, j) sorted, and the rebuilds so far.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SettledList {
+    /// Ball centres at the list's last build [m], lab frame.
+    pub reference: Vec<Vec3>,
+    /// Every listed pair, touching or not.
+    pub pairs: Vec<(u32, u32)>,
+    /// List rebuilds so far.
+    pub rebuilds: u64,
+}
+
 /// Full dynamic state of a mill, enough to resume a run bit for bit.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MillState {
@@ -297,9 +310,9 @@ impl Mill {
         if self.milling {
             return Ok(());
         }
-        let alpha = self.cfg.local_damping.max(SETTLE_LOCAL_DAMPING);
+        let mut params = self.step_params(self.cfg.local_damping.max(SETTLE_LOCAL_DAMPING), SETTLE_DRAG_RATE);
         while self.step_index < 0 {
-            self.step(alpha, SETTLE_DRAG_RATE)?;
+            self.step(&mut params)?;
         }
         self.begin_milling();
         Ok(())
@@ -342,10 +355,10 @@ impl Mill {
     fn run_steps_here(&mut self, n_steps: u64, sample_every: u64) -> Result<()> {
         let start = std::time::Instant::now();
         self.settle_here()?;
-        let alpha = self.cfg.local_damping;
+        let mut params = self.step_params(self.cfg.local_damping, 0.0);
         let mut outcome = Ok(());
         for _ in 0..n_steps {
-            if let Err(e) = self.step(alpha, 0.0) {
+            if let Err(e) = self.step(&mut params) {
                 outcome = Err(e);
                 break;
             }
@@ -478,8 +491,7 @@ impl Mill {
 
     /// The mill of `cfg` continuing from a charge settled by the mill of `source` in another
     /// process, exactly as [`Mill::settled_copy_for`] of that mill would: `state` is its
-    /// [`Mill::state`] right after [`Mill::settle_for_transfer`], `list` the reference positions
-    /// that returned, its [`Mill::listed_pair_indices`] and its `neighbor_rebuilds`, and
+    /// [`Mill::state`] right after [`Mill::settle_for_transfer`], `list` its neighbour list then, and
     /// `settle_wall_seconds` its wall time (counted in this mill's, as in a batch). `prepare`
     /// sets up the mill (ball paths, impact log) before the first sample, taken at t = 0.
     ///
@@ -490,7 +502,7 @@ impl Mill {
         cfg: MillConfig,
         source: &MillConfig,
         state: MillState,
-        list: (Vec<Vec3>, Vec<(u32, u32)>, u64),
+        list: SettledList,
         settle_wall_seconds: f64,
         prepare: impl FnOnce(&mut Mill),
     ) -> Result<Mill> {
@@ -504,7 +516,7 @@ impl Mill {
                 state.step_index, state.milling
             )));
         }
-        let (reference, pairs, rebuilds) = list;
+        let SettledList { reference, pairs, rebuilds } = list;
         let saved = state.pair_contacts.clone();
         let mut mill = Mill::new(cfg)?;
         mill.restore(state)?;
@@ -587,13 +599,13 @@ impl Mill {
             + self.workspace.heap_bytes()
     }
 
-    /// One step of the whole charge with local damping `alpha` and a drag of rate `drag_rate`
-    /// [1/s] on the balls' rotation (settle phase only).
-    fn step(&mut self, alpha: f64, drag_rate: f64) -> Result<()> {
-        let dt = self.cfg.dt;
+    /// The settings of the steps with local damping `alpha` and a drag of rate `drag_rate`
+    /// [1/s] on the balls' rotation (settle phase only); [`Mill::step`] sets the time and the
+    /// bowl's position of each step.
+    fn step_params(&self, alpha: f64, drag_rate: f64) -> StepParams {
         let r = self.radius;
-        let params = StepParams {
-            dt,
+        StepParams {
+            dt: self.cfg.dt,
             t: self.time(),
             bowl: self.motion.at(self.time()),
             geometry: self.bowl,
@@ -609,7 +621,14 @@ impl Mill {
             drag_rate,
             drag_factor: 0.5 * self.cfg.air_density * self.cfg.air_drag_cd * std::f64::consts::PI * r * r,
             charge_rate: self.cfg.charge_damping * self.mass,
-        };
+        }
+    }
+
+    /// One step of the whole charge with `params` from [`Mill::step_params`].
+    fn step(&mut self, params: &mut StepParams) -> Result<()> {
+        let (dt, r) = (self.cfg.dt, self.radius);
+        params.t = self.time();
+        params.bowl = self.motion.at(params.t);
         self.neighbors.update_tracked(&self.x, r, self.cfg.neighbor_skin);
         let parallel = self.pool.is_some() && self.x.len() >= PARALLEL_MIN_BALLS;
         // Several chunks per thread even out the load; the result does not depend on it.
@@ -623,7 +642,7 @@ impl Mill {
             wall_open: &mut self.wall_open,
             impacts: &mut self.impacts,
         };
-        let sums = crate::step::step(&params, balls, &mut self.workspace, self.pool.as_deref(), chunks)
+        let sums = crate::step::step(params, balls, &mut self.workspace, self.pool.as_deref(), chunks)
             .map_err(|(ball, what)| self.unstable(ball, what))?;
         let l = &mut self.ledger;
         l.wall_work += sums.wall_work;

@@ -658,6 +658,7 @@ fn scatter_pair(pc: &PairContact, force: &mut [Vec3], torque: &mut [Vec3], mu_r:
 /// Add a ball-wall contact's force and torque to its ball's sums, and its slip and strain
 /// energy and the wall's work to the step's sums.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn scatter_wall(i: usize, t: &WallTouch, o: &ContactForces, e: &WallExtras, force: &mut [Vec3], torque: &mut [Vec3], mu_r: f64, sums: &mut StepSums) {
     sums.friction += o.friction;
     sums.strain += o.strain_energy;
@@ -687,6 +688,7 @@ fn pair_dissipation(pc: &PairContact, v_mid: &[Vec3], w_mid: &[Vec3], dt: f64) -
 
 /// Dashpot and rolling dissipation of ball `a`'s wall contact at the mid-step velocities.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn wall_dissipation(a: usize, t: &WallTouch, o: &ContactForces, rolling: &Vec3, v_mid: &[Vec3], w_mid: &[Vec3], omega_bowl: &Vec3, dt: f64) -> [f64; 3] {
     let va = v_mid[a] + w_mid[a].cross(&t.lever_a);
     let v_rel = va - t.wall_velocity;

@@ -378,7 +378,7 @@ impl PyMill {
         }
         let rebuilds: u64 = get("list_rebuilds")?.extract().map_err(|_| bad("'list_rebuilds' must be a whole number >= 0".into()))?;
         let wall: f64 = get("wall_seconds")?.extract().map_err(|_| bad("'wall_seconds' must be a number".into()))?;
-        let inner = Mill::continue_settled(cfg, &source, state, (reference, list_pairs, rebuilds), wall, |m| {
+        let inner = Mill::continue_settled(cfg, &source, state, crate::mill::SettledList { reference, pairs: list_pairs, rebuilds }, wall, |m| {
             m.series_mut().record_balls = record_balls;
             m.set_keep_impact_log(keep_impact_log);
         })?;

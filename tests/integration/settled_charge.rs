@@ -4,7 +4,7 @@
 
 use planetmill::config::MillConfig;
 use planetmill::error::Error;
-use planetmill::mill::Mill;
+use planetmill::mill::{Mill, SettledList};
 
 /// Everything a run leaves behind, as bit patterns.
 fn bits(mill: &mut Mill) -> Vec<u64> {
@@ -20,11 +20,11 @@ fn bits(mill: &mut Mill) -> Vec<u64> {
     out
 }
 
-fn settled(cfg: &MillConfig) -> (MillConfig, planetmill::mill::MillState, (Vec<planetmill::math::Vec3>, Vec<(u32, u32)>, u64)) {
+fn settled(cfg: &MillConfig) -> (MillConfig, planetmill::mill::MillState, SettledList) {
     let source = cfg.settle_key();
     let mut mill = Mill::new(source.clone()).expect("valid");
     let reference = mill.settle_for_transfer().expect("stable");
-    let list = (reference, mill.listed_pair_indices(), mill.neighbor_rebuilds());
+    let list = SettledList { reference, pairs: mill.listed_pair_indices(), rebuilds: mill.neighbor_rebuilds() };
     (source, mill.state(), list)
 }
 
@@ -69,7 +69,7 @@ fn a_continuation_needs_a_settled_state_of_the_same_charge() {
     let refused = Mill::continue_settled(base.clone(), &source, milled.state(), list.clone(), 0.0, |_| {});
     assert!(matches!(refused, Err(Error::State(_))));
     assert!(matches!(milled.settle_for_transfer(), Err(Error::State(_))));
-    let (reference, _, rebuilds) = list;
-    let refused = Mill::continue_settled(base, &source, state, (reference, vec![(3, 1)], rebuilds), 0.0, |_| {});
+    let unsorted = SettledList { pairs: vec![(3, 1)], ..list };
+    let refused = Mill::continue_settled(base, &source, state, unsorted, 0.0, |_| {});
     assert!(matches!(refused, Err(Error::State(m)) if m.contains("sorted")));
 }
