@@ -127,6 +127,12 @@ impl Mill {
         if let Some(s) = list.pairs.first() {
             return Err(Error::State(format!("balls {} and {} overlap", s.i, s.j)));
         }
+        Ok(Self::assemble(cfg, positions))
+    }
+
+    /// The mill of a validated `cfg` with its balls at `positions` (bowl coordinates), at rest
+    /// and before its settle, without checking the positions.
+    fn assemble(cfg: MillConfig, positions: Vec<Vec3>) -> Self {
         let mass = cfg.ball_mass();
         let inertia = cfg.ball_inertia();
         let r = cfg.ball_radius;
@@ -162,7 +168,7 @@ impl Mill {
         // The bowl sits at its milling start position; shift the charge into it.
         let centre = motion.at(0.0).centre;
         let x: Vec<Vec3> = positions.iter().map(|p| p + centre).collect();
-        Ok(Self {
+        Self {
             bowl: Bowl { radius: cfg.bowl_radius, height: cfg.bowl_height },
             motion,
             radius: r,
@@ -186,7 +192,7 @@ impl Mill {
             wall_seconds: 0.0,
             x,
             cfg,
-        })
+        }
     }
 
     /// The configuration.
@@ -518,7 +524,9 @@ impl Mill {
         }
         let SettledList { reference, pairs, rebuilds } = list;
         let saved = state.pair_contacts.clone();
-        let mut mill = Mill::new(cfg)?;
+        // The balls' places come from the state: no pile to pour first.
+        let n = cfg.n_balls;
+        let mut mill = Mill::assemble(cfg, vec![Vec3::zeros(); n]);
         mill.restore(state)?;
         let n = mill.x.len();
         if !(reference.is_empty() || reference.len() == n) || (reference.is_empty() && !pairs.is_empty()) {
