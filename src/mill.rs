@@ -535,26 +535,22 @@ impl Mill {
         if pairs.windows(2).any(|w| w[0] >= w[1]) || pairs.iter().any(|&(i, j)| i >= j || j as usize >= n) {
             return Err(Error::State(format!("listed pairs must be sorted (i, j) without repeats, 0 <= i < j < {n}")));
         }
-        // The list as the settle left it: built at `reference` (which sets where drift counts
-        // from), holding `pairs` with the histories of `state`.
+        // The list as the settle left it: built at `reference` (where its drift counts from),
+        // holding `pairs` with the histories of `state`.
         let (r, skin) = (mill.radius, mill.cfg.neighbor_skin);
-        let mut list = NeighborList::default();
-        if !reference.is_empty() {
-            list.rebuild(&reference, r, skin);
-        }
-        list.pairs = pairs.iter().map(|&(i, j)| crate::neighbors::PairSlot { i, j, active: false }).collect();
-        list.histories = vec![ContactHistory::default(); pairs.len()];
+        let has_reference = !reference.is_empty();
+        let mut list = NeighborList::resumed(reference, pairs.iter().copied(), rebuilds);
         for (i, j, h) in saved {
             let k = pairs
                 .binary_search(&(i, j))
                 .map_err(|_| Error::State(format!("the state has a contact of balls {i} and {j}, which are not listed")))?;
             list.set_history(k, h);
         }
-        list.rebuilds = rebuilds;
-        if !reference.is_empty() && skin > 0.0 {
-            // (With no skin the next step rebuilds anyway.) A drift bound from the true drift: the settled mill's own bound is only an upper
-            // bound of it, and the list is rebuilt at the steps where the true drift exceeds half
-            // the skin either way (now too, if the settled mill would rebuild at its next step).
+        if has_reference && skin > 0.0 {
+            // A drift bound from the true drift (the settled mill's own is only an upper bound
+            // of it): the list is rebuilt at the steps where the true drift exceeds half the
+            // skin either way, now too if the settled mill would rebuild at its next step.
+            // With no skin the next step rebuilds anyway.
             list.update(&mill.x, r, skin);
         }
         mill.neighbors = list;
