@@ -166,9 +166,9 @@ def run_with_checkpoints(
     dt = float(cfg.dt)
     every = max(1, round(sample_interval / dt))
     total = round(seconds / dt)
-    if series and len(series["time"]) and round(series["time"][-1] / dt) % every != 0:
+    if series and len(series["time"]) and round(series["time"][-1] / dt) % every != 0 and mill.step_index < total:
         # The stored run ended between samples and closed its series there; a longer run has no
-        # such sample, so drop it when extending.
+        # such sample, so drop it when extending (a run already complete keeps it).
         series = {k: v[:-1] for k, v in series.items()}
     # Chunks of whole sampling intervals, about a tenth of the checkpoint interval of wall time.
     chunk = every * max(1, round(2e5 / every))

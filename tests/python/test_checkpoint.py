@@ -35,6 +35,26 @@ def test_resume_is_bit_identical(cfg, tmp_path):
     assert mill.ledger() == straight_ledger(cfg)
 
 
+def test_resuming_a_finished_run_gives_the_finished_run(cfg, tmp_path):
+    # 0.01 s is not a whole number of samples at this dt (2.43e-7 s), so the run closes its
+    # series with a sample between sampling instants. Asking again for the same run resumes a
+    # checkpoint that is already complete: it must keep that closing sample (the killed-run
+    # test failed when a trial finished the run before the final resume).
+    from planetmill.simulate import result_of
+
+    assert round(0.01 / cfg.dt) % round(1e-3 / cfg.dt) != 0
+    straight = simulate(cfg, seconds=0.01)
+    path = tmp_path / "run.ckpt"
+    run_with_checkpoints(cfg, 0.01, path)
+    mill, series, resumed = run_with_checkpoints(cfg, 0.01, path)
+    assert resumed
+    for k in straight.series:
+        np.testing.assert_array_equal(series[k], straight.series[k], err_msg=k)
+    again = result_of(cfg, mill, series=series).summary
+    for key in COMPARED:
+        assert again[key] == straight.summary[key], key
+
+
 def straight_ledger(cfg):
     from planetmill import _core
 
