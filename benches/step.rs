@@ -30,7 +30,7 @@ fn bench_large_charges(c: &mut Criterion) {
     let mut group = c.benchmark_group("large_charge");
     group.sample_size(10).measurement_time(Duration::from_secs(6));
     for n in [100usize, 1_000, 10_000] {
-        let base = MillConfig { settle_seconds: 0.002, dt: 1.5e-7, ..MillConfig::default() };
+        let base = MillConfig { settle_seconds: 0.002, dt: Some(1.5e-7), ..MillConfig::default() };
         let cfg = scaled_bowl(&base, n, 0.35).unwrap();
         let positions = lattice_pile(&cfg).unwrap();
         let mut mill = Mill::with_positions(cfg, positions).unwrap();
@@ -55,7 +55,7 @@ fn bench_batch(c: &mut Criterion) {
     for k in [1usize, 4, 8] {
         let configs: Vec<MillConfig> =
             (0..k).map(|i| MillConfig { settle_seconds: 0.01, seed: 1 + i as u64, ..MillConfig::default() }).collect();
-        let steps_each = (0.02 / configs[0].dt).round() as u64;
+        let steps_each = (0.02 / configs[0].dt()).round() as u64;
         group.throughput(Throughput::Elements(k as u64 * steps_each));
         let threads = if k == 1 { 1 } else { 0 };
         group.bench_with_input(BenchmarkId::from_parameter(k), &k, |b, _| {

@@ -37,7 +37,7 @@ fn main() {
         }
         Some(n) => {
             let skin = std::env::var("PLANETMILL_PROFILE_SKIN").ok().map_or(1e-3, |s| s.parse().expect("PLANETMILL_PROFILE_SKIN in metres"));
-            let base = MillConfig { settle_seconds: 0.001, dt: 1.5e-7, neighbor_skin: skin, ..MillConfig::default() };
+            let base = MillConfig { settle_seconds: 0.001, dt: Some(1.5e-7), neighbor_skin: skin, ..MillConfig::default() };
             let cfg = scaled_bowl(&base, n as usize, 0.35).expect("a valid filling");
             let positions = lattice_pile(&cfg).expect("a lattice that fits");
             let mut mill = Mill::with_positions(cfg, positions).expect("valid config");

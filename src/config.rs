@@ -68,119 +68,351 @@ impl DashpotMode {
     }
 }
 
-/// All settings of one simulation, SI units throughout.
+/// A setting's value as it crosses a boundary (a config file, a Python dict): the binding turns
+/// its objects into these, [`MillConfig::set`] turns them into the typed field.
 #[derive(Clone, Debug, PartialEq)]
-pub struct MillConfig {
-    /// Bowl inner radius [m] (default 0.03725: 74.5 mm diameter).
-    pub bowl_radius: f64,
-    /// Bowl inner height, bottom to lid [m] (default 0.0867).
-    pub bowl_height: f64,
-    /// Distance from the disc axis to the bowl axis, R [m] (default 0.0625).
-    pub disc_radius: f64,
-    /// Magnitude of the bowl-to-disc speed ratio (default 1.82; the bowl turns opposite).
-    pub speed_ratio: f64,
-    /// Reading of the speed ratio (default [`KinematicsReading::Paper`]).
-    pub kinematics: KinematicsReading,
-    /// Disc speed n [r/min] (default 400).
-    pub speed_rpm: f64,
-    /// Linear ramp of the disc speed from 0 to `speed_rpm` at the start of milling [s]
-    /// (default 0: the paper starts at full speed).
-    pub ramp_seconds: f64,
-    /// Number of balls (default 15).
-    pub n_balls: usize,
-    /// Ball radius [m] (default 0.01).
-    pub ball_radius: f64,
-    /// Ball density [kg/m^3] (default 2650, agate).
-    pub ball_density: f64,
-    /// Per-entity normal stiffness of a ball [N/m] (default 2.8e9 = 4 R_p E, paper Eq. 5).
-    pub ball_kn: f64,
-    /// Per-entity shear stiffness of a ball [N/m] (default 2.8e9, Ks = Kn).
-    pub ball_ks: f64,
-    /// Per-entity normal stiffness of the walls [N/m] (default 2.8e9).
-    pub wall_kn: f64,
-    /// Per-entity shear stiffness of the walls [N/m] (default 2.8e9).
-    pub wall_ks: f64,
-    /// Ball friction coefficient (default 0.3); a contact uses the smaller of its two entities'.
-    pub ball_friction: f64,
-    /// Wall friction coefficient (default 0.3, agate liner).
-    pub wall_friction: f64,
-    /// PFC local damping coefficient alpha = L_d, 0 <= alpha < 1 (default 0.4, paper Table 2).
-    pub local_damping: f64,
-    /// Normal viscous critical-damping ratio V_dn (default 0.6, paper Table 2 at 400 r/min).
-    pub viscous_normal: f64,
-    /// Shear viscous critical-damping ratio V_ds (default 0.6).
-    pub viscous_shear: f64,
-    /// PFC dashpot mode (default 0).
-    pub dashpot_mode: DashpotMode,
-    /// Gravitational acceleration along -z, the bowl axis [m/s^2] (default 9.81).
-    pub gravity: f64,
-    /// Time step [s] (default 2.5e-7; see docs/model.md for the energy-residual study behind it).
-    pub dt: f64,
-    /// Settle time at rest under gravity before milling [s] (default 0.3).
-    pub settle_seconds: f64,
-    /// Seed of the random ball placement (default 1).
-    pub seed: u64,
-    /// Verlet skin added to the contact distance when listing neighbours [m] (default 1e-3).
-    /// 0 gives the plain all-pairs search; results are bit-identical either way.
-    pub neighbor_skin: f64,
-    /// Overlap, as a share of the ball radius, above which the run is stopped as unstable
-    /// (default 0.5).
-    pub max_overlap_fraction: f64,
-    /// Liner (ball-wall) friction coefficient used instead of min(ball, wall) when set
-    /// (default: unset). A candidate missing effect (SPEC §8).
-    pub liner_friction: Option<f64>,
-    /// Liner (ball-wall) viscous damping ratio, normal and shear, used instead of V_dn/V_ds at
-    /// ball-wall contacts when set (default: unset).
-    pub liner_viscous: Option<f64>,
-    /// Rolling friction coefficient mu_r of the constant directional torque model (default 0: off).
-    pub rolling_friction: f64,
-    /// Quadratic air-drag coefficient C_d of a ball moving through the air that turns with the
-    /// bowl (default 0: off).
-    pub air_drag_cd: f64,
-    /// Air density [kg/m^3] (default 1.204, 20 °C).
-    pub air_density: f64,
-    /// Linear damping rate of ball motion relative to the bowl caused by the charge (ground
-    /// material) [1/s] (default 0: off).
-    pub charge_damping: f64,
+pub enum Value {
+    /// A real number.
+    Float(f64),
+    /// A whole number.
+    Int(i64),
+    /// A name.
+    Text(String),
+    /// Unset (Python's None): the setting's default rule applies.
+    Unset,
+    /// Anything else, shown as given (e.g. a bool), refused by every setting.
+    Other(String),
 }
 
-impl Default for MillConfig {
-    fn default() -> Self {
-        Self {
-            bowl_radius: 0.074_5 / 2.0,
-            bowl_height: 0.086_7,
-            disc_radius: 0.062_5,
-            speed_ratio: 1.82,
-            kinematics: KinematicsReading::Paper,
-            speed_rpm: 400.0,
-            ramp_seconds: 0.0,
-            n_balls: 15,
-            ball_radius: 0.01,
-            ball_density: 2650.0,
-            ball_kn: 2.8e9,
-            ball_ks: 2.8e9,
-            wall_kn: 2.8e9,
-            wall_ks: 2.8e9,
-            ball_friction: 0.3,
-            wall_friction: 0.3,
-            local_damping: 0.4,
-            viscous_normal: 0.6,
-            viscous_shear: 0.6,
-            dashpot_mode: DashpotMode::Full,
-            gravity: 9.81,
-            dt: 2.5e-7,
-            settle_seconds: 0.3,
-            seed: 1,
-            neighbor_skin: 1e-3,
-            max_overlap_fraction: 0.5,
-            liner_friction: None,
-            liner_viscous: None,
-            rolling_friction: 0.0,
-            air_drag_cd: 0.0,
-            air_density: 1.204,
-            charge_damping: 0.0,
+impl std::fmt::Display for Value {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Value::Float(x) => write!(f, "{x}"),
+            Value::Int(i) => write!(f, "{i}"),
+            Value::Text(s) => write!(f, "'{s}'"),
+            Value::Unset => write!(f, "None"),
+            Value::Other(s) => write!(f, "{s}"),
         }
     }
+}
+
+/// The type of one setting: how it is read from a [`Value`], shown, and named in the schema.
+pub trait Setting: Sized {
+    /// The type's name in the schema (Python's spelling).
+    const TYPE: &'static str;
+    /// What a value of this type may be, for the error of a wrong type.
+    const EXPECTED: &'static str;
+    /// The value, for a dict or the schema's default.
+    fn to_value(&self) -> Value;
+    /// The field from a value, or the error naming `field`.
+    fn from_value(field: &str, v: &Value) -> Result<Self>;
+    /// The number to range-check, if any (None for names and unset options).
+    fn number(&self) -> Option<f64>;
+}
+
+fn wrong_type<T: Setting>(field: &str, v: &Value) -> Error {
+    Error::config(field, v, T::EXPECTED)
+}
+
+fn whole(v: &Value) -> Option<i64> {
+    match *v {
+        Value::Int(i) => Some(i),
+        // Whole floats such as 15.0 (TOML and JSON writers produce them).
+        Value::Float(f) if f.fract() == 0.0 && f.abs() < 9.0e15 => Some(f as i64),
+        _ => None,
+    }
+}
+
+impl Setting for f64 {
+    const TYPE: &'static str = "float";
+    const EXPECTED: &'static str = "a number";
+    fn to_value(&self) -> Value {
+        Value::Float(*self)
+    }
+    fn from_value(field: &str, v: &Value) -> Result<Self> {
+        match *v {
+            Value::Float(x) => Ok(x),
+            Value::Int(i) => Ok(i as f64),
+            _ => Err(wrong_type::<Self>(field, v)),
+        }
+    }
+    fn number(&self) -> Option<f64> {
+        Some(*self)
+    }
+}
+
+impl Setting for Option<f64> {
+    const TYPE: &'static str = "float | None";
+    const EXPECTED: &'static str = "a number, or None for unset";
+    fn to_value(&self) -> Value {
+        self.map_or(Value::Unset, Value::Float)
+    }
+    fn from_value(field: &str, v: &Value) -> Result<Self> {
+        match v {
+            Value::Unset => Ok(None),
+            other => f64::from_value(field, other).map(Some).map_err(|_| wrong_type::<Self>(field, v)),
+        }
+    }
+    fn number(&self) -> Option<f64> {
+        *self
+    }
+}
+
+impl Setting for usize {
+    const TYPE: &'static str = "int";
+    const EXPECTED: &'static str = "a whole number >= 1";
+    fn to_value(&self) -> Value {
+        Value::Int(*self as i64)
+    }
+    fn from_value(field: &str, v: &Value) -> Result<Self> {
+        match whole(v) {
+            Some(i) if i >= 1 => Ok(i as usize),
+            Some(i) => Err(Error::config(field, i, Self::EXPECTED)),
+            None => Err(wrong_type::<Self>(field, v)),
+        }
+    }
+    fn number(&self) -> Option<f64> {
+        None
+    }
+}
+
+impl Setting for u64 {
+    const TYPE: &'static str = "int";
+    const EXPECTED: &'static str = "a whole number >= 0";
+    fn to_value(&self) -> Value {
+        Value::Int(*self as i64)
+    }
+    fn from_value(field: &str, v: &Value) -> Result<Self> {
+        match whole(v) {
+            Some(i) if i >= 0 => Ok(i as u64),
+            Some(i) => Err(Error::config(field, i, Self::EXPECTED)),
+            None => Err(wrong_type::<Self>(field, v)),
+        }
+    }
+    fn number(&self) -> Option<f64> {
+        None
+    }
+}
+
+impl Setting for KinematicsReading {
+    const TYPE: &'static str = "str";
+    const EXPECTED: &'static str = "'paper' or 'disc-relative'";
+    fn to_value(&self) -> Value {
+        Value::Text(self.name().to_string())
+    }
+    fn from_value(field: &str, v: &Value) -> Result<Self> {
+        match v {
+            Value::Text(name) => Self::parse(name),
+            _ => Err(wrong_type::<Self>(field, v)),
+        }
+    }
+    fn number(&self) -> Option<f64> {
+        None
+    }
+}
+
+impl Setting for DashpotMode {
+    const TYPE: &'static str = "int";
+    const EXPECTED: &'static str = "one of 0, 1, 2, 3";
+    fn to_value(&self) -> Value {
+        Value::Int(*self as i64)
+    }
+    fn from_value(field: &str, v: &Value) -> Result<Self> {
+        whole(v).map_or_else(|| Err(wrong_type::<Self>(field, v)), Self::from_code)
+    }
+    fn number(&self) -> Option<f64> {
+        None
+    }
+}
+
+/// The range check of one setting, applied by [`MillConfig::validate`]; checks that involve
+/// several settings (the charge fits the bowl, dt below the stability limit) follow it there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Range {
+    /// A finite number > 0.
+    Positive,
+    /// A finite number >= 0.
+    NonNegative,
+    /// 0 <= x < 1.
+    Fraction,
+    /// The type allows only valid values (names, modes, seeds).
+    Any,
+    /// The number of balls: 1 to [`MAX_BALLS`], filling at most 55 % of the bowl.
+    Count,
+    /// The time step: > 0 and at most [`MillConfig::critical_dt`]; unset: the recommended step.
+    Step,
+}
+
+impl Range {
+    /// The allowed values, in words (the schema's `range`).
+    pub fn describe(self, type_name: &str) -> String {
+        match self {
+            Range::Positive => "> 0".into(),
+            Range::NonNegative => ">= 0".into(),
+            Range::Fraction => "0 <= x < 1".into(),
+            Range::Any => match type_name {
+                "str" => KinematicsReading::EXPECTED.into(),
+                _ => "".into(),
+            },
+            Range::Count => format!("1 to {MAX_BALLS}, filling at most 55 % of the bowl volume"),
+            Range::Step => "> 0 and <= critical_dt (the stability limit); unset: recommended_dt".into(),
+        }
+    }
+
+    fn check(self, field: &str, v: f64) -> Result<()> {
+        let allowed = match self {
+            Range::Any | Range::Count => return Ok(()),
+            _ if !v.is_finite() => "a finite number".to_string(),
+            Range::Positive | Range::Step if v > 0.0 => return Ok(()),
+            Range::Positive | Range::Step => "a number > 0".to_string(),
+            Range::NonNegative if v >= 0.0 => return Ok(()),
+            Range::NonNegative => "a number >= 0".to_string(),
+            Range::Fraction if (0.0..1.0).contains(&v) => return Ok(()),
+            Range::Fraction => format!("0 <= {field} < 1"),
+        };
+        Err(Error::config(field, v, &allowed))
+    }
+}
+
+/// One setting as the schema describes it (`planetmill._core.config_schema()`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FieldSpec {
+    /// The name, in config files, dicts and [`MillConfig`].
+    pub name: &'static str,
+    /// `float`, `int`, `str` or `float | None`.
+    pub type_name: &'static str,
+    /// The default ([`Value::Unset`] for an option that is off, and for dt: the recommended step).
+    pub default: Value,
+    /// SI unit, '' for dimensionless.
+    pub unit: &'static str,
+    /// The allowed values, in words.
+    pub range: String,
+    /// One line saying what it is.
+    pub doc: &'static str,
+}
+
+/// The settings, written once: each line gives the field's doc, name, type, default, SI unit and
+/// range, and the struct, its `Default`, the range checks, the schema and the conversion from and
+/// to [`Value`]s are all generated from it.
+macro_rules! config_fields {
+    ($( #[doc = $doc:literal] $name:ident : $ty:ty = $default:expr, $unit:literal, $range:ident; )+) => {
+        /// All settings of one simulation, SI units throughout. Defaults reproduce the seed paper.
+        #[derive(Clone, Debug, PartialEq)]
+        pub struct MillConfig {
+            $( #[doc = $doc] pub $name: $ty, )+
+        }
+
+        impl Default for MillConfig {
+            fn default() -> Self {
+                Self { $( $name: $default, )+ }
+            }
+        }
+
+        impl MillConfig {
+            /// The names of every setting, in schema order.
+            pub const NAMES: &'static [&'static str] = &[$( stringify!($name), )+];
+
+            /// Every setting's name, type, default, unit, range and doc.
+            pub fn schema() -> Vec<FieldSpec> {
+                let d = Self::default();
+                vec![$( FieldSpec {
+                    name: stringify!($name),
+                    type_name: <$ty as Setting>::TYPE,
+                    default: d.$name.to_value(),
+                    unit: $unit,
+                    range: Range::$range.describe(<$ty as Setting>::TYPE),
+                    doc: $doc.trim(),
+                }, )+]
+            }
+
+            /// Every setting by name, in schema order.
+            pub fn values(&self) -> Vec<(&'static str, Value)> {
+                vec![$( (stringify!($name), self.$name.to_value()), )+]
+            }
+
+            /// Set one setting by name; refuses an unknown name or a value of the wrong type
+            /// (ranges are [`MillConfig::validate`]'s).
+            pub fn set(&mut self, name: &str, v: &Value) -> Result<()> {
+                match name {
+                    $( stringify!($name) => self.$name = <$ty as Setting>::from_value(name, v)?, )+
+                    other => return Err(Error::config(other, v, &format!("unknown setting '{other}'; allowed: {}", Self::NAMES.join(", ")))),
+                }
+                Ok(())
+            }
+
+            fn check_ranges(&self) -> Result<()> {
+                $( if let Some(x) = self.$name.number() { Range::$range.check(stringify!($name), x)?; } )+
+                Ok(())
+            }
+        }
+    };
+}
+
+config_fields! {
+    /// Bowl inner radius (74.5 mm diameter).
+    bowl_radius: f64 = 0.074_5 / 2.0, "m", Positive;
+    /// Bowl inner height, bottom to lid.
+    bowl_height: f64 = 0.086_7, "m", Positive;
+    /// Distance from the disc axis to the bowl axis, R.
+    disc_radius: f64 = 0.062_5, "m", NonNegative;
+    /// Magnitude of the bowl-to-disc speed ratio (the bowl turns opposite to the disc).
+    speed_ratio: f64 = 1.82, "", NonNegative;
+    /// Reading of the speed ratio: 'paper' (PFC model) or 'disc-relative' (SPEC §2).
+    kinematics: KinematicsReading = KinematicsReading::Paper, "", Any;
+    /// Disc speed n.
+    speed_rpm: f64 = 400.0, "r/min", NonNegative;
+    /// Linear ramp of the disc speed from 0 at the start of milling (0: full speed at once).
+    ramp_seconds: f64 = 0.0, "s", NonNegative;
+    /// Number of balls.
+    n_balls: usize = 15, "", Count;
+    /// Ball radius.
+    ball_radius: f64 = 0.01, "m", Positive;
+    /// Ball density (agate).
+    ball_density: f64 = 2650.0, "kg/m^3", Positive;
+    /// Per-entity normal stiffness of a ball (4 R_p E, paper Eq. 5).
+    ball_kn: f64 = 2.8e9, "N/m", Positive;
+    /// Per-entity shear stiffness of a ball (Ks = Kn).
+    ball_ks: f64 = 2.8e9, "N/m", Positive;
+    /// Per-entity normal stiffness of the walls.
+    wall_kn: f64 = 2.8e9, "N/m", Positive;
+    /// Per-entity shear stiffness of the walls.
+    wall_ks: f64 = 2.8e9, "N/m", Positive;
+    /// Ball friction coefficient; a contact uses the smaller of its two entities'.
+    ball_friction: f64 = 0.3, "", NonNegative;
+    /// Wall friction coefficient (agate liner).
+    wall_friction: f64 = 0.3, "", NonNegative;
+    /// PFC local damping coefficient alpha = L_d (paper Table 2).
+    local_damping: f64 = 0.4, "", Fraction;
+    /// Normal viscous critical-damping ratio V_dn (paper Table 2 at 400 r/min).
+    viscous_normal: f64 = 0.6, "", NonNegative;
+    /// Shear viscous critical-damping ratio V_ds.
+    viscous_shear: f64 = 0.6, "", NonNegative;
+    /// PFC dashpot mode dp_mode, 0..3 (SPEC §5).
+    dashpot_mode: DashpotMode = DashpotMode::Full, "", Any;
+    /// Gravitational acceleration along -z, the bowl axis.
+    gravity: f64 = 9.81, "m/s^2", NonNegative;
+    /// Time step; unset: the recommended step for these settings (MillConfig::recommended_dt).
+    dt: Option<f64> = None, "s", Step;
+    /// Settle time at rest under gravity before milling.
+    settle_seconds: f64 = 0.3, "s", NonNegative;
+    /// Seed of the random ball placement.
+    seed: u64 = 1, "", Any;
+    /// Verlet skin added to the contact distance when listing neighbours (0: all pairs; results are bit-identical either way).
+    neighbor_skin: f64 = 1e-3, "m", NonNegative;
+    /// Overlap, as a share of the ball radius, above which the run is stopped as unstable.
+    max_overlap_fraction: f64 = 0.5, "", Positive;
+    /// Liner (ball-wall) friction coefficient used instead of min(ball, wall) when set (SPEC §8).
+    liner_friction: Option<f64> = None, "", NonNegative;
+    /// Liner (ball-wall) viscous damping ratio, normal and shear, used instead of V_dn/V_ds at ball-wall contacts when set.
+    liner_viscous: Option<f64> = None, "", NonNegative;
+    /// Rolling friction coefficient mu_r of the constant directional torque model (0: off).
+    rolling_friction: f64 = 0.0, "", NonNegative;
+    /// Quadratic air-drag coefficient C_d of a ball in the air that turns with the bowl (0: off).
+    air_drag_cd: f64 = 0.0, "", NonNegative;
+    /// Air density (20 °C).
+    air_density: f64 = 1.204, "kg/m^3", NonNegative;
+    /// Linear damping rate of ball motion relative to the bowl caused by the charge (0: off).
+    charge_damping: f64 = 0.0, "1/s", NonNegative;
 }
 
 /// Largest charge: ~3 KB a ball, so ten million balls take ~30 GB, more than a workstation has;
@@ -193,6 +425,12 @@ pub const MAX_BOWL_TO_BALL: f64 = 1000.0;
 
 /// Largest default time step [s]: the energy-residual study in docs/validation.md.
 pub const ACCURATE_DT: f64 = 2.5e-7;
+
+/// Refuse a simulated duration or interval [s] that is not a finite number >= 0, naming `field`
+/// (the one check of `seconds` and `sample_interval`; the binding and every run use it).
+pub fn check_duration(field: &str, seconds: f64) -> Result<()> {
+    Range::NonNegative.check(field, seconds)
+}
 
 /// PFC combines the stiffnesses of two entities in series: k = kA kB / (kA + kB) (SPEC §4).
 pub fn series_stiffness(k_a: f64, k_b: f64) -> f64 {
@@ -219,7 +457,17 @@ impl MillConfig {
     /// until milling starts) set to fixed values: configs with equal keys settle alike, bit for
     /// bit.
     pub fn settle_key(&self) -> MillConfig {
-        MillConfig { speed_rpm: 0.0, ramp_seconds: 0.0, ..self.clone() }
+        MillConfig { speed_rpm: 0.0, ramp_seconds: 0.0, ..self.resolved() }
+    }
+
+    /// The time step in use [s]: `dt` if set, else [`MillConfig::recommended_dt`].
+    pub fn dt(&self) -> f64 {
+        self.dt.unwrap_or_else(|| self.recommended_dt())
+    }
+
+    /// This config with `dt` set to the step in use, as it runs.
+    pub fn resolved(&self) -> MillConfig {
+        MillConfig { dt: Some(self.dt()), ..self.clone() }
     }
 
     /// Disc angular speed w at full speed [rad/s].
@@ -267,52 +515,7 @@ impl MillConfig {
 
     /// Refuse every setting outside its allowed range, naming the field.
     pub fn validate(&self) -> Result<()> {
-        fn finite(field: &str, v: f64) -> Result<()> {
-            if v.is_finite() { Ok(()) } else { Err(Error::config(field, v, "a finite number")) }
-        }
-        fn positive(field: &str, v: f64) -> Result<()> {
-            finite(field, v)?;
-            if v > 0.0 { Ok(()) } else { Err(Error::config(field, v, "a number > 0")) }
-        }
-        fn non_negative(field: &str, v: f64) -> Result<()> {
-            finite(field, v)?;
-            if v >= 0.0 { Ok(()) } else { Err(Error::config(field, v, "a number >= 0")) }
-        }
-        positive("bowl_radius", self.bowl_radius)?;
-        positive("bowl_height", self.bowl_height)?;
-        non_negative("disc_radius", self.disc_radius)?;
-        non_negative("speed_ratio", self.speed_ratio)?;
-        non_negative("speed_rpm", self.speed_rpm)?;
-        non_negative("ramp_seconds", self.ramp_seconds)?;
-        positive("ball_radius", self.ball_radius)?;
-        positive("ball_density", self.ball_density)?;
-        positive("ball_kn", self.ball_kn)?;
-        positive("ball_ks", self.ball_ks)?;
-        positive("wall_kn", self.wall_kn)?;
-        positive("wall_ks", self.wall_ks)?;
-        non_negative("ball_friction", self.ball_friction)?;
-        non_negative("wall_friction", self.wall_friction)?;
-        non_negative("local_damping", self.local_damping)?;
-        if self.local_damping >= 1.0 {
-            return Err(Error::config("local_damping", self.local_damping, "0 <= local_damping < 1"));
-        }
-        non_negative("viscous_normal", self.viscous_normal)?;
-        non_negative("viscous_shear", self.viscous_shear)?;
-        non_negative("gravity", self.gravity)?;
-        positive("dt", self.dt)?;
-        non_negative("settle_seconds", self.settle_seconds)?;
-        non_negative("neighbor_skin", self.neighbor_skin)?;
-        positive("max_overlap_fraction", self.max_overlap_fraction)?;
-        if let Some(mu) = self.liner_friction {
-            non_negative("liner_friction", mu)?;
-        }
-        if let Some(beta) = self.liner_viscous {
-            non_negative("liner_viscous", beta)?;
-        }
-        non_negative("rolling_friction", self.rolling_friction)?;
-        non_negative("air_drag_cd", self.air_drag_cd)?;
-        non_negative("air_density", self.air_density)?;
-        non_negative("charge_damping", self.charge_damping)?;
+        self.check_ranges()?;
         if self.n_balls == 0 || self.n_balls > MAX_BALLS {
             return Err(Error::config("n_balls", self.n_balls, &format!("1 to {MAX_BALLS} balls")));
         }
@@ -348,11 +551,11 @@ impl MillConfig {
                 ),
             ));
         }
-        let dt_max = self.critical_dt();
-        if !(self.dt <= dt_max) {
+        let (dt, dt_max) = (self.dt(), self.critical_dt());
+        if !(dt > 0.0 && dt <= dt_max) {
             return Err(Error::config(
                 "dt",
-                self.dt,
+                dt,
                 &format!("dt <= {dt_max:.3e} s, the stability limit of the stiffest contact mode for these stiffness and damping settings"),
             ));
         }
@@ -388,8 +591,9 @@ mod tests {
             ("local_damping", Box::new(|c| c.local_damping = 1.0)),
             ("ball_friction", Box::new(|c| c.ball_friction = -0.3)),
             ("settle_seconds", Box::new(|c| c.settle_seconds = -1.0)),
-            ("dt", Box::new(|c| c.dt = 1e-4)),
-            ("dt", Box::new(|c| c.dt = f64::INFINITY)),
+            ("dt", Box::new(|c| c.dt = Some(1e-4))),
+            ("dt", Box::new(|c| c.dt = Some(f64::INFINITY))),
+            ("dt", Box::new(|c| c.dt = Some(0.0))),
             ("n_balls", Box::new(|c| c.n_balls = 100)),
             ("ball_radius", Box::new(|c| c.ball_radius = 0.05)),
             ("ball_radius", Box::new(|c| c.ball_radius = 1e-12)),

@@ -4,7 +4,7 @@
 //! shear histories, friction) -> body forces -> local damping and leapfrog update of every ball
 //! -> dashpot and rolling dissipation at the mid-step velocities -> ledger.
 
-use crate::config::MillConfig;
+use crate::config::{MillConfig, check_duration};
 use crate::contact::LinearContactLaw;
 use crate::energy::EnergyLedger;
 use crate::error::{Error, Result};
@@ -133,6 +133,8 @@ impl Mill {
     /// The mill of a validated `cfg` with its balls at `positions` (bowl coordinates), at rest
     /// and before its settle, without checking the positions.
     fn assemble(cfg: MillConfig, positions: Vec<Vec3>) -> Self {
+        // dt is fixed here: an unset step becomes the recommended one, read at every step.
+        let cfg = cfg.resolved();
         let mass = cfg.ball_mass();
         let inertia = cfg.ball_inertia();
         let r = cfg.ball_radius;
@@ -163,7 +165,7 @@ impl Mill {
             cfg.dashpot_mode,
         );
         let n = positions.len();
-        let settle_steps = (cfg.settle_seconds / cfg.dt).round() as i64;
+        let settle_steps = (cfg.settle_seconds / cfg.dt()).round() as i64;
         let motion = BowlMotion::new(&cfg);
         // The bowl sits at its milling start position; shift the charge into it.
         let centre = motion.at(0.0).centre;
@@ -202,7 +204,7 @@ impl Mill {
 
     /// Milling time [s] (negative while settling).
     pub fn time(&self) -> f64 {
-        self.step_index as f64 * self.cfg.dt
+        self.step_index as f64 * self.cfg.dt()
     }
 
     /// Steps taken since the start of milling (negative while settling).
@@ -410,12 +412,6 @@ impl Mill {
 
     /// Mill for `seconds` of simulated time, sampling every `sample_interval` seconds.
     pub fn run(&mut self, seconds: f64, sample_interval: f64) -> Result<()> {
-        if !(seconds.is_finite() && seconds >= 0.0) {
-            return Err(Error::config("seconds", seconds, "a finite number >= 0"));
-        }
-        if !(sample_interval.is_finite() && sample_interval >= 0.0) {
-            return Err(Error::config("sample_interval", sample_interval, "a finite number >= 0"));
-        }
         self.run_with_check(seconds, sample_interval, || false).map(|_| ())
     }
 
@@ -424,14 +420,10 @@ impl Mill {
     /// Chunks end on sampling instants, so the series is the same as one uninterrupted call's.
     /// Returns whether the run stopped early.
     pub fn run_with_check(&mut self, seconds: f64, sample_interval: f64, mut interrupted: impl FnMut() -> bool) -> Result<bool> {
-        if !(seconds.is_finite() && seconds >= 0.0) {
-            return Err(Error::config("seconds", seconds, "a finite number >= 0"));
-        }
-        if !(sample_interval.is_finite() && sample_interval >= 0.0) {
-            return Err(Error::config("sample_interval", sample_interval, "a finite number >= 0"));
-        }
-        let n = (seconds / self.cfg.dt).round() as u64;
-        let every = if sample_interval > 0.0 { ((sample_interval / self.cfg.dt).round() as u64).max(1) } else { 0 };
+        check_duration("seconds", seconds)?;
+        check_duration("sample_interval", sample_interval)?;
+        let n = (seconds / self.cfg.dt()).round() as u64;
+        let every = if sample_interval > 0.0 { ((sample_interval / self.cfg.dt()).round() as u64).max(1) } else { 0 };
         if n == 0 {
             return self.run_steps(0, every).map(|_| false);
         }
@@ -469,7 +461,7 @@ impl Mill {
         cfg.validate()?;
         let mut copy = self.clone();
         copy.motion = BowlMotion::new(&cfg);
-        copy.cfg = cfg;
+        copy.cfg = cfg.resolved();
         Ok(copy)
     }
 
@@ -513,12 +505,23 @@ impl Mill {
         prepare: impl FnOnce(&mut Mill),
     ) -> Result<Mill> {
         cfg.validate()?;
-        if cfg.settle_key() != source.settle_key() {
-            return Err(Error::State("a settled charge may be continued with another speed_rpm and ramp_seconds only".into()));
+        let (mine, theirs) = (cfg.settle_key(), source.settle_key());
+        if mine != theirs {
+            let (here, there) = (mine.values(), theirs.values());
+            let differ: Vec<String> = here
+                .iter()
+                .zip(&there)
+                .filter(|(a, b)| a != b)
+                .map(|((name, a), (_, b))| format!("{name} = {b} there, {a} here"))
+                .collect();
+            return Err(Error::State(format!(
+                "the settled charge is of another config ({}); only speed_rpm and ramp_seconds may differ",
+                differ.join(", ")
+            )));
         }
         if !state.milling || state.step_index != 0 {
             return Err(Error::State(format!(
-                "a settled charge needs the state of a mill settled and not yet milling (this one: step {}, milling {})",
+                "not a settled charge: the state of a mill settled and not yet milling is needed (step_index {}, milling {})",
                 state.step_index, state.milling
             )));
         }
@@ -609,7 +612,7 @@ impl Mill {
     fn step_params(&self, alpha: f64, drag_rate: f64) -> StepParams {
         let r = self.radius;
         StepParams {
-            dt: self.cfg.dt,
+            dt: self.cfg.dt(),
             t: self.time(),
             bowl: self.motion.at(self.time()),
             geometry: self.bowl,
@@ -630,7 +633,7 @@ impl Mill {
 
     /// One step of the whole charge with `params` from [`Mill::step_params`].
     fn step(&mut self, params: &mut StepParams) -> Result<()> {
-        let (dt, r) = (self.cfg.dt, self.radius);
+        let (dt, r) = (self.cfg.dt(), self.radius);
         params.t = self.time();
         params.bowl = self.motion.at(params.t);
         self.neighbors.update_tracked(&self.x, r, self.cfg.neighbor_skin);
@@ -669,7 +672,7 @@ impl Mill {
             step: self.step_index,
             time: self.time(),
             ball,
-            what: format!("{what}; likely cause: dt = {:.3e} s too large for the stiffness, or too much damping", self.cfg.dt),
+            what: format!("{what}; likely cause: dt = {:.3e} s too large for the stiffness, or too much damping", self.cfg.dt()),
         }
     }
 

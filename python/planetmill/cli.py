@@ -13,7 +13,7 @@ import math
 import sys
 from typing import Any, Callable
 
-from .config import MillConfig, run_settings
+from .config import ACCURATE_DT, MillConfig, check_run_time, default, run_settings
 from .exceptions import ConfigError, InstabilityError, PlanetmillError
 from .simulate import DEFAULT_SECONDS, simulate
 
@@ -26,19 +26,19 @@ def add_model_options(p: argparse.ArgumentParser, seconds: bool = True, speed: b
     g = p.add_argument_group("model options")
     g.add_argument("--config", metavar="FILE.toml", help="settings file (flat name = value; optional [run] table)")
     if speed:
-        g.add_argument("--speed", type=float, metavar="RPM", help="disc speed [r/min] (default 400)")
-    g.add_argument("--local-damping", type=float, metavar="A", help="PFC local damping L_d, 0 <= A < 1 (default 0.4)")
-    g.add_argument("--viscous", type=float, metavar="B", help="V_dn = V_ds, critical-damping ratio (default 0.6)")
+        g.add_argument("--speed", type=float, metavar="RPM", help=f"disc speed [r/min] (default {default('speed_rpm'):g})")
+    g.add_argument("--local-damping", type=float, metavar="A", help=f"PFC local damping L_d, 0 <= A < 1 (default {default('local_damping'):g})")
+    g.add_argument("--viscous", type=float, metavar="B", help=f"V_dn = V_ds, critical-damping ratio (default {default('viscous_normal'):g})")
     g.add_argument("--viscous-normal", type=float, metavar="B", help="V_dn alone")
     g.add_argument("--viscous-shear", type=float, metavar="B", help="V_ds alone")
-    g.add_argument("--dashpot-mode", type=int, choices=[0, 1, 2, 3], help="PFC dp_mode (default 0)")
-    g.add_argument("--kinematics", choices=["paper", "disc-relative"], help="reading of the speed ratio (default paper)")
-    g.add_argument("--settle", type=float, metavar="S", help="settle time at rest before milling [s] (default 0.3)")
+    g.add_argument("--dashpot-mode", type=int, choices=[0, 1, 2, 3], help=f"PFC dp_mode (default {default('dashpot_mode')})")
+    g.add_argument("--kinematics", choices=["paper", "disc-relative"], help=f"reading of the speed ratio (default {default('kinematics')})")
+    g.add_argument("--settle", type=float, metavar="S", help=f"settle time at rest before milling [s] (default {default('settle_seconds'):g})")
     if seconds:
         g.add_argument("--seconds", type=float, metavar="S", help=f"milled time [s] (default {DEFAULT_SECONDS})")
-    g.add_argument("--dt", type=float, metavar="DT", help="time step [s] (default: recommended, at most 2.5e-7)")
-    g.add_argument("--balls", type=int, metavar="N", help="number of balls (default 15)")
-    g.add_argument("--seed", type=int, metavar="K", help="seed of the ball placement (default 1)")
+    g.add_argument("--dt", type=float, metavar="DT", help=f"time step [s] (default: recommended, at most {ACCURATE_DT:g})")
+    g.add_argument("--balls", type=int, metavar="N", help=f"number of balls (default {default('n_balls')})")
+    g.add_argument("--seed", type=int, metavar="K", help=f"seed of the ball placement (default {default('seed')})")
     g.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -81,11 +81,8 @@ def config_from_args(args: argparse.Namespace) -> tuple[MillConfig, float]:
         raise ConfigError(f"{e} (check the matching option or config setting)") from None
     seconds = getattr(args, "seconds", None)
     if seconds is None:
-        seconds = run.get("seconds", DEFAULT_SECONDS)
-    _finite("--seconds", seconds)
-    if seconds <= 0:
-        raise ConfigError(f"invalid option: --seconds = {seconds}: a number > 0")
-    return cfg, float(seconds)
+        return cfg, run.get("seconds", DEFAULT_SECONDS)
+    return cfg, check_run_time(seconds, "--seconds")
 
 
 SUMMARY_ROWS = [

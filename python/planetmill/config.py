@@ -1,19 +1,22 @@
 """Settings of one simulation: the paper's mill by default, loadable from TOML.
 
-Field names are the Rust core's (``src/config.rs``); the core validates every value, so this
-module only carries the settings and resolves ``dt = None`` to the recommended step.
+Names, defaults, units and ranges are the Rust core's (the settings table in ``src/config.rs``,
+``config_schema()``); the core validates every value and resolves ``dt = None`` to the
+recommended step, so this module only carries the settings and reads files.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from . import _core
-from .exceptions import ConfigError, read_input
+from .exceptions import ConfigError, RunSettingError, read_input
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -21,53 +24,78 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
+#: The core's defaults (``_core.default_config()``): the one place they are written is the
+#: settings table in src/config.rs.
+_DEFAULTS: dict[str, Any] = _core.default_config()
+#: The largest recommended time step [s] (the energy-residual study in docs/validation.md).
+ACCURATE_DT: float = _core.ACCURATE_DT
+
+
+def default(name: str) -> Any:
+    """The core's default of one setting (None: unset; for ``dt`` the recommended step)."""
+    return _DEFAULTS[name]
+
+
+def config_schema() -> list[dict[str, Any]]:
+    """Every setting of the model, in order: dicts with ``name``, ``type``, ``default`` (None:
+    unset; for ``dt`` the recommended step), ``unit`` (SI, '' for dimensionless), ``range`` (the
+    allowed values in words) and ``doc`` (one line), from the core (``_core.config_schema``).
+
+    A config file holds these names at its top level or in a ``[mill]`` table (the same names
+    either way); its ``[run]`` table holds ``seconds`` and ``sample_interval`` [s] (``RUN_KEYS``).
+    """
+    return [dict(entry) for entry in _core.config_schema()]
+
+
 @dataclass(frozen=True)
 class MillConfig:
     """One simulation's settings, SI units. Defaults: the seed paper's Fritsch Pulverisette 6
     with 15 agate balls (Table 1), L_d = 0.4 and V_dn = V_ds = 0.6 (Table 2 at 400 r/min).
 
-    ``dt = None`` picks the recommended step, ``_core.recommended_dt``: 0.3 of the stability
-    limit of the stiffest contact mode, at most 2.5e-7 s (see docs/model.md).
+    Names, defaults, units and ranges are the core's (``config_schema()``); the fields are
+    written out here only so that type checkers see them, and are checked against the core's
+    list on import. ``dt = None`` runs the recommended step (``_core.recommended_dt``): 0.3 of
+    the stability limit of the stiffest contact mode, at most 2.5e-7 s (see docs/model.md).
     """
 
     # The bowl and its motion (paper §2.1-2.2, SPEC §1-2).
-    bowl_radius: float = 0.03725
-    bowl_height: float = 0.0867
-    disc_radius: float = 0.0625
-    speed_ratio: float = 1.82
-    kinematics: str = "paper"
-    speed_rpm: float = 400.0
-    ramp_seconds: float = 0.0
+    bowl_radius: float = _DEFAULTS["bowl_radius"]
+    bowl_height: float = _DEFAULTS["bowl_height"]
+    disc_radius: float = _DEFAULTS["disc_radius"]
+    speed_ratio: float = _DEFAULTS["speed_ratio"]
+    kinematics: str = _DEFAULTS["kinematics"]
+    speed_rpm: float = _DEFAULTS["speed_rpm"]
+    ramp_seconds: float = _DEFAULTS["ramp_seconds"]
     # The balls (Table 1).
-    n_balls: int = 15
-    ball_radius: float = 0.01
-    ball_density: float = 2650.0
+    n_balls: int = _DEFAULTS["n_balls"]
+    ball_radius: float = _DEFAULTS["ball_radius"]
+    ball_density: float = _DEFAULTS["ball_density"]
     # Contact law, per-entity values (Eq. 5; combined in series at each contact).
-    ball_kn: float = 2.8e9
-    ball_ks: float = 2.8e9
-    wall_kn: float = 2.8e9
-    wall_ks: float = 2.8e9
-    ball_friction: float = 0.3
-    wall_friction: float = 0.3
+    ball_kn: float = _DEFAULTS["ball_kn"]
+    ball_ks: float = _DEFAULTS["ball_ks"]
+    wall_kn: float = _DEFAULTS["wall_kn"]
+    wall_ks: float = _DEFAULTS["wall_ks"]
+    ball_friction: float = _DEFAULTS["ball_friction"]
+    wall_friction: float = _DEFAULTS["wall_friction"]
     # Damping (paper §2.2.4, SPEC §5).
-    local_damping: float = 0.4
-    viscous_normal: float = 0.6
-    viscous_shear: float = 0.6
-    dashpot_mode: int = 0
-    gravity: float = 9.81
+    local_damping: float = _DEFAULTS["local_damping"]
+    viscous_normal: float = _DEFAULTS["viscous_normal"]
+    viscous_shear: float = _DEFAULTS["viscous_shear"]
+    dashpot_mode: int = _DEFAULTS["dashpot_mode"]
+    gravity: float = _DEFAULTS["gravity"]
     # Time stepping.
-    dt: float | None = None
-    settle_seconds: float = 0.3
-    seed: int = 1
-    neighbor_skin: float = 1e-3
-    max_overlap_fraction: float = 0.5
+    dt: float | None = _DEFAULTS["dt"]
+    settle_seconds: float = _DEFAULTS["settle_seconds"]
+    seed: int = _DEFAULTS["seed"]
+    neighbor_skin: float = _DEFAULTS["neighbor_skin"]
+    max_overlap_fraction: float = _DEFAULTS["max_overlap_fraction"]
     # Candidate missing effects (all off by default; SPEC §8).
-    liner_friction: float | None = None
-    liner_viscous: float | None = None
-    rolling_friction: float = 0.0
-    air_drag_cd: float = 0.0
-    air_density: float = 1.204
-    charge_damping: float = 0.0
+    liner_friction: float | None = _DEFAULTS["liner_friction"]
+    liner_viscous: float | None = _DEFAULTS["liner_viscous"]
+    rolling_friction: float = _DEFAULTS["rolling_friction"]
+    air_drag_cd: float = _DEFAULTS["air_drag_cd"]
+    air_density: float = _DEFAULTS["air_density"]
+    charge_damping: float = _DEFAULTS["charge_damping"]
     # Anything the core does not know is refused; `extra` is never sent to it.
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
@@ -80,17 +108,19 @@ class MillConfig:
         return dataclasses.replace(self, **changes)
 
     def core_dict(self) -> dict[str, Any]:
-        """The settings as the core takes them, with ``dt`` resolved."""
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extra"}
-        if d["dt"] is None:
-            d.pop("dt")
-            d["dt"] = _core.recommended_dt(d)
-        return d
+        """The settings as the core takes them (``dt = None``: the core runs the recommended step)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extra"}
 
     def resolved(self) -> MillConfig:
-        """This config with ``dt`` filled in and every value checked by the core."""
+        """This config as it runs, ``dt`` filled in, every value checked by the core (the one
+        validation on the Python side; a resolved config is returned as it is)."""
+        if getattr(self, "_checked", False):
+            return self
         checked = _core.validate_config(self.core_dict())
-        return dataclasses.replace(self, **{k: checked[k] for k in checked})
+        out = dataclasses.replace(self, **{k: checked[k] for k in checked})
+        # Not a field: a copy with changes (``with_``, ``dataclasses.replace``) is checked anew.
+        object.__setattr__(out, "_checked", True)
+        return out
 
     def to_toml(self) -> str:
         """The settings as TOML (unset optional values are left out)."""
@@ -133,7 +163,20 @@ class MillConfig:
         return cls.from_dict(data, source=str(path))
 
 
+_CORE_NAMES = [entry["name"] for entry in _core.config_schema()]
+if [f.name for f in dataclasses.fields(MillConfig) if f.name != "extra"] != _CORE_NAMES:  # pragma: no cover
+    raise ImportError("planetmill.MillConfig's fields differ from the core's settings (src/config.rs): rebuild the core")
+
 RUN_KEYS = {"seconds", "sample_interval"}
+
+
+def check_run_time(value: Any, name: str = "seconds", where: str = "invalid option") -> float:
+    """A run's milled time or sampling interval [s] as a float: a finite number > 0 (a run of
+    no time has no power), else RunSettingError naming ``name``. The one check of both on the
+    Python side; the core's own (``_core.check_duration``, >= 0) guards its API."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
+        raise RunSettingError(f"{where}: {name} = {value!r}: a finite number > 0")
+    return float(value)
 
 
 def run_settings(path: str | Path) -> dict[str, float]:
@@ -145,12 +188,7 @@ def run_settings(path: str | Path) -> dict[str, float]:
     unknown = sorted(set(run) - RUN_KEYS)
     if unknown:
         raise ConfigError(f"invalid config ({path}): unknown [run] setting {unknown[0]!r}; allowed: seconds, sample_interval")
-    out = {}
-    for k, v in run.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:
-            raise ConfigError(f"invalid config ({path}): [run] {k} = {v!r}: a number >= 0")
-        out[k] = float(v)
-    return out
+    return {k: check_run_time(v, f"[run] {k}", f"invalid config ({path})") for k, v in run.items()}
 
 
 def _read_toml(path: str | Path) -> dict[str, Any]:

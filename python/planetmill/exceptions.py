@@ -3,7 +3,9 @@
 ConfigError: a setting, option or input file is outside what is allowed (the message names it).
 InstabilityError: a run blew up (the message names the step, the ball and the likely cause).
 StateError: a saved state or checkpoint cannot be restored.
-DataError: a measured-data file is malformed (also a ConfigError subclass of ValueError's kind).
+DataError: a measured-data or results file is malformed (a ValueError too; not a ConfigError).
+RunSettingError: a run's milled time or sampling interval is outside its range (a ConfigError,
+and a ValueError as it always was).
 """
 
 from __future__ import annotations
@@ -15,6 +17,10 @@ from ._core import ConfigError, InstabilityError, PlanetmillError, StateError
 
 class DataError(PlanetmillError, ValueError):
     """A measured-data or results file is malformed; the message names the file, row and column."""
+
+
+class RunSettingError(ConfigError, ValueError):
+    """A run's milled time or sampling interval [s] is not a finite number > 0."""
 
 
 def read_input(path: str | Path, what: str, error: type[PlanetmillError]) -> bytes:
@@ -29,4 +35,4 @@ def read_input(path: str | Path, what: str, error: type[PlanetmillError]) -> byt
         raise error(f"{what} {p} cannot be read: {e.strerror}") from None
 
 
-__all__ = ["PlanetmillError", "ConfigError", "InstabilityError", "StateError", "DataError"]
+__all__ = ["PlanetmillError", "ConfigError", "InstabilityError", "StateError", "DataError", "RunSettingError"]

@@ -164,21 +164,18 @@ def simulate(
 
 
 def settle_key(config: MillConfig) -> tuple[tuple[str, Any], ...]:
-    """What the settle of a resolved config depends on: its settings but ``speed_rpm`` and
-    ``ramp_seconds`` (the disc is at rest until milling starts), as a hashable value. Runs with
-    equal keys can share one settle (``settle_charge``), as ``MillConfig::settle_key`` in the core."""
-    d = config.core_dict()
-    d["speed_rpm"] = 0.0
-    d["ramp_seconds"] = 0.0
-    return tuple(sorted(d.items()))
+    """What the settle of a config depends on (the core's ``MillConfig::settle_key``: its
+    settings as it runs but ``speed_rpm`` and ``ramp_seconds``, as the disc is at rest until
+    milling starts), as a hashable value. Runs with equal keys can share one settle
+    (``settle_charge``)."""
+    return tuple(sorted(_core.settle_key(config.core_dict()).items()))
 
 
 def settle_charge(config: MillConfig) -> dict[str, Any]:
     """Settle the charge of ``config`` (the disc at rest) and return it for ``simulate(...,
     settled=)`` of any config with the same ``settle_key``: a dict of arrays and numbers, small
     and picklable (``_core.Mill.settle_shared``)."""
-    cfg = config.resolved()
-    mill = _core.Mill(cfg.with_(speed_rpm=0.0, ramp_seconds=0.0).core_dict())
+    mill = _core.Mill(_core.settle_key(config.core_dict()))
     return dict(mill.settle_shared())
 
 

@@ -17,7 +17,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import math
 import sqlite3
 import time
 import warnings
@@ -28,7 +27,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from . import _core
-from .config import MillConfig
+from .config import MillConfig, check_run_time
 from .exceptions import DataError
 
 #: Version of the store's tables; a file with another version is refused, never migrated blindly.
@@ -82,10 +81,8 @@ def run_key(config: MillConfig, seconds: float, sample_interval: float) -> str:
 
     Raises ConfigError (naming the setting) for a config the core refuses.
     """
-    seconds, sample_interval = float(seconds), float(sample_interval)
-    for name, v in (("seconds", seconds), ("sample_interval", sample_interval)):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"invalid run setting: {name} = {v}: a finite number > 0")
+    seconds = check_run_time(seconds, "seconds", "invalid run setting")
+    sample_interval = check_run_time(sample_interval, "sample_interval", "invalid run setting")
     payload = {
         "config": _canonical_config(config),
         "seconds": seconds,

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from .config import MillConfig
+from .config import MillConfig, check_run_time
 from .exceptions import ConfigError
 from .impacts import damping_from_restitution, impact_summary
 from .motion import classify
@@ -225,8 +225,7 @@ def run_study(
     """Run the study: every value of ``param`` at every speed [r/min], ``seconds`` [s] milled
     each after the config's settle phase."""
     f = factor(param)
-    if not (math.isfinite(seconds) and seconds > 0):
-        raise ConfigError(f"invalid option: --seconds = {seconds}: a number > 0")
+    seconds = check_run_time(seconds, "--seconds")
     plan = study_configs(base, f.name, values, speeds)
     results = run_recorded([c for _, _, c in plan], seconds, sample_interval, threads)
     rows = [row_of(f.name, v, r) for (_, v, _), r in zip(plan, results)]

@@ -34,7 +34,7 @@ from typing import Any, Callable, Iterator, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from .config import MillConfig, run_settings
+from .config import MillConfig, check_run_time, run_settings
 from .exceptions import ConfigError, PlanetmillError
 from .simulate import DEFAULT_SAMPLE_INTERVAL, settle_charge, settle_key, simulate
 from .store import CODE_VERSION, ResultStore, RunRecord, run_key
@@ -420,13 +420,6 @@ def _run_dask(todo: Todo, groups: Groups, seconds: float, sample_interval: float
 # -- the sweep -----------------------------------------------------------------------------------
 
 
-def _check_positive(name: str, value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise ConfigError(f"invalid option: {name} = {value}: a finite number > 0")
-    return value
-
-
 def run_sweep(
     configs: Sequence[MillConfig],
     seconds: float,
@@ -456,8 +449,8 @@ def run_sweep(
     fails does not stop the others: they finish and are stored, then the first failure is
     raised (InstabilityError, ConfigError, ...).
     """
-    seconds = _check_positive("seconds", seconds)
-    sample_interval = _check_positive("sample_interval", sample_interval)
+    seconds = check_run_time(seconds, "seconds")
+    sample_interval = check_run_time(sample_interval, "sample_interval")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"invalid option: --workers = {workers!r}: a whole number >= 1")
     if scheduler is not None and workers is not None:
@@ -621,8 +614,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         sample_interval = run_settings(args.config).get("sample_interval")
     if sample_interval is None:
         sample_interval = DEFAULT_SAMPLE_INTERVAL
-    if not (math.isfinite(sample_interval) and sample_interval > 0):
-        raise ConfigError(f"invalid option: --sample-interval = {sample_interval:g}: a finite number > 0 [s]")
+    sample_interval = check_run_time(sample_interval, "--sample-interval")
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"invalid option: --workers = {args.workers}: a whole number >= 1")
     if args.store is not None:

@@ -9,10 +9,10 @@ use crate::error::Error;
 use crate::kinematics::BowlMotion;
 use crate::mill::Mill;
 use crate::monitor::SERIES_NAMES;
-use convert::{config_from_dict, config_to_dict, ledger_to_dict, state_from_dict, state_to_dict, vec3_array};
+use convert::{config_from_dict, config_to_dict, ledger_to_dict, state_from_dict, state_to_dict, vec3_array, vec3_from};
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyException, PyValueError};
+use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
@@ -56,7 +56,7 @@ impl PyMill {
             Some(p) => {
                 let a = p.as_array();
                 if a.ncols() != 3 {
-                    return Err(PyValueError::new_err(format!("positions must have shape (N, 3), got {:?}", a.shape())));
+                    return Err(Error::config("positions", format!("an array of shape {:?}", a.shape()), "an array of shape (N, 3)").into());
                 }
                 let points = a.rows().into_iter().map(|r| crate::math::Vec3::new(r[0], r[1], r[2])).collect();
                 Mill::with_positions(cfg, points)?
@@ -225,9 +225,9 @@ impl PyMill {
             let shape = (s.positions_bowl.len() / n, n, 3);
             let flat = |v: &[crate::math::Vec3]| -> Vec<f64> { v.iter().flat_map(|p| [p.x, p.y, p.z]).collect() };
             let pos = numpy::ndarray::Array3::from_shape_vec(shape, flat(&s.positions_bowl))
-                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+                .map_err(|e| Error::State(e.to_string()))?;
             let vel = numpy::ndarray::Array3::from_shape_vec(shape, flat(&s.velocities))
-                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+                .map_err(|e| Error::State(e.to_string()))?;
             d.set_item("positions_bowl", pos.into_pyarray(py))?;
             d.set_item("velocities", vel.into_pyarray(py))?;
         }
@@ -304,7 +304,7 @@ impl PyMill {
         d.set_item("list_reference", vec3_array(py, &reference))?;
         let pairs = self.inner.listed_pair_indices();
         let flat: Vec<i64> = pairs.iter().flat_map(|&(i, j)| [i as i64, j as i64]).collect();
-        let pairs = numpy::ndarray::Array2::from_shape_vec((pairs.len(), 2), flat).map_err(|e| StateError::new_err(e.to_string()))?;
+        let pairs = numpy::ndarray::Array2::from_shape_vec((pairs.len(), 2), flat).map_err(|e| Error::State(e.to_string()))?;
         d.set_item("list_pairs", pairs.into_pyarray(py))?;
         d.set_item("list_rebuilds", self.inner.neighbor_rebuilds())?;
         d.set_item("wall_seconds", self.inner.wall_seconds())?;
@@ -327,58 +327,30 @@ impl PyMill {
         record_balls: bool,
         keep_impact_log: bool,
     ) -> PyResult<Self> {
-        let py = config.py();
         let cfg = config_from_dict(config)?;
-        cfg.validate()?;
-        let bad = |m: String| StateError::new_err(format!("invalid settled charge: {m}"));
-        let get = |key: &str| settled.get_item(key)?.ok_or_else(|| bad(format!("missing '{key}'")));
+        let bad = |m: String| Error::State(format!("invalid settled charge: {m}"));
+        let get = |key: &str| settled.get_item(key)?.ok_or_else(|| PyErr::from(bad(format!("missing '{key}'"))));
         let source_item = get("config")?;
         let source = config_from_dict(source_item.cast::<PyDict>().map_err(|_| bad("'config' must be a dict".into()))?)?;
-        let (mine, theirs) = (config_to_dict(py, &cfg.settle_key())?, config_to_dict(py, &source.settle_key())?);
-        let mut differ = Vec::new();
-        for (k, v) in mine.iter() {
-            let w = theirs.get_item(&k)?;
-            if !w.as_ref().is_some_and(|w| w.eq(&v).unwrap_or(false)) {
-                let there = w.map_or(Ok("missing".to_string()), |w| w.repr().map(|r| r.to_string()))?;
-                differ.push(format!("{} = {there} there, {} here", k.str()?, v.repr()?));
-            }
-        }
-        if !differ.is_empty() {
-            return Err(StateError::new_err(format!(
-                "the settled charge is of another config ({}); only speed_rpm and ramp_seconds may differ",
-                differ.join(", ")
-            )));
-        }
         let state = state_from_dict(settled)?;
-        if !state.milling || state.step_index != 0 {
-            return Err(StateError::new_err(format!(
-                "not a settled charge: the state of a mill settled and not yet milling is needed (step_index {}, milling {})",
-                state.step_index, state.milling
-            )));
-        }
-        let reference_item = get("list_reference")?;
-        let reference: PyReadonlyArray2<'_, f64> =
-            reference_item.extract().map_err(|_| bad("'list_reference' must be a float64 array of shape (N, 3)".into()))?;
-        if reference.shape()[1] != 3 {
-            return Err(bad("'list_reference' must have shape (N, 3)".into()));
-        }
-        let reference = reference.as_array().rows().into_iter().map(|r| crate::math::Vec3::new(r[0], r[1], r[2])).collect();
+        let reference = vec3_from(settled, "list_reference")?;
         let pairs_item = get("list_pairs")?;
         let pairs: PyReadonlyArray2<'_, i64> =
             pairs_item.extract().map_err(|_| bad("'list_pairs' must be an int64 array of shape (P, 2)".into()))?;
         if pairs.shape()[1] != 2 {
-            return Err(bad("'list_pairs' must have shape (P, 2)".into()));
+            return Err(bad("'list_pairs' must have shape (P, 2)".into()).into());
         }
         let mut list_pairs = Vec::with_capacity(pairs.shape()[0]);
         for ij in pairs.as_array().rows() {
             if ij.iter().any(|&v| v < 0 || v > u32::MAX as i64) {
-                return Err(bad("'list_pairs' entries must be ball indices".into()));
+                return Err(bad("'list_pairs' entries must be ball indices".into()).into());
             }
             list_pairs.push((ij[0] as u32, ij[1] as u32));
         }
         let rebuilds: u64 = get("list_rebuilds")?.extract().map_err(|_| bad("'list_rebuilds' must be a whole number >= 0".into()))?;
         let wall: f64 = get("wall_seconds")?.extract().map_err(|_| bad("'wall_seconds' must be a number".into()))?;
-        let inner = Mill::continue_settled(cfg, &source, state, crate::mill::SettledList { reference, pairs: list_pairs, rebuilds }, wall, |m| {
+        let list = crate::mill::SettledList { reference, pairs: list_pairs, rebuilds };
+        let inner = Mill::continue_settled(cfg, &source, state, list, wall, |m| {
             m.series_mut().record_balls = record_balls;
             m.set_keep_impact_log(keep_impact_log);
         })?;
@@ -386,15 +358,15 @@ impl PyMill {
     }
 }
 
-/// Validate a config dict; return the complete config (defaults filled in) or raise ConfigError.
+/// Validate a config dict; return the complete config as it runs (defaults filled in, an unset
+/// ``dt`` resolved to the recommended step) or raise ConfigError.
 #[pyfunction]
 fn validate_config<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
     let cfg = config_from_dict(config)?;
     cfg.validate()?;
-    config_to_dict(py, &cfg)
+    config_to_dict(py, &cfg.resolved())
 }
 
-/// The default config (the paper's mill at 400 r/min) as a dict.
 /// Whether the serial step runs its AVX2 copy (bit-identical to the baseline copy; only faster).
 #[pyfunction]
 fn uses_avx2() -> bool {
@@ -407,9 +379,50 @@ fn allow_avx2(allowed: bool) {
     crate::allow_avx2(allowed)
 }
 
+/// The default config (the paper's mill at 400 r/min) as a dict; ``dt`` is None: the
+/// recommended step of the config it runs in.
 #[pyfunction]
 fn default_config(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     config_to_dict(py, &MillConfig::default())
+}
+
+/// Every setting of a config, in order, as a list of dicts with the keys ``name``, ``type``
+/// (``float``, ``int``, ``str`` or ``float | None``), ``default`` (None: unset; for ``dt``, the
+/// recommended step), ``unit`` (SI, '' for dimensionless), ``range`` (the allowed values, in
+/// words) and ``doc`` (one line). These are the keys of a config file's top level or its
+/// ``[mill]`` table (the same names either way); a ``[run]`` table holds ``seconds`` and
+/// ``sample_interval``, which are not settings of the model.
+#[pyfunction]
+fn config_schema(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
+    let out = PyList::empty(py);
+    for f in MillConfig::schema() {
+        let d = PyDict::new(py);
+        d.set_item("name", f.name)?;
+        d.set_item("type", f.type_name)?;
+        d.set_item("default", convert::value_to_py(py, &f.default)?)?;
+        d.set_item("unit", f.unit)?;
+        d.set_item("range", f.range)?;
+        d.set_item("doc", f.doc)?;
+        out.append(d)?;
+    }
+    Ok(out)
+}
+
+/// Refuse a simulated duration or interval [s] that is not a finite number >= 0 (ConfigError
+/// naming ``name``); return it.
+#[pyfunction]
+#[pyo3(signature = (seconds, name = "seconds"))]
+fn check_duration(seconds: f64, name: &str) -> PyResult<f64> {
+    crate::config::check_duration(name, seconds)?;
+    Ok(seconds)
+}
+
+/// What the settle of a config depends on, as a config dict: the config as it runs with
+/// ``speed_rpm`` and ``ramp_seconds`` 0 (the disc is at rest until milling starts). Configs
+/// with equal keys settle alike, bit for bit (``MillConfig::settle_key``).
+#[pyfunction]
+fn settle_key<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+    config_to_dict(py, &config_from_dict(config)?.settle_key())
 }
 
 /// The recommended time step for a config [s]: 0.3 of the stability limit, at most 2.5e-7.
@@ -489,7 +502,7 @@ fn run_many<'py>(
                 match d.get_item(key)? {
                     None => Ok(false),
                     Some(v) if v.is_instance_of::<pyo3::types::PyBool>() => v.extract(),
-                    Some(v) => Err(ConfigError::new_err(format!("invalid config: {key} = {}: True or False", v.repr()?))),
+                    Some(v) => Err(Error::config(key, v.repr()?, "True or False").into()),
                 }
             };
             Ok((flag("record_balls")?, flag("keep_impact_log")?))
@@ -518,6 +531,9 @@ fn planetmill_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyMill>()?;
     m.add_function(wrap_pyfunction!(validate_config, m)?)?;
     m.add_function(wrap_pyfunction!(default_config, m)?)?;
+    m.add_function(wrap_pyfunction!(config_schema, m)?)?;
+    m.add_function(wrap_pyfunction!(check_duration, m)?)?;
+    m.add_function(wrap_pyfunction!(settle_key, m)?)?;
     m.add_function(wrap_pyfunction!(critical_dt, m)?)?;
     m.add_function(wrap_pyfunction!(recommended_dt, m)?)?;
     m.add_function(wrap_pyfunction!(bowl_motion, m)?)?;
@@ -532,5 +548,6 @@ fn planetmill_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InstabilityError", py.get_type::<InstabilityError>())?;
     m.add("StateError", py.get_type::<StateError>())?;
     m.add("SERIES_NAMES", SERIES_NAMES.to_vec())?;
+    m.add("ACCURATE_DT", crate::config::ACCURATE_DT)?;
     Ok(())
 }

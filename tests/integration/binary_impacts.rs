@@ -30,7 +30,7 @@ fn closed_form_no_tension(beta: f64, w: f64) -> f64 {
 }
 
 fn config(beta: f64, mode: DashpotMode) -> MillConfig {
-    MillConfig { viscous_normal: beta, viscous_shear: beta, dashpot_mode: mode, dt: DT, ..free_space(2) }
+    MillConfig { viscous_normal: beta, viscous_shear: beta, dashpot_mode: mode, dt: Some(DT), ..free_space(2) }
 }
 
 /// Head-on ball-ball impact at 1 m/s closing speed; returns (restitution, duration).

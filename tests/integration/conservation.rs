@@ -21,7 +21,7 @@ fn oblique_collision_with_friction_conserves_linear_and_angular_momentum() {
     // Off-centre impact of two spinning balls with friction and both dashpots: every contact
     // force acts at one point on both balls, so the total momentum and the angular momentum about
     // the origin are unchanged by the collision.
-    let cfg = MillConfig { viscous_normal: 0.4, viscous_shear: 0.4, ball_friction: 0.3, dt: 1e-8, ..free_space(2) };
+    let cfg = MillConfig { viscous_normal: 0.4, viscous_shear: 0.4, ball_friction: 0.3, dt: Some(1e-8), ..free_space(2) };
     let c = Vec3::new(0.0, 0.0, 0.2);
     let x = [c - Vec3::new(0.0102, 0.006, 0.0), c + Vec3::new(0.0102, 0.0, 0.001)];
     let v = [Vec3::new(1.0, 0.2, -0.1), Vec3::new(-0.8, 0.3, 0.05)];
@@ -58,7 +58,7 @@ fn conservative(cfg: MillConfig) -> MillConfig {
 /// Balls dropped in a resting bowl with gravity, no friction, no damping: the ledger's residual
 /// is the drift of KE + strain energy + potential energy.
 fn resting_bowl_drift(dt: f64) -> (f64, f64) {
-    let cfg = conservative(MillConfig { speed_rpm: 0.0, settle_seconds: 0.0, dt, seed: 4, ..MillConfig::default() });
+    let cfg = conservative(MillConfig { speed_rpm: 0.0, settle_seconds: 0.0, dt: Some(dt), seed: 4, ..MillConfig::default() });
     let mut mill = Mill::new(cfg).unwrap();
     // Lift every ball 5 mm so that they fall and bounce.
     let mut s = mill.state();
@@ -83,7 +83,7 @@ fn resting_bowl_conserves_energy_and_drift_shrinks_with_dt() {
 }
 
 fn moving_mill_residual(dt: f64, kinematics: KinematicsReading) -> f64 {
-    let cfg = conservative(MillConfig { settle_seconds: 0.05, dt, kinematics, ..MillConfig::default() });
+    let cfg = conservative(MillConfig { settle_seconds: 0.05, dt: Some(dt), kinematics, ..MillConfig::default() });
     let mut mill = Mill::new(cfg).unwrap();
     mill.run(0.05, 0.0).unwrap();
     let l = mill.ledger().clone();

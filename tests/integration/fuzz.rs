@@ -26,7 +26,7 @@ prop_compose! {
     ) -> MillConfig {
         MillConfig {
             ball_radius, ball_density, ball_kn, viscous_normal, viscous_shear, local_damping, ball_friction,
-            dt, speed_rpm, bowl_radius, n_balls, rolling_friction: rolling, air_drag_cd: drag,
+            dt: Some(dt), speed_rpm, bowl_radius, n_balls, rolling_friction: rolling, air_drag_cd: drag,
             charge_damping: charge, settle_seconds: 0.0, ..MillConfig::default()
         }
     }

@@ -6,7 +6,7 @@ use planetmill::{Error, KinematicsReading, Mill, MillConfig};
 
 fn paper_mill(local_damping: f64, kinematics: KinematicsReading) -> MillConfig {
     let mut cfg = MillConfig { speed_rpm: 400.0, local_damping, kinematics, settle_seconds: 0.1, ..MillConfig::default() };
-    cfg.dt = cfg.recommended_dt();
+    cfg.dt = Some(cfg.recommended_dt());
     cfg
 }
 
@@ -18,7 +18,7 @@ fn energy_balance_closes_within_half_a_percent_at_400_rpm() {
             mill.run(0.15, 0.0).unwrap();
             let l = mill.ledger().clone();
             let share = l.residual().abs() / l.wall_work;
-            eprintln!("400 r/min {kinematics:?} L_d {local_damping}: dt {:.3e}, wall work {:.3} J, residual {share:.2e}", mill.config().dt, l.wall_work);
+            eprintln!("400 r/min {kinematics:?} L_d {local_damping}: dt {:.3e}, wall work {:.3} J, residual {share:.2e}", mill.config().dt(), l.wall_work);
             assert!(l.wall_work > 1.0, "wall work {}", l.wall_work);
             assert!(share < 0.005, "{kinematics:?}, L_d {local_damping}: residual {share:.2e} of the wall work");
             if local_damping > 0.0 {
@@ -46,7 +46,9 @@ fn the_same_run_twice_is_bit_identical() {
 
 #[test]
 fn a_run_restored_from_a_state_continues_bit_identically() {
-    let cfg = MillConfig { settle_seconds: 0.05, ..MillConfig::default() };
+    // dt pinned to the step this test was written at (the default was 2.5e-7 s before dt became
+    // `Option`): 0.01 s is then 40 000 steps exactly, so two halves make the whole run.
+    let cfg = MillConfig { settle_seconds: 0.05, dt: Some(2.5e-7), ..MillConfig::default() };
     let mut straight = Mill::new(cfg.clone()).unwrap();
     straight.run(0.02, 0.0).unwrap();
     let mut first = Mill::new(cfg.clone()).unwrap();
@@ -119,9 +121,9 @@ fn a_run_in_checked_chunks_equals_one_run() {
     // run() steps in chunks that end on sampling instants; its series and state equal one
     // run_steps call's, also when an earlier run left the step count between two samples.
     let cfg = MillConfig { settle_seconds: 0.02, ..MillConfig::default() };
-    let every = (1e-3 / cfg.dt).round() as u64;
-    let first = (0.0123 / cfg.dt).round() as u64;
-    let second = (0.11 / cfg.dt).round() as u64;
+    let every = (1e-3 / cfg.dt()).round() as u64;
+    let first = (0.0123 / cfg.dt()).round() as u64;
+    let second = (0.11 / cfg.dt()).round() as u64;
     let mut a = Mill::new(cfg.clone()).unwrap();
     a.run(0.0123, 1e-3).unwrap();
     a.run(0.11, 1e-3).unwrap();

@@ -80,7 +80,7 @@ fn large_charge_verlet_list_is_bit_identical_to_search_every_step() {
         settle_seconds: 0.005,
         ..MillConfig::default()
     };
-    cfg.dt = cfg.recommended_dt();
+    cfg.dt = Some(cfg.recommended_dt());
     assert_list_equals_all_pairs(cfg, 0.005);
 }
 

@@ -13,10 +13,15 @@ from planetmill import ConfigError, MillConfig, _core
 def test_defaults_are_the_cores_and_the_papers():
     core = _core.default_config()
     mine = MillConfig().core_dict()
+    assert list(core) == list(mine)
     for key, value in core.items():
-        if key == "dt":
-            continue
         assert mine[key] == value, key
+    # dt: unset on both sides means the recommended step, and both run the same one (the Rust
+    # default was a fixed 2.5e-7 s before; now every side gets recommended_dt, 2.43e-7 s here).
+    assert core["dt"] is None and mine["dt"] is None
+    recommended = _core.recommended_dt(core)
+    assert recommended == pytest.approx(min(0.3 * _core.critical_dt(core), 2.5e-7), rel=1e-15)
+    assert MillConfig().resolved().dt == recommended == _core.Mill({}).config()["dt"]
     # Table 1 and SPEC §1.
     assert (core["n_balls"], core["ball_radius"], core["ball_density"]) == (15, 0.01, 2650.0)
     assert core["ball_kn"] == 4 * 0.01 * 70e9
@@ -111,3 +116,34 @@ def test_absurd_damping_is_refused_not_waved_through():
     # Found by hypothesis: V = 9.6e307 made the stability limit NaN, which compared as "not above".
     with pytest.raises(ConfigError, match="dt"):
         MillConfig(viscous_normal=9.6e307).resolved()
+
+
+def test_config_schema_describes_every_setting_once():
+    schema = planetmill.config.config_schema()
+    assert [e["name"] for e in schema] == list(_core.default_config())
+    assert all(set(e) == {"name", "type", "default", "unit", "range", "doc"} for e in schema)
+    by_name = {e["name"]: e for e in schema}
+    assert by_name["dt"]["default"] is None and by_name["dt"]["unit"] == "s"
+    assert by_name["ball_density"] == {**by_name["ball_density"], "default": 2650.0, "unit": "kg/m^3", "type": "float"}
+    assert by_name["n_balls"]["type"] == "int" and by_name["kinematics"]["type"] == "str"
+    assert by_name["local_damping"]["range"] == "0 <= x < 1" and by_name["speed_ratio"]["unit"] == ""
+    # The dataclass's defaults are the schema's.
+    assert {e["name"]: e["default"] for e in schema} == MillConfig().core_dict()
+
+
+def test_a_mill_table_and_flat_keys_read_alike(tmp_path):
+    flat, table = tmp_path / "flat.toml", tmp_path / "table.toml"
+    flat.write_text("speed_rpm = 300\nn_balls = 10\n")
+    table.write_text("[mill]\nspeed_rpm = 300\nn_balls = 10\n[run]\nseconds = 0.5\n")
+    assert MillConfig.from_toml(flat) == MillConfig.from_toml(table) == MillConfig(speed_rpm=300, n_balls=10)
+    assert planetmill.config.run_settings(table) == {"seconds": 0.5}
+
+
+@pytest.mark.parametrize("value", [0, -1.0, float("nan"), float("inf"), True, "2"])
+def test_run_time_is_checked_in_one_place(value):
+    from planetmill.exceptions import RunSettingError
+
+    with pytest.raises(RunSettingError, match="seconds"):
+        planetmill.config.check_run_time(value)
+    with pytest.raises(ConfigError, match="seconds"):
+        _core.Mill({"settle_seconds": 0.0}).run(-1.0)
