@@ -17,9 +17,7 @@ fn bench_paper_mill(c: &mut Criterion) {
         let mut mill = Mill::new(cfg).unwrap();
         mill.run(0.05, 0.0).unwrap();
         group.throughput(Throughput::Elements(10_000));
-        group.bench_with_input(BenchmarkId::from_parameter(speed), &speed, |b, _| {
-            b.iter(|| mill.run_steps(black_box(10_000), 0).unwrap())
-        });
+        group.bench_with_input(BenchmarkId::from_parameter(speed), &speed, |b, _| b.iter(|| mill.run_steps(black_box(10_000), 0).unwrap()));
     }
     group.finish();
 }

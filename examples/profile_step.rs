@@ -36,7 +36,8 @@ fn main() {
             mill
         }
         Some(n) => {
-            let skin = std::env::var("PLANETMILL_PROFILE_SKIN").ok().map_or(1e-3, |s| s.parse().expect("PLANETMILL_PROFILE_SKIN in metres"));
+            let skin =
+                std::env::var("PLANETMILL_PROFILE_SKIN").ok().map_or(1e-3, |s| s.parse().expect("PLANETMILL_PROFILE_SKIN in metres"));
             let base = MillConfig { settle_seconds: 0.001, dt: Some(1.5e-7), neighbor_skin: skin, ..MillConfig::default() };
             let cfg = scaled_bowl(&base, n as usize, 0.35).expect("a valid filling");
             let positions = lattice_pile(&cfg).expect("a lattice that fits");
@@ -54,7 +55,12 @@ fn main() {
     measure(&mut mill, steps);
     let seconds = start.elapsed().as_secs_f64();
     let touching = mill.state().pair_contacts.iter().filter(|(_, _, h)| h.active).count();
-    println!("listed pairs per ball {:.2}, touching pairs per ball {:.2}, rebuilds {}", mill.listed_pairs() as f64 / n as f64, touching as f64 / n as f64, mill.neighbor_rebuilds());
+    println!(
+        "listed pairs per ball {:.2}, touching pairs per ball {:.2}, rebuilds {}",
+        mill.listed_pairs() as f64 / n as f64,
+        touching as f64 / n as f64,
+        mill.neighbor_rebuilds()
+    );
     let l = mill.ledger();
     println!(
         "N={n}: {steps} steps in {seconds:.3} s: {:.4} M steps/s, {:.1} ns/ball-step; wall work {:?} J, friction {:?} J, residual {:.3e} J",

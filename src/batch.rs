@@ -110,7 +110,9 @@ mod tests {
         settled.settle().expect("stable");
         assert!(settled.settled_copy_for(MillConfig { speed_rpm: 250.0, ramp_seconds: 0.1, ..cfg.clone() }).is_ok());
         assert!(matches!(settled.settled_copy_for(MillConfig { seed: 5, ..cfg.clone() }), Err(Error::State(m)) if m.contains("speed_rpm")));
-        assert!(matches!(settled.settled_copy_for(MillConfig { speed_rpm: -3.0, ..cfg }), Err(Error::Config { field, .. }) if field == "speed_rpm"));
+        assert!(
+            matches!(settled.settled_copy_for(MillConfig { speed_rpm: -3.0, ..cfg }), Err(Error::Config { field, .. }) if field == "speed_rpm")
+        );
     }
 
     #[test]

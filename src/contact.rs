@@ -42,14 +42,7 @@ impl LinearContactLaw {
     ) -> Self {
         let kn = series_stiffness(kn_a, kn_b);
         let ks = series_stiffness(ks_a, ks_b);
-        Self {
-            kn,
-            ks,
-            cn: dashpot_coefficient(beta_n, reduced_mass, kn),
-            cs: dashpot_coefficient(beta_s, reduced_mass, ks),
-            mu,
-            mode,
-        }
+        Self { kn, ks, cn: dashpot_coefficient(beta_n, reduced_mass, kn), cs: dashpot_coefficient(beta_s, reduced_mass, ks), mu, mode }
     }
 }
 

@@ -77,7 +77,21 @@ impl EnergyLedger {
 
     /// The inverse of [`EnergyLedger::values`].
     pub fn from_values(v: [f64; 13]) -> Self {
-        let [wall_work, gravity_work, friction, viscous_normal, viscous_shear, local_damping, rolling, air_drag, charge_damping, strain, kinetic, strain_start, kinetic_start] = v;
+        let [
+            wall_work,
+            gravity_work,
+            friction,
+            viscous_normal,
+            viscous_shear,
+            local_damping,
+            rolling,
+            air_drag,
+            charge_damping,
+            strain,
+            kinetic,
+            strain_start,
+            kinetic_start,
+        ] = v;
         Self {
             wall_work,
             gravity_work,
@@ -97,32 +111,18 @@ impl EnergyLedger {
 
     /// Sum of all dissipation terms [J].
     pub fn dissipated(&self) -> f64 {
-        self.friction
-            + self.viscous_normal
-            + self.viscous_shear
-            + self.local_damping
-            + self.rolling
-            + self.air_drag
-            + self.charge_damping
+        self.friction + self.viscous_normal + self.viscous_shear + self.local_damping + self.rolling + self.air_drag + self.charge_damping
     }
 
     /// Input minus storage change minus dissipation [J]; zero for exact accounting.
     pub fn residual(&self) -> f64 {
-        self.wall_work + self.gravity_work
-            - (self.kinetic - self.kinetic_start)
-            - (self.strain - self.strain_start)
-            - self.dissipated()
+        self.wall_work + self.gravity_work - (self.kinetic - self.kinetic_start) - (self.strain - self.strain_start) - self.dissipated()
     }
 
     /// Restart the sums, keeping the current stored energies as the new reference.
     pub fn restart(&mut self) {
-        *self = Self {
-            strain: self.strain,
-            kinetic: self.kinetic,
-            strain_start: self.strain,
-            kinetic_start: self.kinetic,
-            ..Self::default()
-        };
+        *self =
+            Self { strain: self.strain, kinetic: self.kinetic, strain_start: self.strain, kinetic_start: self.kinetic, ..Self::default() };
     }
 }
 

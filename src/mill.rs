@@ -394,9 +394,7 @@ impl Mill {
         let turnover = l.wall_work.abs() + l.gravity_work.abs() + l.kinetic_start + l.strain_start + l.dissipated();
         let created = -l.residual();
         if created > ENERGY_GROWTH_LIMIT * turnover + 1e-9 {
-            let ball = (0..self.v.len())
-                .max_by(|&a, &b| self.v[a].norm_squared().total_cmp(&self.v[b].norm_squared()))
-                .unwrap_or(0);
+            let ball = (0..self.v.len()).max_by(|&a, &b| self.v[a].norm_squared().total_cmp(&self.v[b].norm_squared())).unwrap_or(0);
             return Err(self.unstable(
                 ball,
                 format!("{created:.3e} J of energy appeared without input ({turnover:.3e} J turned over); the fastest ball is named"),
@@ -727,7 +725,8 @@ impl Mill {
         self.v = state.velocities;
         self.w = state.spins;
         self.wall_history = state.wall_contacts;
-        self.wall_open = self.wall_history.chunks_exact(3).map(|h| h.iter().enumerate().map(|(k, h)| (h.active as u8) << k).sum()).collect();
+        self.wall_open =
+            self.wall_history.chunks_exact(3).map(|h| h.iter().enumerate().map(|(k, h)| (h.active as u8) << k).sum()).collect();
         self.ledger = state.ledger;
         self.milling = state.milling;
         // The list would be rebuilt at the next step anyway when skin = 0; rebuild it now and

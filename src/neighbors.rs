@@ -167,9 +167,7 @@ impl NeighborList {
             hi = hi.sup(p);
         }
         let dims: [usize; 3] = std::array::from_fn(|k| (((hi[k] - lo[k]) / cutoff).floor() as usize + 1).max(1));
-        let cell_of = |p: &Vec3| -> [usize; 3] {
-            std::array::from_fn(|k| (((p[k] - lo[k]) / cutoff) as usize).min(dims[k] - 1))
-        };
+        let cell_of = |p: &Vec3| -> [usize; 3] { std::array::from_fn(|k| (((p[k] - lo[k]) / cutoff) as usize).min(dims[k] - 1)) };
         let n_cells = dims[0] * dims[1] * dims[2];
         // Counting sort of balls by cell: `starts` indexes into `self.cells`.
         let mut starts = vec![0u32; n_cells + 1];

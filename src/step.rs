@@ -184,12 +184,10 @@ impl Workspace {
     /// Heap bytes in use now.
     pub fn heap_bytes(&self) -> usize {
         let chunk_bytes = |c: &Chunk<PairContact>| {
-            c.contacts.capacity() * std::mem::size_of::<PairContact>()
-                + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
+            c.contacts.capacity() * std::mem::size_of::<PairContact>() + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
         };
         let wall_bytes = |c: &Chunk<WallContactOut>| {
-            c.contacts.capacity() * std::mem::size_of::<WallContactOut>()
-                + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
+            c.contacts.capacity() * std::mem::size_of::<WallContactOut>() + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
         };
         self.pair_chunks.iter().map(chunk_bytes).sum::<usize>()
             + self.wall_chunks.iter().map(wall_bytes).sum::<usize>()
@@ -305,7 +303,15 @@ fn pair_touch(
 /// A ball-ball contact after the contact law `o`: its history, the rolling torque, and the
 /// record of the step.
 #[inline(always)]
-fn pair_finish(p: &StepParams, w: &[Vec3], slot: &PairSlot, k: usize, t: &PairTouch, o: &ContactForces, hist: &mut ContactHistory) -> PairContact {
+fn pair_finish(
+    p: &StepParams,
+    w: &[Vec3],
+    slot: &PairSlot,
+    k: usize,
+    t: &PairTouch,
+    o: &ContactForces,
+    hist: &mut ContactHistory,
+) -> PairContact {
     let (i, j) = (slot.i as usize, slot.j as usize);
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
@@ -590,7 +596,13 @@ struct BallBlock<'a> {
 /// One block: body forces per ball, then local damping, kick and drift over the flat
 /// components of the block, then the per-ball energy terms summed in ball order.
 #[inline(always)]
-fn advance_block(p: &StepParams, b: BallBlock<'_>, scratch: &mut BodyScratch, sums: &mut StepSums, max_speed2: &mut f64) -> Result<(), usize> {
+fn advance_block(
+    p: &StepParams,
+    b: BallBlock<'_>,
+    scratch: &mut BodyScratch,
+    sums: &mut StepSums,
+    max_speed2: &mut f64,
+) -> Result<(), usize> {
     let BallBlock { force, torque, x, v, w, v_mid, w_mid } = b;
     let n = x.len();
     let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
@@ -613,7 +625,14 @@ fn advance_block(p: &StepParams, b: BallBlock<'_>, scratch: &mut BodyScratch, su
         }
     }
     kick_components(components(force), components_mut(v), components_mut(v_mid), components_mut(f_local), (1.0 / p.mass) * p.dt, p.alpha);
-    kick_components(components(torque), components_mut(w), components_mut(w_mid), components_mut(q_local), (1.0 / p.inertia) * p.dt, p.alpha);
+    kick_components(
+        components(torque),
+        components_mut(w),
+        components_mut(w_mid),
+        components_mut(q_local),
+        (1.0 / p.inertia) * p.dt,
+        p.alpha,
+    );
     let (xc, vc) = (components_mut(x), components(v));
     let vc = &vc[..xc.len()];
     for c in 0..xc.len() {
@@ -659,7 +678,16 @@ fn scatter_pair(pc: &PairContact, force: &mut [Vec3], torque: &mut [Vec3], mu_r:
 /// energy and the wall's work to the step's sums.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn scatter_wall(i: usize, t: &WallTouch, o: &ContactForces, e: &WallExtras, force: &mut [Vec3], torque: &mut [Vec3], mu_r: f64, sums: &mut StepSums) {
+fn scatter_wall(
+    i: usize,
+    t: &WallTouch,
+    o: &ContactForces,
+    e: &WallExtras,
+    force: &mut [Vec3],
+    torque: &mut [Vec3],
+    mu_r: f64,
+    sums: &mut StepSums,
+) {
     sums.friction += o.friction;
     sums.strain += o.strain_energy;
     force[i] += o.force;
@@ -689,7 +717,16 @@ fn pair_dissipation(pc: &PairContact, v_mid: &[Vec3], w_mid: &[Vec3], dt: f64) -
 /// Dashpot and rolling dissipation of ball `a`'s wall contact at the mid-step velocities.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn wall_dissipation(a: usize, t: &WallTouch, o: &ContactForces, rolling: &Vec3, v_mid: &[Vec3], w_mid: &[Vec3], omega_bowl: &Vec3, dt: f64) -> [f64; 3] {
+fn wall_dissipation(
+    a: usize,
+    t: &WallTouch,
+    o: &ContactForces,
+    rolling: &Vec3,
+    v_mid: &[Vec3],
+    w_mid: &[Vec3],
+    omega_bowl: &Vec3,
+    dt: f64,
+) -> [f64; 3] {
     let va = v_mid[a] + w_mid[a].cross(&t.lever_a);
     let v_rel = va - t.wall_velocity;
     let e_n = -o.dashpot_normal.dot(&v_rel) * dt;
@@ -793,7 +830,9 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
         // The contact law over all wall contacts of the step in one loop without branches
         // between contacts, which keeps several in flight at once; then the contacts in order.
         laws.clear();
-        laws.extend(touches.iter().zip(shears.iter_mut()).map(|((_, t), shear)| p.law_ball_wall.apply(shear, t.overlap, &t.normal, &t.v_rel, p.dt)));
+        laws.extend(
+            touches.iter().zip(shears.iter_mut()).map(|((_, t), shear)| p.law_ball_wall.apply(shear, t.overlap, &t.normal, &t.v_rel, p.dt)),
+        );
         extras.clear();
         for ((((i, wi), t), shear), o) in touches.iter().zip(shears.iter()).zip(laws.iter()) {
             let (i, wi) = (*i as usize, *wi as usize);
@@ -901,14 +940,13 @@ fn step_phased(
     // 4. Body forces, local damping, leapfrog, per ball.
     let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
     let (force, torque): (&[Vec3], &[Vec3]) = (force, torque);
-    let views = s
-        .x
-        .chunks_mut(ball_len)
-        .zip(s.v.chunks_mut(ball_len))
-        .zip(s.w.chunks_mut(ball_len))
-        .zip(v_mid.chunks_mut(ball_len))
-        .zip(w_mid.chunks_mut(ball_len))
-        .zip(terms.chunks_mut(ball_len));
+    let views =
+        s.x.chunks_mut(ball_len)
+            .zip(s.v.chunks_mut(ball_len))
+            .zip(s.w.chunks_mut(ball_len))
+            .zip(v_mid.chunks_mut(ball_len))
+            .zip(w_mid.chunks_mut(ball_len))
+            .zip(terms.chunks_mut(ball_len));
     let first_failure = std::sync::Mutex::new(None::<usize>);
     drive(pool, views, |c, (((((xs, vs), ws_), vms), wms), ts)| {
         let base = c * ball_len;

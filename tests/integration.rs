@@ -1,8 +1,8 @@
 //! Physics verification of the kernel: one test binary (one link step on 2 cores).
 
 mod integration {
-    pub mod common;
     mod binary_impacts;
+    pub mod common;
     mod conservation;
     mod friction;
     mod fuzz;

@@ -47,7 +47,9 @@ pub fn value_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny
 pub fn config_from_dict(d: &Bound<'_, PyDict>) -> PyResult<MillConfig> {
     let mut c = MillConfig::default();
     for (k, value) in d.iter() {
-        let key: String = k.extract().map_err(|_| Error::config("config", k.repr().map(|r| r.to_string()).unwrap_or_default(), "setting names must be strings"))?;
+        let key: String = k
+            .extract()
+            .map_err(|_| Error::config("config", k.repr().map(|r| r.to_string()).unwrap_or_default(), "setting names must be strings"))?;
         if !RUN_FLAGS.contains(&key.as_str()) {
             c.set(&key, &value_of(&value))?;
         }
@@ -84,15 +86,11 @@ pub fn vec3_array<'py>(py: Python<'py>, v: &[Vec3]) -> Bound<'py, PyAny> {
 
 pub fn vec3_from(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<Vec3>> {
     let item = d.get_item(key)?.ok_or_else(|| PyErr::from(Error::State(format!("missing '{key}'"))))?;
-    let arr: PyReadonlyArray2<'_, f64> = item
-        .extract()
-        .map_err(|_| PyErr::from(Error::State(format!("'{key}' must be a float64 array of shape (N, 3)"))))?;
+    let arr: PyReadonlyArray2<'_, f64> =
+        item.extract().map_err(|_| PyErr::from(Error::State(format!("'{key}' must be a float64 array of shape (N, 3)"))))?;
     let shape = arr.shape();
     if shape[1] != 3 {
-        return Err(PyErr::from(Error::State(format!(
-            "'{key}' must have shape (N, 3), got ({}, {})",
-            shape[0], shape[1]
-        ))));
+        return Err(PyErr::from(Error::State(format!("'{key}' must have shape (N, 3), got ({}, {})", shape[0], shape[1]))));
     }
     let a = arr.as_array();
     Ok(a.rows().into_iter().map(|r| Vec3::new(r[0], r[1], r[2])).collect())
@@ -100,9 +98,8 @@ pub fn vec3_from(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<Vec3>> {
 
 fn floats_from(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<f64>> {
     let item = d.get_item(key)?.ok_or_else(|| PyErr::from(Error::State(format!("missing '{key}'"))))?;
-    let arr: PyReadonlyArray1<'_, f64> = item
-        .extract()
-        .map_err(|_| PyErr::from(Error::State(format!("'{key}' must be a 1-D float64 array"))))?;
+    let arr: PyReadonlyArray1<'_, f64> =
+        item.extract().map_err(|_| PyErr::from(Error::State(format!("'{key}' must be a 1-D float64 array"))))?;
     Ok(arr.as_array().to_vec())
 }
 
@@ -141,15 +138,10 @@ pub fn state_to_dict<'py>(py: Python<'py>, s: &MillState) -> PyResult<Bound<'py,
     let wall_hist: Vec<f64> = s.wall_contacts.iter().flat_map(history_row).collect();
     let err = |e: numpy::ndarray::ShapeError| PyErr::from(Error::State(e.to_string()));
     d.set_item("pair_index", numpy::ndarray::Array2::from_shape_vec((p, 2), index).map_err(err)?.into_pyarray(py))?;
-    d.set_item(
-        "pair_history",
-        numpy::ndarray::Array2::from_shape_vec((p, HISTORY_WIDTH), pair_hist).map_err(err)?.into_pyarray(py),
-    )?;
+    d.set_item("pair_history", numpy::ndarray::Array2::from_shape_vec((p, HISTORY_WIDTH), pair_hist).map_err(err)?.into_pyarray(py))?;
     d.set_item(
         "wall_history",
-        numpy::ndarray::Array2::from_shape_vec((s.wall_contacts.len(), HISTORY_WIDTH), wall_hist)
-            .map_err(err)?
-            .into_pyarray(py),
+        numpy::ndarray::Array2::from_shape_vec((s.wall_contacts.len(), HISTORY_WIDTH), wall_hist).map_err(err)?.into_pyarray(py),
     )?;
     d.set_item("ledger", s.ledger.values().to_vec().into_pyarray(py))?;
     Ok(d)
@@ -190,9 +182,7 @@ pub fn state_from_dict(d: &Bound<'_, PyDict>) -> PyResult<MillState> {
     let wall_contacts = rows("wall_history", HISTORY_WIDTH)?.iter().map(|r| history_from(r)).collect();
     let l = floats_from(d, "ledger")?;
     let ledger = EnergyLedger::from_values(
-        l.as_slice()
-            .try_into()
-            .map_err(|_| bad(format!("'ledger' must have {} entries, got {}", EnergyLedger::NAMES.len(), l.len())))?,
+        l.as_slice().try_into().map_err(|_| bad(format!("'ledger' must have {} entries, got {}", EnergyLedger::NAMES.len(), l.len())))?,
     );
     Ok(MillState {
         step_index,

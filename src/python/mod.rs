@@ -224,10 +224,8 @@ impl PyMill {
             let n = self.inner.positions().len();
             let shape = (s.positions_bowl.len() / n, n, 3);
             let flat = |v: &[crate::math::Vec3]| -> Vec<f64> { v.iter().flat_map(|p| [p.x, p.y, p.z]).collect() };
-            let pos = numpy::ndarray::Array3::from_shape_vec(shape, flat(&s.positions_bowl))
-                .map_err(|e| Error::State(e.to_string()))?;
-            let vel = numpy::ndarray::Array3::from_shape_vec(shape, flat(&s.velocities))
-                .map_err(|e| Error::State(e.to_string()))?;
+            let pos = numpy::ndarray::Array3::from_shape_vec(shape, flat(&s.positions_bowl)).map_err(|e| Error::State(e.to_string()))?;
+            let vel = numpy::ndarray::Array3::from_shape_vec(shape, flat(&s.velocities)).map_err(|e| Error::State(e.to_string()))?;
             d.set_item("positions_bowl", pos.into_pyarray(py))?;
             d.set_item("velocities", vel.into_pyarray(py))?;
         }
@@ -321,12 +319,7 @@ impl PyMill {
     /// for a charge of another config, or for a state that is not a settled, not yet milling one.
     #[staticmethod]
     #[pyo3(signature = (config, settled, record_balls = false, keep_impact_log = false))]
-    fn from_settled(
-        config: &Bound<'_, PyDict>,
-        settled: &Bound<'_, PyDict>,
-        record_balls: bool,
-        keep_impact_log: bool,
-    ) -> PyResult<Self> {
+    fn from_settled(config: &Bound<'_, PyDict>, settled: &Bound<'_, PyDict>, record_balls: bool, keep_impact_log: bool) -> PyResult<Self> {
         let cfg = config_from_dict(config)?;
         let bad = |m: String| Error::State(format!("invalid settled charge: {m}"));
         let get = |key: &str| settled.get_item(key)?.ok_or_else(|| PyErr::from(bad(format!("missing '{key}'"))));
@@ -440,11 +433,7 @@ fn critical_dt(config: &Bound<'_, PyDict>) -> PyResult<f64> {
 /// The bowl's prescribed motion at milling times ``t`` [s]: a dict of arrays ``centre_x``,
 /// ``centre_y`` [m], ``velocity_x``, ``velocity_y`` [m/s], ``spin`` [rad/s], ``angle`` [rad].
 #[pyfunction]
-fn bowl_motion<'py>(
-    py: Python<'py>,
-    config: &Bound<'py, PyDict>,
-    t: PyReadonlyArray1<'py, f64>,
-) -> PyResult<Bound<'py, PyDict>> {
+fn bowl_motion<'py>(py: Python<'py>, config: &Bound<'py, PyDict>, t: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
     let motion = BowlMotion::new(&config_from_dict(config)?);
     let states: Vec<_> = t.as_array().iter().map(|&ti| motion.at(ti)).collect();
     let d = PyDict::new(py);
@@ -489,10 +478,7 @@ fn run_many<'py>(
     sample_interval: f64,
     threads: usize,
 ) -> PyResult<Bound<'py, PyList>> {
-    let cfgs = configs
-        .iter()
-        .map(|c| config_from_dict(c.cast::<PyDict>()?))
-        .collect::<PyResult<Vec<_>>>()?;
+    let cfgs = configs.iter().map(|c| config_from_dict(c.cast::<PyDict>()?)).collect::<PyResult<Vec<_>>>()?;
     // Per run: (record_balls, keep_impact_log), as the dict gives them (default off).
     let flags = configs
         .iter()

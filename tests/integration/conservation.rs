@@ -45,14 +45,7 @@ fn oblique_collision_with_friction_conserves_linear_and_angular_momentum() {
 }
 
 fn conservative(cfg: MillConfig) -> MillConfig {
-    MillConfig {
-        ball_friction: 0.0,
-        wall_friction: 0.0,
-        viscous_normal: 0.0,
-        viscous_shear: 0.0,
-        local_damping: 0.0,
-        ..cfg
-    }
+    MillConfig { ball_friction: 0.0, wall_friction: 0.0, viscous_normal: 0.0, viscous_shear: 0.0, local_damping: 0.0, ..cfg }
 }
 
 /// Balls dropped in a resting bowl with gravity, no friction, no damping: the ledger's residual

@@ -2,9 +2,9 @@
 
 use super::common::{free_space, mill_with};
 use planetmill::DashpotMode;
+use planetmill::MillConfig;
 use planetmill::contact::LinearContactLaw;
 use planetmill::math::Vec3;
-use planetmill::MillConfig;
 
 /// A block (no rotation) held on a plane by a constant normal overlap and pulled by a constant
 /// tangential force T, integrated with the leapfrog through the contact law.

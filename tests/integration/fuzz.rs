@@ -6,15 +6,7 @@ use planetmill::{Error, Mill, MillConfig};
 use proptest::prelude::*;
 
 fn any_f64() -> impl Strategy<Value = f64> {
-    prop_oneof![
-        Just(f64::NAN),
-        Just(f64::INFINITY),
-        Just(-f64::INFINITY),
-        Just(0.0),
-        -1e3..1e3f64,
-        -1.0..1.0f64,
-        1e-12..1e-3f64,
-    ]
+    prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-f64::INFINITY), Just(0.0), -1e3..1e3f64, -1.0..1.0f64, 1e-12..1e-3f64,]
 }
 
 prop_compose! {

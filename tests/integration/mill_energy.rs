@@ -18,7 +18,11 @@ fn energy_balance_closes_within_half_a_percent_at_400_rpm() {
             mill.run(0.15, 0.0).unwrap();
             let l = mill.ledger().clone();
             let share = l.residual().abs() / l.wall_work;
-            eprintln!("400 r/min {kinematics:?} L_d {local_damping}: dt {:.3e}, wall work {:.3} J, residual {share:.2e}", mill.config().dt(), l.wall_work);
+            eprintln!(
+                "400 r/min {kinematics:?} L_d {local_damping}: dt {:.3e}, wall work {:.3} J, residual {share:.2e}",
+                mill.config().dt(),
+                l.wall_work
+            );
             assert!(l.wall_work > 1.0, "wall work {}", l.wall_work);
             assert!(share < 0.005, "{kinematics:?}, L_d {local_damping}: residual {share:.2e} of the wall work");
             if local_damping > 0.0 {
