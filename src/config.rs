@@ -583,7 +583,8 @@ mod tests {
 
     #[test]
     fn invalid_settings_name_the_field() {
-        let cases: Vec<(&str, Box<dyn Fn(&mut MillConfig)>)> = vec![
+        type Mutation = Box<dyn Fn(&mut MillConfig)>;
+        let cases: Vec<(&str, Mutation)> = vec![
             ("ball_radius", Box::new(|c| c.ball_radius = -1.0)),
             ("ball_density", Box::new(|c| c.ball_density = 0.0)),
             ("ball_kn", Box::new(|c| c.ball_kn = f64::NAN)),

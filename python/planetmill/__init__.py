@@ -14,23 +14,29 @@ Modules follow the user's work: ``config`` (settings), ``simulate`` (one run), `
 
 from . import _core
 from .config import MillConfig
-from .exceptions import ConfigError, DataError, InstabilityError, PlanetmillError, StateError
+from .exceptions import (
+    ConfigError,
+    DataError,
+    InstabilityError,
+    PlanetmillError,
+    StateError,
+)
 from .simulate import EnergyResidualWarning, SimulationResult, simulate, simulate_many
 
 __version__ = _core.__version__
 Mill = _core.Mill
 
 __all__ = [
+    "ConfigError",
+    "DataError",
+    "EnergyResidualWarning",
+    "InstabilityError",
     "Mill",
     "MillConfig",
+    "PlanetmillError",
     "SimulationResult",
-    "EnergyResidualWarning",
+    "StateError",
+    "__version__",
     "simulate",
     "simulate_many",
-    "PlanetmillError",
-    "ConfigError",
-    "InstabilityError",
-    "StateError",
-    "DataError",
-    "__version__",
 ]

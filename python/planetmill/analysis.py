@@ -14,8 +14,9 @@ All inputs are SI: speeds in r/min, energies in J, powers in W.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -175,12 +176,12 @@ def block_powers(series: Mapping[str, np.ndarray], key: str = "wall_work", block
 
 
 __all__ = [
-    "PowerLawFit",
-    "LinearFit",
-    "power_law_fit",
-    "linear_fit",
-    "power_split",
     "SPLIT_TERMS",
-    "running_power",
+    "LinearFit",
+    "PowerLawFit",
     "block_powers",
+    "linear_fit",
+    "power_law_fit",
+    "power_split",
+    "running_power",
 ]

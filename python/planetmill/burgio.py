@@ -26,8 +26,9 @@ SI units throughout.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.optimize import brentq
@@ -124,8 +125,8 @@ def flight(disc_omega: float, bowl_omega: float, disc_radius: float, path_radius
     phi_d = math.acos(c)
     if normal_push(W, w, Rp, r, phi_d + 1e-6 * math.copysign(1.0, rel)) > 0.0:
         phi_d = -phi_d
-    centre = lambda t: np.array([Rp * math.cos(W * t), Rp * math.sin(W * t)])  # noqa: E731
-    centre_v = lambda t: np.array([-Rp * W * math.sin(W * t), Rp * W * math.cos(W * t)])  # noqa: E731
+    centre = lambda t: np.array([Rp * math.cos(W * t), Rp * math.sin(W * t)])
+    centre_v = lambda t: np.array([-Rp * W * math.sin(W * t), Rp * W * math.cos(W * t)])
     p0 = centre(0.0) + r * np.array([math.cos(phi_d), math.sin(phi_d)])
     v0 = centre_v(0.0) + w * r * np.array([-math.sin(phi_d), math.cos(phi_d)])
 
@@ -382,7 +383,7 @@ def _verdict(speed_rows: Sequence[dict[str, Any]], fill_rows: Sequence[dict[str,
         )
     if len(fill_rows) >= 2:
         first, last = fill_rows[0], fill_rows[-1]
-        per_ball = lambda r: r["dem_contact_w"] / r["n_balls"]  # noqa: E731
+        per_ball = lambda r: r["dem_contact_w"] / r["n_balls"]
         out.append(
             f"Filling: DEM contact dissipation per ball goes from {per_ball(first):.3g} W ({first['n_balls']} ball) to "
             f"{per_ball(last):.3g} W ({last['n_balls']} balls), ball-ball contacts taking {_fmt(last['dem_ball_share'], '.0%')} "
@@ -393,4 +394,4 @@ def _verdict(speed_rows: Sequence[dict[str, Any]], fill_rows: Sequence[dict[str,
     return out
 
 
-__all__ = ["BurgioResult", "model", "detachment", "detach_speed", "flight", "closed_form_energy", "balls_to_fill", "dem_rows", "report_section"]
+__all__ = ["BurgioResult", "balls_to_fill", "closed_form_energy", "dem_rows", "detach_speed", "detachment", "flight", "model", "report_section"]

@@ -49,7 +49,7 @@ def save(path: str | Path, mill: Any, config: MillConfig, sample_interval: float
     arrays = {k: np.asarray(state[k]) for k in STATE_ARRAYS}
     arrays.update({f"series/{k}": np.asarray(v) for k, v in series.items()})
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    np.savez(buf, **arrays)  # type: ignore[arg-type]  # numpy's stub reads **arrays as options
     payload = buf.getvalue()
     header = {
         "format_version": FORMAT_VERSION,
@@ -99,7 +99,7 @@ def read(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     try:
         with np.load(io.BytesIO(payload), allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except Exception as e:  # numpy raises several kinds on a bad archive
+    except Exception as e:  # noqa: BLE001 - numpy raises several kinds on a bad archive
         raise StateError(f"{p}: checkpoint payload cannot be read: {e}") from None
     missing = [k for k in STATE_ARRAYS if k not in arrays]
     if missing:
@@ -129,7 +129,7 @@ def load(path: str | Path, config: MillConfig | None = None) -> tuple[Any, MillC
                 raise StateError(f"{path}: checkpoint is of another run: {key} = {stored.get(key)!r} there, {mine.get(key)!r} here")
     cfg = MillConfig.from_dict(stored, source=str(path))
     mill = _core.Mill(cfg.core_dict())
-    state = {k: arrays[k] for k in STATE_ARRAYS}
+    state: dict[str, Any] = {k: arrays[k] for k in STATE_ARRAYS}
     state["step_index"] = int(header["step_index"])
     state["milling"] = bool(header["milling"])
     mill.restore(state)
@@ -163,7 +163,7 @@ def run_with_checkpoints(
         mill = _core.Mill(cfg.core_dict())
         mill.settle()
         series = {}
-    dt = float(cfg.dt)
+    dt = cfg.step_s
     every = max(1, round(sample_interval / dt))
     total = round(seconds / dt)
     if series and len(series["time"]) and round(series["time"][-1] / dt) % every != 0 and mill.step_index < total:

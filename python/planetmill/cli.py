@@ -11,7 +11,8 @@ import importlib
 import json
 import math
 import sys
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from .config import ACCURATE_DT, MillConfig, check_run_time, default, run_settings
 from .exceptions import ConfigError, InstabilityError, PlanetmillError

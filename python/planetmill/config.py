@@ -122,6 +122,11 @@ class MillConfig:
         object.__setattr__(out, "_checked", True)
         return out
 
+    @property
+    def step_s(self) -> float:
+        """The time step this config runs [s]: ``dt``, or the core's recommended step if unset."""
+        return self.dt if self.dt is not None else self.resolved().dt  # type: ignore[return-value]
+
     def to_toml(self) -> str:
         """The settings as TOML (unset optional values are left out)."""
         lines = []
@@ -174,7 +179,7 @@ def check_run_time(value: Any, name: str = "seconds", where: str = "invalid opti
     """A run's milled time or sampling interval [s] as a float: a finite number > 0 (a run of
     no time has no power), else RunSettingError naming ``name``. The one check of both on the
     Python side; the core's own (``_core.check_duration``, >= 0) guards its API."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(float(value)) and float(value) > 0):
         raise RunSettingError(f"{where}: {name} = {value!r}: a finite number > 0")
     return float(value)
 

@@ -35,4 +35,4 @@ def read_input(path: str | Path, what: str, error: type[PlanetmillError]) -> byt
         raise error(f"{what} {p} cannot be read: {e.strerror}") from None
 
 
-__all__ = ["PlanetmillError", "ConfigError", "InstabilityError", "StateError", "DataError", "RunSettingError"]
+__all__ = ["ConfigError", "DataError", "InstabilityError", "PlanetmillError", "RunSettingError", "StateError"]

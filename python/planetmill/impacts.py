@@ -14,7 +14,8 @@ after milling started are events. See docs/impacts.md.
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -240,16 +241,16 @@ def plot_spectrum(impacts: Mapping[str, Any], path: str, title: str = "") -> Non
 
 __all__ = [
     "KINDS",
-    "impact_summary",
-    "summary_of",
-    "hist_edges",
-    "log_histogram",
-    "open_contacts",
-    "contact_balance",
-    "restitution_from_damping",
-    "damping_from_restitution",
-    "format_impacts",
-    "plot_spectrum",
     "ball_mass",
     "charge_mass",
+    "contact_balance",
+    "damping_from_restitution",
+    "format_impacts",
+    "hist_edges",
+    "impact_summary",
+    "log_histogram",
+    "open_contacts",
+    "plot_spectrum",
+    "restitution_from_damping",
+    "summary_of",
 ]

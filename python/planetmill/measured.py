@@ -119,7 +119,7 @@ def parse_measured(text: str, source: str) -> Measured:
         raise DataError(f"{source}: unknown column {unknown[0]!r}; allowed: {', '.join(REQUIRED + OPTIONAL)}")
     dupes = {h for h in header if header.count(h) > 1}
     if dupes:
-        raise DataError(f"{source}: column {sorted(dupes)[0]!r} appears twice")
+        raise DataError(f"{source}: column {min(dupes)!r} appears twice")
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         raise DataError(f"{source}: missing column {missing[0]!r} (required: {', '.join(REQUIRED)})")

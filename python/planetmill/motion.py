@@ -11,8 +11,9 @@ of the bowl bottom, axes turning with the bowl) and ``series['velocities']`` (sa
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -221,4 +222,4 @@ def animate(result: Any, path: str, fps: int = 20, max_frames: int = 200, frame:
     return len(idx)
 
 
-__all__ = ["Regime", "REGIMES", "classify", "free_flight", "bowl_velocities", "plot_velocity_distribution", "animate"]
+__all__ = ["REGIMES", "Regime", "animate", "bowl_velocities", "classify", "free_flight", "plot_velocity_distribution"]

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Callable, Union
 
 from .exceptions import DataError
 
@@ -31,7 +31,7 @@ KINETIC_POWER_LAW_R2 = 0.98
 #: R^2 of the paper's linear fit of measured power against speed (Fig. 6).
 POWER_LINEAR_R2 = 0.99
 
-PathLike = Union[str, Path]
+PathLike = str | Path
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ def _number(text: str) -> float:
 
 
 def read_csv(
-    path: PathLike, columns: dict[str, Callable[[str], float]], optional: tuple[str, ...] = ()
+    path: PathLike, columns: Mapping[str, Callable[[str], float]], optional: tuple[str, ...] = ()
 ) -> list[dict[str, float | None]]:
     """Rows of a CSV file with a header line; lines starting with ``#`` are comments.
 
@@ -183,16 +183,16 @@ def measurement_sd_w(speed_rpm: float) -> float | None:
 
 
 __all__ = [
-    "MECHANICAL_LOSS",
-    "KINETIC_RANGE_J",
     "KINETIC_POWER_LAW_R2",
+    "KINETIC_RANGE_J",
+    "MECHANICAL_LOSS",
     "POWER_LINEAR_R2",
     "MeasuredPower",
-    "PowerByDuration",
     "ModelRow",
-    "read_csv",
+    "PowerByDuration",
     "load_measured_power",
-    "load_power_by_duration",
     "load_model_table",
+    "load_power_by_duration",
     "measurement_sd_w",
+    "read_csv",
 ]

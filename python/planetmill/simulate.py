@@ -7,8 +7,9 @@ Stepping happens in the Rust core with the GIL released; a Python call runs mill
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -69,7 +70,7 @@ def summarize(
     t = series["time"]
     seconds = float(t[-1]) if len(t) else 0.0
     dt = float(config.dt) if config.dt is not None else float("nan")
-    steps = int(round(seconds / dt)) if seconds > 0 else 0
+    steps = round(seconds / dt) if seconds > 0 else 0
     per_second = (lambda x: x / seconds) if seconds > 0 else (lambda x: float("nan"))
     wall_work = ledger["wall_work"]
     half = t >= 0.5 * seconds
@@ -203,4 +204,4 @@ def simulate_many(
     return out
 
 
-__all__ = ["SimulationResult", "simulate", "simulate_many", "settle_charge", "settle_key", "summarize", "block_power", "PlanetmillError"]
+__all__ = ["PlanetmillError", "SimulationResult", "block_power", "settle_charge", "settle_key", "simulate", "simulate_many", "summarize"]

@@ -20,11 +20,15 @@ import json
 import sqlite3
 import time
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # typing.Self is Python 3.11+; annotations are not evaluated at run time
+    from typing_extensions import Self
 
 from . import _core
 from .config import MillConfig, check_run_time
@@ -114,7 +118,8 @@ class RunRecord:
 def encode_series(series: dict[str, np.ndarray]) -> bytes:
     """The series as a compressed ``.npz`` archive (no pickles)."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in series.items()})
+    # numpy's stub reads **arrays as its keyword options.
+    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in series.items()})  # type: ignore[arg-type]
     return buf.getvalue()
 
 
@@ -143,6 +148,7 @@ CREATE TABLE IF NOT EXISTS runs (
 );
 INSERT OR IGNORE INTO planetmill_meta (name, value) VALUES ('schema_version', '{SCHEMA_VERSION}');
 """
+
 
 
 class ResultStore:
@@ -245,7 +251,7 @@ class ResultStore:
             self.conn.execute("BEGIN IMMEDIATE")
             return self.conn
 
-        def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
             if exc_type is None:
                 self.conn.execute("COMMIT")
             else:
@@ -307,10 +313,10 @@ class ResultStore:
     def close(self) -> None:
         self._conn.close()
 
-    def __enter__(self) -> ResultStore:
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def __repr__(self) -> str:
@@ -349,7 +355,7 @@ class ResultStore:
             summary = json.loads(summary_json)
             config = MillConfig(**json.loads(config_json))
             if not isinstance(summary, dict):
-                raise ValueError("summary is not an object")
+                raise ValueError("summary is not an object")  # noqa: TRY004 - reported as a corrupt record below
             if run_key(config, seconds, sample_interval) != key:
                 raise ValueError("its settings do not match its key")
         except Exception as e:  # noqa: BLE001 - any damage means: make the run again
@@ -366,4 +372,4 @@ class ResultStore:
         return record, None
 
 
-__all__ = ["CODE_VERSION", "SCHEMA_VERSION", "ResultStore", "RunRecord", "run_key", "encode_series", "decode_series"]
+__all__ = ["CODE_VERSION", "SCHEMA_VERSION", "ResultStore", "RunRecord", "decode_series", "encode_series", "run_key"]

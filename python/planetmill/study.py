@@ -19,9 +19,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from .config import MillConfig, check_run_time
 from .exceptions import ConfigError
@@ -69,7 +70,7 @@ def _with_ball_diameter(cfg: MillConfig, d_mm: float, base: MillConfig, same_mas
         "ball_ks": base.ball_ks * r / base.ball_radius,
     }
     if same_mass:
-        changes["n_balls"] = max(1, int(round(base.n_balls * (base.ball_radius / r) ** 3)))
+        changes["n_balls"] = max(1, round(base.n_balls * (base.ball_radius / r) ** 3))
     return cfg.with_(**changes)
 
 
@@ -137,7 +138,7 @@ def parse_values(f: Factor, values: Sequence[str | float]) -> list[float]:
     return out
 
 
-def study_configs(base: MillConfig, param: str, values: Sequence[float], speeds: Sequence[float] | None = None) -> list[tuple[float, float, MillConfig]]:
+def study_configs(base: MillConfig, param: str, values: Sequence[float | str], speeds: Sequence[float] | None = None) -> list[tuple[float, float, MillConfig]]:
     """(speed, value, config) for every speed and value, each config checked by the core."""
     f = factor(param)
     vals = parse_values(f, values)
@@ -257,7 +258,7 @@ def format_table(study: Study) -> str:
             cells.append("n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt.format(v))
         body.append(cells)
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
-    line = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, widths))  # noqa: E731
+    line = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, widths))
     return "\n".join([line(head), line(["-" * w for w in widths]), *map(line, body)])
 
 
@@ -344,4 +345,4 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
     p.set_defaults(func=cmd_study)
 
 
-__all__ = ["FACTORS", "Factor", "Study", "factor", "parse_values", "study_configs", "run_recorded", "run_study", "format_table", "plot_study", "add_subcommand"]
+__all__ = ["FACTORS", "Factor", "Study", "add_subcommand", "factor", "format_table", "parse_values", "plot_study", "run_recorded", "run_study", "study_configs"]

@@ -26,10 +26,11 @@ import threading
 import time
 import warnings
 from collections import deque
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from multiprocessing.connection import wait as mp_wait
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -310,6 +311,7 @@ def _run_processes(todo: Todo, groups: Groups, seconds: float, sample_interval: 
                 elif w.proc.sentinel not in ready:
                     continue
                 job = w.task
+                assert job is not None  # only busy workers are waited on
                 if reply is not None:
                     w.task = None
                     deaths = 0
@@ -384,11 +386,11 @@ def _run_dask(todo: Todo, groups: Groups, seconds: float, sample_interval: float
     settles: list[Any] = []
     try:
         settle_of = {}
-        for keys in groups:
-            fut = client.submit(_settle_record, config_of[keys[0]], pure=False)
+        for group in groups:
+            fut = client.submit(_settle_record, config_of[group[0]], pure=False)
             settles.append(fut)
-            settle_of.update(dict.fromkeys(keys, fut))
-        keys = {}
+            settle_of.update(dict.fromkeys(group, fut))
+        keys: dict[str, str] = {}
         for k, c in todo:
             if k in settle_of:
                 fut = client.submit(_simulate_after_settle, k, c, seconds, sample_interval, settle_of[k], pure=False)
@@ -407,7 +409,7 @@ def _run_dask(todo: Todo, groups: Groups, seconds: float, sample_interval: float
     except BaseException:
         try:
             client.cancel(futures + settles)
-        except Exception:  # noqa: BLE001 - closing anyway
+        except Exception:  # noqa: BLE001, S110 - closing anyway
             pass
         raise
     finally:
@@ -469,7 +471,7 @@ def run_sweep(
     config_of = dict(zip(keys, resolved))
 
     own_store = isinstance(store, (str, Path))
-    db: ResultStore | None = ResultStore(store) if own_store else store  # type: ignore[arg-type]
+    db: ResultStore | None = ResultStore(store) if isinstance(store, (str, Path)) else store
     results: dict[str, RunRecord] = {}
     errors: list[tuple[str, BaseException]] = []
     bar = None
@@ -676,4 +678,4 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
     p.set_defaults(func=cmd_sweep)
 
 
-__all__ = ["RunRecord", "run_sweep", "speed_sweep", "comparable", "TIMING_KEYS", "DEFAULT_SPEEDS", "add_subcommand"]
+__all__ = ["DEFAULT_SPEEDS", "TIMING_KEYS", "RunRecord", "add_subcommand", "comparable", "run_sweep", "speed_sweep"]

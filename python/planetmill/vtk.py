@@ -12,8 +12,9 @@ bowl moved to its place at every frame. Spins are absolute angular velocities [r
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -82,7 +83,7 @@ def read_pvd(path: str | Path) -> list[tuple[float, int, Path]]:
     path = Path(path)
     root = ET.parse(path).getroot()
     return [
-        (float(d.get("timestep")), int(d.get("part", 0)), path.parent / d.get("file"))
+        (float(d.get("timestep", "nan")), int(d.get("part", 0)), path.parent / d.get("file", ""))
         for d in root.iter("DataSet")
     ]
 
@@ -173,8 +174,9 @@ def record(
     cfg = (config or MillConfig()).resolved()
     mill = _core.Mill(cfg.core_dict())
     mill.settle()
-    steps = max(1, int(round(frame_interval / cfg.dt)))
-    frames = int(round(seconds / (steps * cfg.dt)))
+    dt = cfg.step_s
+    steps = max(1, round(frame_interval / dt))
+    frames = round(seconds / (steps * dt))
     t, x, v, w = [mill.time], [mill.positions()], [mill.velocities()], [mill.spins()]
     for _ in range(frames):
         mill.run_steps(steps, 0)
@@ -201,4 +203,4 @@ def write_result(result: Any, out_dir: str | Path, frame: str = "bowl", name: st
     return write_series(out_dir, cfg, t, lab, np.asarray(s["velocities"], float), None, frame=frame, name=name)
 
 
-__all__ = ["bowl_surface", "write_series", "write_result", "record", "write_pvd", "read_pvd", "FRAMES"]
+__all__ = ["FRAMES", "bowl_surface", "read_pvd", "record", "write_pvd", "write_result", "write_series"]

@@ -263,7 +263,8 @@ impl PyMill {
         let log = &self.inner.impacts().log;
         let d = PyDict::new(py);
         d.set_item("kind", log.iter().map(|e| e.kind as i64).collect::<Vec<_>>().into_pyarray(py))?;
-        let cols: [(&str, fn(&crate::impacts::ImpactEvent) -> f64); 6] = [
+        type Column = (&'static str, fn(&crate::impacts::ImpactEvent) -> f64);
+        let cols: [Column; 6] = [
             ("t_start", |e| e.t_start),
             ("duration", |e| e.duration),
             ("approach_speed", |e| e.approach_speed),
