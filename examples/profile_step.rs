@@ -66,8 +66,8 @@ fn main() {
         "N={n}: {steps} steps in {seconds:.3} s: {:.4} M steps/s, {:.1} ns/ball-step; wall work {:?} J, friction {:?} J, residual {:.3e} J",
         steps as f64 / seconds / 1e6,
         seconds / (steps * n) as f64 * 1e9,
-        l.wall_work,
-        l.friction,
+        l[planetmill::Term::WallWork],
+        l[planetmill::Term::Friction],
         l.residual()
     );
 }

@@ -6,28 +6,120 @@
 //! the leapfrog's kinetic energy change equals the work of the forces exactly; the residual is
 //! then what the springs and the slip rule leave over, and shrinks with dt.
 
-/// Cumulative energy sums [J], all from the start of milling.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct EnergyLedger {
+use std::ops::{AddAssign, Index, IndexMut};
+
+/// The terms of the balance that a step adds up: the two inputs and the sinks. A new sink is a
+/// new variant here (its name in [`Term::name`]); the ledger, the series and Python's sink list
+/// follow from it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Term {
     /// Work of the walls on the balls, sum F(wall on ball) . v_wall(contact point) dt (Eq. 6),
     /// including the drive of the air and charge that turn with the bowl.
-    pub wall_work: f64,
+    WallWork,
     /// Work of gravity.
-    pub gravity_work: f64,
+    GravityWork,
     /// Friction (slip) dissipation (Eq. 8).
-    pub friction: f64,
+    Friction,
     /// Normal dashpot dissipation.
-    pub viscous_normal: f64,
+    ViscousNormal,
     /// Shear dashpot dissipation.
-    pub viscous_shear: f64,
+    ViscousShear,
     /// PFC local damping dissipation.
-    pub local_damping: f64,
+    LocalDamping,
     /// Rolling resistance dissipation.
-    pub rolling: f64,
+    Rolling,
     /// Air drag dissipation.
-    pub air_drag: f64,
+    AirDrag,
     /// Charge damping dissipation.
-    pub charge_damping: f64,
+    ChargeDamping,
+}
+
+impl Term {
+    /// Every term, in the order of [`Terms`] (and of a checkpoint's ledger array).
+    pub const ALL: [Term; 9] = [
+        Term::WallWork,
+        Term::GravityWork,
+        Term::Friction,
+        Term::ViscousNormal,
+        Term::ViscousShear,
+        Term::LocalDamping,
+        Term::Rolling,
+        Term::AirDrag,
+        Term::ChargeDamping,
+    ];
+    /// Number of terms.
+    pub const COUNT: usize = Self::ALL.len();
+    /// Number of inputs (the first terms of [`Term::ALL`]); the rest are sinks.
+    pub const INPUTS: usize = 2;
+    /// The names of the sinks, in order (Python's `SINKS`, the series columns).
+    pub const SINK_NAMES: [&'static str; Self::COUNT - Self::INPUTS] = {
+        let mut out = [""; Self::COUNT - Self::INPUTS];
+        let mut k = 0;
+        while k < out.len() {
+            out[k] = Self::ALL[k + Self::INPUTS].name();
+            k += 1;
+        }
+        out
+    };
+
+    /// The name in dicts, series and summaries.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Term::WallWork => "wall_work",
+            Term::GravityWork => "gravity_work",
+            Term::Friction => "friction",
+            Term::ViscousNormal => "viscous_normal",
+            Term::ViscousShear => "viscous_shear",
+            Term::LocalDamping => "local_damping",
+            Term::Rolling => "rolling",
+            Term::AirDrag => "air_drag",
+            Term::ChargeDamping => "charge_damping",
+        }
+    }
+
+    /// Whether the term dissipates energy (all but the two inputs).
+    pub const fn is_sink(self) -> bool {
+        self as usize >= Self::INPUTS
+    }
+}
+
+/// One number per [`Term`] [J], indexed by it: a step's sums or the ledger's running totals.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Terms(pub [f64; Term::COUNT]);
+
+impl Index<Term> for Terms {
+    type Output = f64;
+    fn index(&self, t: Term) -> &f64 {
+        &self.0[t as usize]
+    }
+}
+
+impl IndexMut<Term> for Terms {
+    fn index_mut(&mut self, t: Term) -> &mut f64 {
+        &mut self.0[t as usize]
+    }
+}
+
+impl AddAssign for Terms {
+    fn add_assign(&mut self, other: Terms) {
+        for (a, b) in self.0.iter_mut().zip(other.0) {
+            *a += b;
+        }
+    }
+}
+
+impl Terms {
+    /// Sum of the sinks [J], in [`Term::ALL`] order.
+    pub fn dissipated(&self) -> f64 {
+        self.0[Term::INPUTS..].iter().sum()
+    }
+}
+
+/// Cumulative energy sums [J], all from the start of milling, and the stored energies.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EnergyLedger {
+    /// Inputs and sinks from the start of milling, indexed by [`Term`].
+    pub terms: Terms,
     /// Strain energy stored in the contacts now.
     pub strain: f64,
     /// Lab-frame kinetic energy (translation + rotation) now.
@@ -38,85 +130,63 @@ pub struct EnergyLedger {
     pub kinetic_start: f64,
 }
 
-impl EnergyLedger {
-    /// Names of the fields, in the order of [`EnergyLedger::values`] (checkpoints use it).
-    pub const NAMES: [&'static str; 13] = [
-        "wall_work",
-        "gravity_work",
-        "friction",
-        "viscous_normal",
-        "viscous_shear",
-        "local_damping",
-        "rolling",
-        "air_drag",
-        "charge_damping",
-        "strain",
-        "kinetic",
-        "strain_start",
-        "kinetic_start",
-    ];
+/// The stored energies after the terms, in [`EnergyLedger::values`].
+const STORED: [&str; 4] = ["strain", "kinetic", "strain_start", "kinetic_start"];
 
-    /// The fields as an array, in the order of [`EnergyLedger::NAMES`].
-    pub fn values(&self) -> [f64; 13] {
-        [
-            self.wall_work,
-            self.gravity_work,
-            self.friction,
-            self.viscous_normal,
-            self.viscous_shear,
-            self.local_damping,
-            self.rolling,
-            self.air_drag,
-            self.charge_damping,
-            self.strain,
-            self.kinetic,
-            self.strain_start,
-            self.kinetic_start,
-        ]
+impl Index<Term> for EnergyLedger {
+    type Output = f64;
+    fn index(&self, t: Term) -> &f64 {
+        &self.terms[t]
+    }
+}
+
+impl EnergyLedger {
+    /// Number of entries of [`EnergyLedger::values`].
+    pub const LEN: usize = Term::COUNT + STORED.len();
+
+    /// Names of the entries, in the order of [`EnergyLedger::values`] (checkpoints use it):
+    /// the terms, then the stored energies.
+    pub const NAMES: [&'static str; Self::LEN] = {
+        let mut out = [""; Self::LEN];
+        let mut k = 0;
+        while k < Term::COUNT {
+            out[k] = Term::ALL[k].name();
+            k += 1;
+        }
+        while k < Self::LEN {
+            out[k] = STORED[k - Term::COUNT];
+            k += 1;
+        }
+        out
+    };
+
+    /// The entries as an array, in the order of [`EnergyLedger::NAMES`].
+    pub fn values(&self) -> [f64; Self::LEN] {
+        let mut out = [0.0; Self::LEN];
+        out[..Term::COUNT].copy_from_slice(&self.terms.0);
+        out[Term::COUNT..].copy_from_slice(&[self.strain, self.kinetic, self.strain_start, self.kinetic_start]);
+        out
     }
 
     /// The inverse of [`EnergyLedger::values`].
-    pub fn from_values(v: [f64; 13]) -> Self {
-        let [
-            wall_work,
-            gravity_work,
-            friction,
-            viscous_normal,
-            viscous_shear,
-            local_damping,
-            rolling,
-            air_drag,
-            charge_damping,
-            strain,
-            kinetic,
-            strain_start,
-            kinetic_start,
-        ] = v;
-        Self {
-            wall_work,
-            gravity_work,
-            friction,
-            viscous_normal,
-            viscous_shear,
-            local_damping,
-            rolling,
-            air_drag,
-            charge_damping,
-            strain,
-            kinetic,
-            strain_start,
-            kinetic_start,
-        }
+    pub fn from_values(v: [f64; Self::LEN]) -> Self {
+        let mut terms = Terms::default();
+        terms.0.copy_from_slice(&v[..Term::COUNT]);
+        let [strain, kinetic, strain_start, kinetic_start] = [v[Term::COUNT], v[Term::COUNT + 1], v[Term::COUNT + 2], v[Term::COUNT + 3]];
+        Self { terms, strain, kinetic, strain_start, kinetic_start }
     }
 
     /// Sum of all dissipation terms [J].
     pub fn dissipated(&self) -> f64 {
-        self.friction + self.viscous_normal + self.viscous_shear + self.local_damping + self.rolling + self.air_drag + self.charge_damping
+        self.terms.dissipated()
     }
 
     /// Input minus storage change minus dissipation [J]; zero for exact accounting.
     pub fn residual(&self) -> f64 {
-        self.wall_work + self.gravity_work - (self.kinetic - self.kinetic_start) - (self.strain - self.strain_start) - self.dissipated()
+        self[Term::WallWork] + self[Term::GravityWork]
+            - (self.kinetic - self.kinetic_start)
+            - (self.strain - self.strain_start)
+            - self.dissipated()
     }
 
     /// Restart the sums, keeping the current stored energies as the new reference.
@@ -132,17 +202,13 @@ mod tests {
 
     #[test]
     fn residual_closes_for_consistent_sums() {
-        let l = EnergyLedger {
-            wall_work: 10.0,
-            gravity_work: -1.0,
-            friction: 2.0,
-            viscous_normal: 3.0,
-            local_damping: 1.5,
-            strain: 0.5,
-            kinetic: 2.5,
-            kinetic_start: 1.0,
-            ..EnergyLedger::default()
-        };
+        let mut terms = Terms::default();
+        terms[Term::WallWork] = 10.0;
+        terms[Term::GravityWork] = -1.0;
+        terms[Term::Friction] = 2.0;
+        terms[Term::ViscousNormal] = 3.0;
+        terms[Term::LocalDamping] = 1.5;
+        let l = EnergyLedger { terms, strain: 0.5, kinetic: 2.5, kinetic_start: 1.0, ..EnergyLedger::default() };
         // 10 - 1 - 1.5 - 0.5 - 6.5 = 0.5
         assert!((l.residual() - 0.5).abs() < 1e-12);
         let mut r = l.clone();
@@ -150,5 +216,37 @@ mod tests {
         assert_eq!(r.residual(), 0.0);
         assert_eq!(r.kinetic_start, 2.5);
         assert_eq!(EnergyLedger::from_values(l.values()), l);
+    }
+
+    #[test]
+    fn ledger_entries_keep_the_checkpoint_order() {
+        // A checkpoint's `ledger` array is read back by position: this order is its format.
+        let written = [
+            "wall_work",
+            "gravity_work",
+            "friction",
+            "viscous_normal",
+            "viscous_shear",
+            "local_damping",
+            "rolling",
+            "air_drag",
+            "charge_damping",
+            "strain",
+            "kinetic",
+            "strain_start",
+            "kinetic_start",
+        ];
+        assert_eq!(EnergyLedger::NAMES, written);
+        assert_eq!(Term::SINK_NAMES.len(), Term::ALL.iter().filter(|t| t.is_sink()).count());
+    }
+
+    #[test]
+    fn step_sums_add_term_by_term() {
+        let mut total = Terms([1.0, -2.0, 3.0, 0.5, 0.25, 0.0, 1e-3, 2e-3, 4e-3]);
+        total += Terms([0.5; Term::COUNT]);
+        assert_eq!(total.0, [1.5, -1.5, 3.5, 1.0, 0.75, 0.5, 0.501, 0.502, 0.504]);
+        assert_eq!(total[Term::Friction], 3.5);
+        // Sinks only: 3.5 + 1.0 + 0.75 + 0.5 + 0.501 + 0.502 + 0.504.
+        assert!((total.dissipated() - 7.257).abs() < 1e-12);
     }
 }

@@ -7,12 +7,12 @@
 //! mills at once. The model is stated in `docs/model.md`.
 //!
 //! ```
-//! use planetmill::{Mill, MillConfig};
+//! use planetmill::{Mill, MillConfig, Term};
 //! let cfg = MillConfig { speed_rpm: 300.0, settle_seconds: 0.02, ..MillConfig::default() };
 //! let mut mill = Mill::new(cfg).unwrap();
 //! mill.run(0.001, 1e-4).unwrap();
 //! let ledger = mill.ledger();
-//! assert!(ledger.residual().abs() <= 0.01 * ledger.wall_work.abs() + 1e-9);
+//! assert!(ledger.residual().abs() <= 0.01 * ledger[Term::WallWork].abs() + 1e-9);
 //! ```
 
 pub mod batch;
@@ -35,7 +35,7 @@ pub mod walls;
 mod python;
 
 pub use config::{DashpotMode, KinematicsReading, MillConfig};
-pub use energy::EnergyLedger;
+pub use energy::{EnergyLedger, Term, Terms};
 pub use error::{Error, Result};
 pub use mill::{Mill, MillState};
 pub use step::{allow_avx2, uses_avx2};

@@ -6,7 +6,7 @@
 
 use crate::config::{MillConfig, check_duration};
 use crate::contact::LinearContactLaw;
-use crate::energy::EnergyLedger;
+use crate::energy::{EnergyLedger, Term};
 use crate::error::{Error, Result};
 use crate::impacts::{ContactHistory, ImpactStats};
 use crate::kinematics::{BowlMotion, BowlState};
@@ -391,7 +391,7 @@ impl Mill {
     /// the energy turned over. Checked at every sample.
     fn check_energy(&self) -> Result<()> {
         let l = &self.ledger;
-        let turnover = l.wall_work.abs() + l.gravity_work.abs() + l.kinetic_start + l.strain_start + l.dissipated();
+        let turnover = l[Term::WallWork].abs() + l[Term::GravityWork].abs() + l.kinetic_start + l.strain_start + l.dissipated();
         let created = -l.residual();
         if created > ENERGY_GROWTH_LIMIT * turnover + 1e-9 {
             let ball = (0..self.v.len()).max_by(|&a, &b| self.v[a].norm_squared().total_cmp(&self.v[b].norm_squared())).unwrap_or(0);
@@ -650,15 +650,7 @@ impl Mill {
         let sums = crate::step::step(params, balls, &mut self.workspace, self.pool.as_deref(), chunks)
             .map_err(|(ball, what)| self.unstable(ball, what))?;
         let l = &mut self.ledger;
-        l.wall_work += sums.wall_work;
-        l.gravity_work += sums.gravity_work;
-        l.friction += sums.friction;
-        l.viscous_normal += sums.viscous_normal;
-        l.viscous_shear += sums.viscous_shear;
-        l.local_damping += sums.local_damping;
-        l.rolling += sums.rolling;
-        l.air_drag += sums.air_drag;
-        l.charge_damping += sums.charge_damping;
+        l.terms += sums.energy;
         l.strain = sums.strain;
         self.neighbors.drifted(sums.max_speed, dt);
         self.step_index += 1;

@@ -1,33 +1,40 @@
 //! Monitoring: time series of the energy sums (and optionally of the ball states) sampled at a
 //! chosen interval. Nothing else grows with the number of steps.
 
-use crate::energy::EnergyLedger;
+use crate::energy::{EnergyLedger, Term};
 use crate::math::Vec3;
 
-/// Names of the scalar series, in the order of [`Series::columns`].
-pub const SERIES_NAMES: [&str; 15] = [
-    "time",
-    "wall_work",
-    "kinetic",
-    "kinetic_rel",
-    "strain",
-    "friction",
-    "viscous_normal",
-    "viscous_shear",
-    "local_damping",
-    "rolling",
-    "air_drag",
-    "charge_damping",
-    "gravity_work",
-    "residual",
-    "dissipated",
-];
+/// Columns before the sinks in [`SERIES_NAMES`].
+const HEAD: [&str; 5] = ["time", "wall_work", "kinetic", "kinetic_rel", "strain"];
+/// Columns after the sinks.
+const TAIL: [&str; 3] = ["gravity_work", "residual", "dissipated"];
+/// Number of scalar series.
+pub const SERIES_LEN: usize = HEAD.len() + Term::SINK_NAMES.len() + TAIL.len();
+
+/// Names of the scalar series, in the order of [`Series::columns`]: time, wall work, the stored
+/// energies, every sink of [`Term`], gravity's work, the residual and the dissipated sum.
+pub const SERIES_NAMES: [&str; SERIES_LEN] = {
+    let mut out = [""; SERIES_LEN];
+    let mut k = 0;
+    while k < SERIES_LEN {
+        let sinks = Term::SINK_NAMES.len();
+        out[k] = if k < HEAD.len() {
+            HEAD[k]
+        } else if k < HEAD.len() + sinks {
+            Term::SINK_NAMES[k - HEAD.len()]
+        } else {
+            TAIL[k - HEAD.len() - sinks]
+        };
+        k += 1;
+    }
+    out
+};
 
 /// Sampled series; each scalar column has one value per sample.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Series {
     /// Scalar columns, named by [`SERIES_NAMES`] [s or J].
-    pub columns: [Vec<f64>; 15],
+    pub columns: [Vec<f64>; SERIES_LEN],
     /// Record ball positions (bowl frame) and velocities (lab frame) with each sample.
     pub record_balls: bool,
     /// Ball centres in bowl coordinates per sample, flattened [m].
@@ -61,23 +68,10 @@ impl Series {
 
     /// Append one sample.
     pub fn push(&mut self, time: f64, l: &EnergyLedger, kinetic_rel: f64, positions_bowl: Option<&[Vec3]>, velocities: &[Vec3]) {
-        let values = [
-            time,
-            l.wall_work,
-            l.kinetic,
-            kinetic_rel,
-            l.strain,
-            l.friction,
-            l.viscous_normal,
-            l.viscous_shear,
-            l.local_damping,
-            l.rolling,
-            l.air_drag,
-            l.charge_damping,
-            l.gravity_work,
-            l.residual(),
-            l.dissipated(),
-        ];
+        let head = [time, l[Term::WallWork], l.kinetic, kinetic_rel, l.strain];
+        let sinks = Term::ALL.iter().filter(|t| t.is_sink()).map(|&t| l[t]);
+        let tail = [l[Term::GravityWork], l.residual(), l.dissipated()];
+        let values = head.into_iter().chain(sinks).chain(tail);
         for (c, v) in self.columns.iter_mut().zip(values) {
             c.push(v);
         }
@@ -85,5 +79,42 @@ impl Series {
             self.positions_bowl.extend_from_slice(p);
             self.velocities.extend_from_slice(velocities);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn series_columns_keep_their_order_and_follow_the_ledger() {
+        let before = [
+            "time",
+            "wall_work",
+            "kinetic",
+            "kinetic_rel",
+            "strain",
+            "friction",
+            "viscous_normal",
+            "viscous_shear",
+            "local_damping",
+            "rolling",
+            "air_drag",
+            "charge_damping",
+            "gravity_work",
+            "residual",
+            "dissipated",
+        ];
+        assert_eq!(SERIES_NAMES, before);
+        let mut l = EnergyLedger::default();
+        for (k, t) in Term::ALL.into_iter().enumerate() {
+            l.terms[t] = k as f64 + 1.0;
+        }
+        let mut s = Series::default();
+        s.push(0.5, &l, 0.0, None, &[]);
+        for t in Term::ALL {
+            assert_eq!(s.column(t.name()), Some(&[l[t]][..]), "{}", t.name());
+        }
+        assert_eq!(s.column("dissipated"), Some(&[3.0 + 4.0 + 5.0 + 6.0 + 7.0 + 8.0 + 9.0][..]));
     }
 }

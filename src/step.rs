@@ -19,6 +19,7 @@
 //! receives the same additions in the same order either way.
 
 use crate::contact::{ContactForces, LinearContactLaw, rolling_torque};
+use crate::energy::{Term, Terms};
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
 use crate::integrator::{kick, local_damping, local_damping_component};
 use crate::kinematics::BowlState;
@@ -51,15 +52,9 @@ pub(crate) struct StepParams {
 /// What a step added to the energy sums (ledger increments, and the strain energy now).
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct StepSums {
-    pub wall_work: f64,
-    pub gravity_work: f64,
-    pub friction: f64,
-    pub viscous_normal: f64,
-    pub viscous_shear: f64,
-    pub local_damping: f64,
-    pub rolling: f64,
-    pub air_drag: f64,
-    pub charge_damping: f64,
+    /// The step's inputs and sinks [J].
+    pub energy: Terms,
+    /// Strain energy stored in the contacts after the step [J].
     pub strain: f64,
     /// The largest ball speed |v_{n+1/2}| of the step [m/s] (for the neighbour list).
     pub max_speed: f64,
@@ -645,13 +640,13 @@ fn advance_block(
         }
         *max_speed2 = max_speed2.max(speed2);
         let (vm, wm) = (v_mid[i], w_mid[i]);
-        sums.gravity_work -= p.mass * p.gravity * vm.z * p.dt;
-        sums.local_damping -= (f_local[i].dot(&vm) + q_local[i].dot(&wm)) * p.dt;
+        sums.energy[Term::GravityWork] -= p.mass * p.gravity * vm.z * p.dt;
+        sums.energy[Term::LocalDamping] -= (f_local[i].dot(&vm) + q_local[i].dot(&wm)) * p.dt;
         if body_forces {
             let relative = vm - scratch.medium[i];
-            sums.air_drag -= scratch.drag[i].dot(&relative) * p.dt;
-            sums.charge_damping -= scratch.charge[i].dot(&relative) * p.dt;
-            sums.wall_work += (scratch.drag[i] + scratch.charge[i]).dot(&scratch.medium[i]) * p.dt;
+            sums.energy[Term::AirDrag] -= scratch.drag[i].dot(&relative) * p.dt;
+            sums.energy[Term::ChargeDamping] -= scratch.charge[i].dot(&relative) * p.dt;
+            sums.energy[Term::WallWork] += (scratch.drag[i] + scratch.charge[i]).dot(&scratch.medium[i]) * p.dt;
         }
     }
     Ok(())
@@ -662,7 +657,7 @@ fn advance_block(
 #[inline(always)]
 fn scatter_pair(pc: &PairContact, force: &mut [Vec3], torque: &mut [Vec3], mu_r: f64, sums: &mut StepSums) {
     let (i, j) = (pc.a as usize, pc.b as usize);
-    sums.friction += pc.friction;
+    sums.energy[Term::Friction] += pc.friction;
     sums.strain += pc.strain;
     force[i] += pc.force;
     force[j] -= pc.force;
@@ -688,14 +683,14 @@ fn scatter_wall(
     mu_r: f64,
     sums: &mut StepSums,
 ) {
-    sums.friction += o.friction;
+    sums.energy[Term::Friction] += o.friction;
     sums.strain += o.strain_energy;
     force[i] += o.force;
     torque[i] += t.lever_a.cross(&o.force);
-    sums.wall_work += e.work[0];
+    sums.energy[Term::WallWork] += e.work[0];
     if mu_r > 0.0 {
         torque[i] += e.rolling;
-        sums.wall_work += e.work[1];
+        sums.energy[Term::WallWork] += e.work[1];
     }
 }
 
@@ -848,17 +843,17 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
     let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
     for pc in &serial.contacts {
         let [e_n, e_s, e_r] = pair_dissipation(pc, v_mid, w_mid, p.dt);
-        sums.viscous_normal += e_n;
-        sums.viscous_shear += e_s;
-        sums.rolling += e_r;
+        sums.energy[Term::ViscousNormal] += e_n;
+        sums.energy[Term::ViscousShear] += e_s;
+        sums.energy[Term::Rolling] += e_r;
         s.neighbors.histories[pc.slot as usize].dissipated += e_n + e_s + e_r;
     }
     for ((((i, wi), t), o), e) in touches.iter().zip(laws.iter()).zip(extras.iter()) {
         let (i, wi) = (*i as usize, *wi as usize);
         let [e_n, e_s, e_r] = wall_dissipation(i, t, o, &e.rolling, v_mid, w_mid, &omega_bowl, p.dt);
-        sums.viscous_normal += e_n;
-        sums.viscous_shear += e_s;
-        sums.rolling += e_r;
+        sums.energy[Term::ViscousNormal] += e_n;
+        sums.energy[Term::ViscousShear] += e_s;
+        sums.energy[Term::Rolling] += e_r;
         s.wall_history[3 * i + wi].dissipated += e_n + e_s + e_r;
     }
     serial.events.iter().chain(wall_events.iter()).for_each(|e| s.impacts.record(*e));
@@ -997,18 +992,18 @@ fn step_phased(
     // 6. The remaining sums, in the plain loop's order: balls, then pairs and walls; events likewise.
     sums.max_speed = terms.iter().fold(0.0f64, |m, t| m.max(t.speed2)).sqrt();
     for term in terms.iter() {
-        sums.gravity_work -= term.gravity;
-        sums.local_damping -= term.local;
+        sums.energy[Term::GravityWork] -= term.gravity;
+        sums.energy[Term::LocalDamping] -= term.local;
         if body_forces {
-            sums.air_drag -= term.drag;
-            sums.charge_damping -= term.charge;
-            sums.wall_work += term.body_work;
+            sums.energy[Term::AirDrag] -= term.drag;
+            sums.energy[Term::ChargeDamping] -= term.charge;
+            sums.energy[Term::WallWork] += term.body_work;
         }
     }
     let mut add_dissipation = |[e_n, e_s, e_r]: [f64; 3]| {
-        sums.viscous_normal += e_n;
-        sums.viscous_shear += e_s;
-        sums.rolling += e_r;
+        sums.energy[Term::ViscousNormal] += e_n;
+        sums.energy[Term::ViscousShear] += e_s;
+        sums.energy[Term::Rolling] += e_r;
     };
     for chunk in pair_chunks.iter() {
         chunk.contacts.iter().for_each(|pc| add_dissipation(pc.dissipation));

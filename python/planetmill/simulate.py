@@ -27,7 +27,9 @@ RESIDUAL_WARNING = 5e-3
 #: Number of blocks for the block-average uncertainty of the power.
 POWER_BLOCKS = 8
 
-SINKS = ("friction", "viscous_normal", "viscous_shear", "local_damping", "rolling", "air_drag", "charge_damping")
+#: The ledger's sinks, in order (the core's ``Term`` enum): each has a ledger entry, a series
+#: column and a ``<sink>_power_w`` summary key.
+SINKS: tuple[str, ...] = tuple(_core.SINKS)
 
 
 class EnergyResidualWarning(UserWarning):
@@ -80,6 +82,13 @@ def summarize(
         power_steady = float("nan")
     _, power_sem = block_power(t, series["wall_work"])
     n = config.n_balls
+    sink_powers = {f"{sink}_power_w": per_second(ledger[sink]) for sink in SINKS}
+    # The two dashpots together, as the paper reports them, after friction (the JSON's order).
+    sink_powers = {
+        "friction_power_w": sink_powers.pop("friction_power_w"),
+        "viscous_power_w": per_second(ledger["viscous_normal"] + ledger["viscous_shear"]),
+        **sink_powers,
+    }
     summary: dict[str, Any] = {
         "speed_rpm": config.speed_rpm,
         "kinematics": config.kinematics,
@@ -97,14 +106,7 @@ def summarize(
         "power_sem_w": power_sem,
         "kinetic_per_ball_j": float(np.mean(series["kinetic"]) / n) if len(t) else float("nan"),
         "kinetic_rel_per_ball_j": float(np.mean(series["kinetic_rel"]) / n) if len(t) else float("nan"),
-        "friction_power_w": per_second(ledger["friction"]),
-        "viscous_power_w": per_second(ledger["viscous_normal"] + ledger["viscous_shear"]),
-        "viscous_normal_power_w": per_second(ledger["viscous_normal"]),
-        "viscous_shear_power_w": per_second(ledger["viscous_shear"]),
-        "local_damping_power_w": per_second(ledger["local_damping"]),
-        "rolling_power_w": per_second(ledger["rolling"]),
-        "air_drag_power_w": per_second(ledger["air_drag"]),
-        "charge_damping_power_w": per_second(ledger["charge_damping"]),
+        **sink_powers,
         "gravity_power_w": per_second(ledger["gravity_work"]),
         "energy_residual_j": ledger["residual"],
         "energy_residual": abs(ledger["residual"]) / abs(wall_work) if wall_work != 0 else float("nan"),

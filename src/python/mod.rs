@@ -535,6 +535,7 @@ fn planetmill_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InstabilityError", py.get_type::<InstabilityError>())?;
     m.add("StateError", py.get_type::<StateError>())?;
     m.add("SERIES_NAMES", SERIES_NAMES.to_vec())?;
+    m.add("SINKS", crate::energy::Term::SINK_NAMES.to_vec())?;
     m.add("ACCURATE_DT", crate::config::ACCURATE_DT)?;
     Ok(())
 }

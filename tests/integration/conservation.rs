@@ -2,7 +2,7 @@
 
 use super::common::{free_space, mill_with, run_until_events};
 use planetmill::math::Vec3;
-use planetmill::{KinematicsReading, Mill, MillConfig};
+use planetmill::{KinematicsReading, Mill, MillConfig, Term};
 
 fn momenta(mill: &Mill) -> (Vec3, Vec3) {
     let cfg = mill.config();
@@ -40,7 +40,7 @@ fn oblique_collision_with_friction_conserves_linear_and_angular_momentum() {
     assert!((l1 - l0).norm() < 1e-9 * l_scale.max(l0.norm()), "angular momentum {l0} -> {l1}");
     // Friction and damping dissipated energy, which the ledger accounts for.
     let ledger = mill.ledger().clone();
-    assert!(ledger.viscous_normal > 0.0 && ledger.viscous_shear + ledger.friction > 0.0);
+    assert!(ledger[Term::ViscousNormal] > 0.0 && ledger[Term::ViscousShear] + ledger[Term::Friction] > 0.0);
     assert!(ledger.residual().abs() < 1e-4 * ledger.dissipated());
 }
 
@@ -60,7 +60,7 @@ fn resting_bowl_drift(dt: f64) -> (f64, f64) {
     mill.settle().unwrap();
     mill.run(0.1, 0.0).unwrap();
     let ledger = mill.ledger().clone();
-    (ledger.residual(), -ledger.gravity_work.min(0.0) + ledger.gravity_work.max(0.0))
+    (ledger.residual(), -ledger[Term::GravityWork].min(0.0) + ledger[Term::GravityWork].max(0.0))
 }
 
 #[test]
@@ -80,9 +80,9 @@ fn moving_mill_residual(dt: f64, kinematics: KinematicsReading) -> f64 {
     let mut mill = Mill::new(cfg).unwrap();
     mill.run(0.05, 0.0).unwrap();
     let l = mill.ledger().clone();
-    assert!(l.wall_work > 0.1, "the walls must do work: {}", l.wall_work);
+    assert!(l[Term::WallWork] > 0.1, "the walls must do work: {}", l[Term::WallWork]);
     assert_eq!(l.dissipated(), 0.0);
-    l.residual() / l.wall_work
+    l.residual() / l[Term::WallWork]
 }
 
 #[test]

@@ -2,9 +2,9 @@
 
 use super::common::{free_space, mill_with};
 use planetmill::DashpotMode;
-use planetmill::MillConfig;
 use planetmill::contact::LinearContactLaw;
 use planetmill::math::Vec3;
+use planetmill::{MillConfig, Term};
 
 /// A block (no rotation) held on a plane by a constant normal overlap and pulled by a constant
 /// tangential force T, integrated with the leapfrog through the contact law.
@@ -80,5 +80,5 @@ fn ball_sliding_on_the_floor_rolls_at_five_sevenths_and_loses_m_v2_over_7() {
     assert!((spin * r - vx).abs() < 0.005 * v0, "rolling: w r {} vs v {vx}", spin * r);
     let ledger = mill.ledger().clone();
     let expected = m * v0 * v0 / 7.0;
-    assert!((ledger.friction - expected).abs() < 0.01 * expected, "friction {} vs {expected}", ledger.friction);
+    assert!((ledger[Term::Friction] - expected).abs() < 0.01 * expected, "friction {} vs {expected}", ledger[Term::Friction]);
 }

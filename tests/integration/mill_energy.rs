@@ -2,7 +2,7 @@
 
 use super::common::{free_space, mill_with};
 use planetmill::math::Vec3;
-use planetmill::{Error, KinematicsReading, Mill, MillConfig};
+use planetmill::{Error, KinematicsReading, Mill, MillConfig, Term};
 
 fn paper_mill(local_damping: f64, kinematics: KinematicsReading) -> MillConfig {
     let mut cfg = MillConfig { speed_rpm: 400.0, local_damping, kinematics, settle_seconds: 0.1, ..MillConfig::default() };
@@ -17,18 +17,18 @@ fn energy_balance_closes_within_half_a_percent_at_400_rpm() {
             let mut mill = Mill::new(paper_mill(local_damping, kinematics)).unwrap();
             mill.run(0.15, 0.0).unwrap();
             let l = mill.ledger().clone();
-            let share = l.residual().abs() / l.wall_work;
+            let share = l.residual().abs() / l[Term::WallWork];
             eprintln!(
                 "400 r/min {kinematics:?} L_d {local_damping}: dt {:.3e}, wall work {:.3} J, residual {share:.2e}",
                 mill.config().dt(),
-                l.wall_work
+                l[Term::WallWork]
             );
-            assert!(l.wall_work > 1.0, "wall work {}", l.wall_work);
+            assert!(l[Term::WallWork] > 1.0, "wall work {}", l[Term::WallWork]);
             assert!(share < 0.005, "{kinematics:?}, L_d {local_damping}: residual {share:.2e} of the wall work");
             if local_damping > 0.0 {
-                assert!(l.local_damping > 0.0);
+                assert!(l[Term::LocalDamping] > 0.0);
             } else {
-                assert_eq!(l.local_damping, 0.0);
+                assert_eq!(l[Term::LocalDamping], 0.0);
             }
         }
     }
