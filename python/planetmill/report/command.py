@@ -1,0 +1,97 @@
+"""``planetmill reproduce``: options, writing the report's files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable
+
+from ..config import MillConfig
+from ..exceptions import ConfigError
+from .figures import make_figures
+from .sections import SECTIONS
+from .study import PRESETS, Settings, Study, run_study
+from .summary import build_summary
+from .webpage import markdown_to_html
+
+
+def write_report(study: Study, out: str | Path) -> dict[str, Path]:
+    """Write the figures, report.md, report.html and summary.json into ``out``."""
+    from .cli import json_safe
+
+    d = Path(out)
+    d.mkdir(parents=True, exist_ok=True)
+    make_figures(study, d)
+    if study.loop is not None:
+        from .loop import write_figures
+
+        for path in write_figures(study.loop, d):
+            study.figures[path.stem] = path.name
+    md = "\n\n".join(sec(study) for sec in SECTIONS) + "\n"
+    paths = {"md": d / "report.md", "html": d / "report.html", "json": d / "summary.json"}
+    paths["md"].write_text(md, encoding="utf-8")
+    paths["html"].write_text(markdown_to_html(md), encoding="utf-8")
+    summary = build_summary(study)
+    if study.loop is not None:
+        summary["loop"] = study.loop.to_json()
+    paths["json"].write_text(json.dumps(json_safe(summary), indent=1) + "\n", encoding="utf-8")
+    return paths
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    """The preset the options name, with ``--seconds`` overriding the milled time of each run."""
+    if args.quick and args.tiny:
+        raise ConfigError("invalid options: --quick and --tiny together; choose one")
+    s = PRESETS["tiny" if args.tiny else "quick" if args.quick else "full"]
+    if args.seconds is not None:
+        if not (math.isfinite(args.seconds) and args.seconds > 0):
+            raise ConfigError(f"invalid option: --seconds = {args.seconds}: a finite number > 0")
+        from dataclasses import replace
+
+        s = replace(s, seconds=args.seconds, long_seconds=max(args.seconds, s.long_seconds))
+    if args.speeds is not None:
+        from dataclasses import replace
+
+        s = replace(s, speeds=tuple(float(x) for x in args.speeds))
+    return s
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    settings = settings_from_args(args)
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"invalid option: --workers = {args.workers}: a whole number >= 1")
+    base = MillConfig.from_toml(args.config) if args.config else MillConfig()
+    if args.store is not None:
+        from .store import ResultStore
+
+        ResultStore(args.store).close()
+    study = run_study(settings, base, store=args.store, workers=args.workers, scheduler=args.scheduler,
+                      progress=not args.no_progress)
+    paths = write_report(study, args.out)
+    print(f"planetmill reproduce ({settings.name}): {len(study.runs) + 1} runs in {study.wall_seconds:.0f} s; wrote "
+          f"{paths['md']}, {paths['html'].name}, {paths['json'].name} and {len(study.figures)} figures")
+    return 0
+
+
+def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> None:
+    """Register ``planetmill reproduce``."""
+    p = subparsers.add_parser(
+        "reproduce",
+        help="rerun the seed paper's study and write a report with figures",
+        description="Calibrate the viscous damping to the paper's measured power at 200-500 r/min, run the "
+        "calibrated mill, and write report.md, report.html, summary.json and the paper's figures to --out. "
+        "See docs/reproduce.md.",
+    )
+    p.add_argument("--out", default="reproduce-report", metavar="DIR", help="output directory (default reproduce-report)")
+    p.add_argument("--quick", action="store_true", help="short runs: the same report in a couple of minutes")
+    p.add_argument("--tiny", action="store_true", help="smoke test: runs of a few hundredths of a second (numbers meaningless)")
+    p.add_argument("--seconds", type=float, metavar="S", help="milled time of each calibration run [s] (overrides the preset)")
+    p.add_argument("--speeds", type=float, nargs="+", metavar="RPM", help="measured speeds to use (default all: 200 300 400 500)")
+    p.add_argument("--config", metavar="FILE.toml", help="base settings (default: the paper's mill); V is calibrated")
+    p.add_argument("--store", metavar="FILE", help="SQLite results store: reuse finished runs, keep new ones")
+    p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_reproduce)

@@ -1,0 +1,166 @@
+"""The report's PNG figures (the paper's Figs. 2/8, 5, 6, 7, 10, 11, 12, 13 and the calibration
+curves)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import _core, analysis, paper
+from .study import Study
+from .summary import bowl_translation_ke, kinetic_fit, run_power
+
+
+def _figure(w: float = 6.4, h: float = 4.0) -> Any:
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(w, h), dpi=110, layout="constrained")
+
+
+def _save(study: Study, out: Path, fig_id: str, fig: Any) -> None:
+    name = f"fig{fig_id}.png"
+    fig.savefig(out / name)
+    study.figures[fig_id] = name
+
+
+def make_figures(study: Study, out: Path) -> None:
+    """Write every PNG into ``out`` and list them in ``study.figures``."""
+    s = study.settings
+    # Fig. 5: bowl-centre velocity at 200 r/min over two disc revolutions.
+    cfg = study.base.with_(speed_rpm=200.0)
+    t = np.linspace(0.0, 2 * 60.0 / 200.0, 400)
+    bm = _core.bowl_motion(cfg.core_dict(), t)
+    fig = _figure()
+    ax = fig.subplots()
+    ax.plot(t, bm["velocity_x"], label="$V_x$")
+    ax.plot(t, bm["velocity_y"], label="$V_y$")
+    ax.set(xlabel="time [s]", ylabel="bowl-centre velocity [m/s]", title="Fig. 5: bowl-centre velocity, 200 r/min")
+    ax.legend()
+    _save(study, out, "5", fig)
+
+    # Fig. 6: power vs speed.
+    speeds = np.array([m.speed_rpm for m in study.measured])
+    meas = np.array([m.power_w for m in study.measured])
+    fig = _figure()
+    ax = fig.subplots()
+    ax.plot(speeds, meas, "ks-", label="measured (paper)")
+    ax.plot(speeds, meas * (1 - paper.MECHANICAL_LOSS), "k^:", label="measured x 0.9 (paper's loss)")
+    rows = [study.model_row(n) for n in speeds]
+    if all(rows):
+        ax.plot(speeds, [r.model_power_w for r in rows], "bo--", label="paper's PFC3D, Table 2")  # type: ignore[union-attr]
+    pc = [run_power(study.calibrated[n]) for n in speeds]
+    ax.errorbar(speeds, [p for p, _ in pc], yerr=[e for _, e in pc], fmt="ro-", capsize=3, label="planetmill, calibrated V")
+    v0 = [study.grid_record(n, min(s.viscous_grid)) for n in speeds]
+    if all(v0):
+        ax.plot(speeds, [run_power(r)[0] for r in v0], "r+:", label=f"planetmill, V = {min(s.viscous_grid):g} (largest)")
+    ax.set(xlabel="disc speed [r/min]", ylabel="power [W]", title="Fig. 6: power draw vs speed")
+    ax.legend(fontsize=8)
+    _save(study, out, "6", fig)
+
+    # Calibration curves (no paper figure): P(V) per speed with the targets.
+    fig = _figure()
+    ax = fig.subplots()
+    for n, c in study.calibration.curves.items():
+        vv = np.linspace(*c.bounds, 200)
+        line = ax.plot(vv, c(vv), label=f"{n:g} r/min")[0]
+        ax.errorbar(c.viscous, c.power_w, yerr=c.power_sem_w, fmt="o", color=line.get_color(), capsize=2)
+        m = next(mm for mm in study.measured if mm.speed_rpm == n)
+        ax.axhline(m.power_w, color=line.get_color(), ls=":", lw=1)
+    ax.set(xlabel="$V_{dn} = V_{ds}$", ylabel="steady power [W]", title="Calibration: power vs viscous damping (dotted: measured)")
+    ax.legend(fontsize=8)
+    _save(study, out, "cal", fig)
+
+    # Fig. 7: power over time, three V at 400 r/min.
+    sens_speed = 400.0 if 400.0 in study.calibration.curves else max(study.calibration.curves)
+    fig = _figure()
+    ax = fig.subplots()
+    for v in (0.0, 0.3, 0.6):
+        r = study.grid_record(sens_speed, v)
+        if r is None:
+            continue
+        tt, pp = analysis.running_power(r.series)
+        line = ax.plot(tt, pp, label=f"V = {v:g}, cumulative / time")[0]
+        bt, bp = analysis.block_powers(r.series, blocks=20)
+        ax.plot(bt, bp, ".", color=line.get_color(), alpha=0.6)
+    top = max((run_power(r)[0] for v in (0.0, 0.3, 0.6) if (r := study.grid_record(sens_speed, v)) is not None), default=0.0)
+    if math.isfinite(top) and top > 0:
+        ax.set_ylim(0.0, 3.0 * top)  # the start-up spike (the charge picking up speed) runs off the top
+    ax.set(xlabel="time [s]", ylabel="power [W]", title=f"Fig. 7: power over time, {sens_speed:g} r/min, $L_d$ = 0.4 (dots: blocks)")
+    ax.legend(fontsize=8)
+    _save(study, out, "7", fig)
+
+    # Fig. 10: total kinetic energy over time; Fig. 12: friction power over time.
+    lr = study.long_run
+    fig = _figure()
+    ax = fig.subplots()
+    ax.plot(lr.series["time"], lr.series["kinetic"], lw=0.6, label="lab frame (paper's)")
+    ax.plot(lr.series["time"], lr.series["kinetic_rel"], lw=0.6, label="relative to the bowl")
+    ax.set(xlabel="time [s]", ylabel="total kinetic energy [J]", title=f"Fig. 10: kinetic energy, {lr.config.speed_rpm:g} r/min")
+    ax.legend(fontsize=8)
+    _save(study, out, "10", fig)
+    fig = _figure()
+    ax = fig.subplots()
+    tt, fp = analysis.running_power(lr.series, "friction")
+    ax.plot(tt, fp, label="cumulative friction / time")
+    bt, bp = analysis.block_powers(lr.series, "friction", blocks=40)
+    ax.plot(bt, bp, ".", alpha=0.6, label="per block")
+    half = fp[len(fp) // 2 :]
+    if len(half) and np.isfinite(half).all() and half.max() > 0:
+        ax.set_ylim(0.0, 3.0 * float(half.max()))
+    ax.set(xlabel="time [s]", ylabel="friction power [W]", title=f"Fig. 12: friction power, {lr.config.speed_rpm:g} r/min")
+    ax.legend(fontsize=8)
+    _save(study, out, "12", fig)
+
+    # Fig. 11: kinetic energy per ball vs speed with the power law.
+    kf = kinetic_fit(study)
+    ke = [study.calibrated[n].summary["kinetic_per_ball_j"] for n in speeds]
+    ker = [study.calibrated[n].summary["kinetic_rel_per_ball_j"] for n in speeds]
+    fig = _figure()
+    ax = fig.subplots()
+    ax.plot(speeds, ke, "ro", label="planetmill, lab frame")
+    xs = np.linspace(speeds.min(), speeds.max(), 100)
+    ax.plot(xs, kf(xs), "r-", label=f"fit $E = {kf.a:.3g}\\,n^{{{kf.b:.2f}}}$, $R^2$ = {kf.r2:.3f}")
+    ax.plot(speeds, ker, "gs", label="planetmill, relative to the bowl")
+    ax.plot(speeds, [bowl_translation_ke(study.calibrated[n].config) for n in speeds], "k:", label="$\\frac{1}{2} m (R\\omega)^2$")
+    ax.axhspan(*paper.KINETIC_RANGE_J, color="b", alpha=0.1, label="paper: 0.01-0.07 J")
+    ax.set(xlabel="disc speed [r/min]", ylabel="kinetic energy per ball [J]", title="Fig. 11: kinetic energy per ball")
+    ax.legend(fontsize=8)
+    _save(study, out, "11", fig)
+
+    # Fig. 13: friction power vs speed.
+    fig = _figure()
+    ax = fig.subplots()
+    ax.plot(speeds, [study.calibrated[n].summary["friction_power_w"] for n in speeds], "ro-", label="planetmill, calibrated V")
+    if all(rows):
+        ax.plot(speeds, [r.friction_power_w for r in rows], "bo--", label="paper (fraction x model power)")  # type: ignore[union-attr]
+    ax.set(xlabel="disc speed [r/min]", ylabel="friction power [W]", title="Fig. 13: friction power vs speed")
+    ax.legend(fontsize=8)
+    _save(study, out, "13", fig)
+
+    # Figs. 2/8: the balls in the bowl frame, top and side views, at four instants.
+    pic = study.picture
+    pos = pic.series["positions_bowl"]
+    tp = pic.series["time"]
+    cfgp = pic.config
+    k = len(tp)
+    fig = _figure(2.4 * k, 5.2)
+    axes = fig.subplots(2, k, squeeze=False)
+    from matplotlib.patches import Circle, Rectangle
+
+    rb, hb, r = cfgp.bowl_radius, cfgp.bowl_height, cfgp.ball_radius
+    for j in range(k):
+        top, side = axes[0][j], axes[1][j]
+        top.add_patch(Circle((0, 0), rb, fill=False, lw=1.5))
+        side.add_patch(Rectangle((-rb, 0), 2 * rb, hb, fill=False, lw=1.5))
+        for p in pos[j]:
+            top.add_patch(Circle((p[0], p[1]), r, color="tab:orange", alpha=0.7))
+            side.add_patch(Circle((p[0], p[2]), r, color="tab:orange", alpha=0.7))
+        top.set(xlim=(-1.1 * rb, 1.1 * rb), ylim=(-1.1 * rb, 1.1 * rb), aspect="equal", title=f"t = {tp[j]:.3f} s", xticks=[], yticks=[])
+        side.set(xlim=(-1.1 * rb, 1.1 * rb), ylim=(-0.05 * hb, 1.05 * hb), aspect="equal", xticks=[], yticks=[])
+    axes[0][0].set_ylabel("top view (x-y)")
+    axes[1][0].set_ylabel("side view (x-z)")
+    fig.suptitle(f"Figs. 2/8: balls in the bowl frame, {cfgp.speed_rpm:g} r/min, V = {cfgp.viscous_normal:g}")
+    _save(study, out, "8", fig)

@@ -1,0 +1,126 @@
+"""The numbers the report's sections and summary.json share (one definition each)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+from typing import Any
+
+from .. import analysis, paper
+from ..calibrate import steady_power
+from ..config import MillConfig
+from .study import Study
+
+
+def run_power(rec: Any) -> tuple[float, float]:
+    """Steady power [W] and its block-average SEM [W] of a run (``calibrate.steady_power``)."""
+    return steady_power(rec.series, rec.summary)
+
+
+def kinetic_fit(study: Study) -> analysis.PowerLawFit:
+    """E_k per ball (lab) against speed at the calibrated V."""
+    speeds = sorted(study.calibrated)
+    return analysis.power_law_fit(speeds, [study.calibrated[n].summary["kinetic_per_ball_j"] for n in speeds])
+
+
+def bowl_translation_ke(config: MillConfig) -> float:
+    """Kinetic energy of one ball moving with the bowl centre, 1/2 m (R w)^2 [J]: the floor of
+    the lab-frame figure, and most of it."""
+    m = 4.0 / 3.0 * math.pi * config.ball_radius**3 * config.ball_density
+    return 0.5 * m * (config.disc_radius * 2 * math.pi * config.speed_rpm / 60.0) ** 2
+
+
+def _pct(a: float, b: float) -> float:
+    return 100.0 * (a - b) / b if b else float("nan")
+
+
+def build_summary(study: Study) -> dict[str, Any]:
+    """The content of summary.json (see docs/reproduce.md)."""
+    out: dict[str, Any] = {}
+    cal0 = study.calibration.per_speed[0.0]
+    cal10 = study.calibration.per_speed[paper.MECHANICAL_LOSS]
+    for m in study.measured:
+        n = m.speed_rpm
+        rec = study.calibrated[n]
+        p, sem = run_power(rec)
+        row = study.model_row(n)
+        c0, c10 = cal0[n], cal10[n]
+        split = analysis.power_split(rec.summary)
+        out[f"{n:g}"] = {
+            "calibrated_viscous": c0.viscous,
+            "calibrated_viscous_err": c0.viscous_err,
+            "calibration_status": c0.status,
+            "power_w": p,
+            "power_sem_w": sem,
+            "power_mean_w": rec.summary["power_w"],
+            "measured_power_w": m.power_w,
+            "relative_error_pct": _pct(p, m.power_w),
+            "curve_power_w": c0.power_w,
+            "curve_power_err_w": c0.power_err_w,
+            "kinetic_per_ball_j": rec.summary["kinetic_per_ball_j"],
+            "kinetic_rel_per_ball_j": rec.summary["kinetic_rel_per_ball_j"],
+            "bowl_translation_ke_j": bowl_translation_ke(rec.config),
+            "friction_power_w": rec.summary["friction_power_w"],
+            "friction_fraction": rec.summary["friction_fraction"],
+            "power_split_w": {k: v for k, v in split.items() if k.endswith("_w")},
+            "energy_residual": rec.summary["energy_residual"],
+            "dt": rec.summary["dt"],
+            "seconds": rec.seconds,
+            "mechanical_loss_10pct": {
+                "target_w": c10.target_w,
+                "calibrated_viscous": c10.viscous,
+                "calibrated_viscous_err": c10.viscous_err,
+                "calibration_status": c10.status,
+                "curve_power_w": c10.power_w,
+                "relative_error_pct": c10.relative_error_pct,
+            },
+            "global_viscous_power_w": run_power(study.global_runs[n])[0],
+            "paper": None if row is None else asdict(row),
+        }
+    kf = kinetic_fit(study)
+    out["power_law_kinetic"] = {"exponent": kf.b, "r2": kf.r2, "a": kf.a, "exponent_err": kf.b_err, "r2_linear": kf.r2_linear}
+    speeds = [m.speed_rpm for m in study.measured]
+    sim_p = [run_power(study.calibrated[n])[0] for n in speeds]
+    lin = analysis.linear_fit(speeds, sim_p)
+    mlin = analysis.linear_fit(speeds, [m.power_w for m in study.measured])
+    out["power_linear"] = {"slope_w_per_rpm": lin.slope, "intercept_w": lin.intercept, "r2": lin.r2}
+    out["measured_power_linear"] = {"slope_w_per_rpm": mlin.slope, "intercept_w": mlin.intercept, "r2": mlin.r2}
+    v0 = [study.grid_record(n, min(study.settings.viscous_grid)) for n in speeds]
+    if all(r is not None for r in v0):
+        pl = analysis.power_law_fit(speeds, [run_power(r)[0] for r in v0])
+        out["power_law_power_undamped"] = {"exponent": pl.b, "r2": pl.r2}
+    out["power_law_power_measured"] = {"exponent": analysis.power_law_fit(speeds, [m.power_w for m in study.measured]).b}
+    out["global_viscous"] = {f"{loss:g}": g.as_dict() for loss, g in study.calibration.global_fit.items()}
+    out["calibration"] = {
+        f"{loss:g}": {f"{n:g}": c.as_dict() for n, c in per.items()} for loss, per in study.calibration.per_speed.items()
+    }
+    out["curves"] = {
+        f"{n:g}": {"viscous": c.viscous.tolist(), "power_w": c.power_w.tolist(), "power_sem_w": c.power_sem_w.tolist(),
+                   "degree": c.degree, "scale": c.scale, "chi2_dof": c.chi2_dof, "birge": c.birge}
+        for n, c in study.calibration.curves.items()
+    }
+    out["sensitivity_400"] = _sensitivity(study)
+    out["settings"] = asdict(study.settings)
+    out["runs"] = [
+        {"purpose": purpose, "key": r.key, "speed_rpm": r.config.speed_rpm, "viscous": r.config.viscous_normal,
+         "dt": r.summary["dt"], "seconds": r.seconds, "power_w": run_power(r)[0], "power_sem_w": run_power(r)[1],
+         "energy_residual": r.summary["energy_residual"], "reused": bool(r.reused)}
+        for purpose, r in study.runs
+    ]
+    out["n_runs"] = len(study.runs) + 1
+    out["wall_seconds"] = study.wall_seconds
+    from .store import CODE_VERSION
+
+    out["code_version"] = CODE_VERSION
+    return out
+
+
+def _sensitivity(study: Study) -> dict[str, Any]:
+    speed = 400.0 if 400.0 in study.calibration.curves else max(study.calibration.curves)
+    out = {}
+    for v in (0.0, 0.3, 0.6):
+        r = study.grid_record(speed, v)
+        if r is not None:
+            p, sem = run_power(r)
+            out[f"{v:g}"] = {"power_w": p, "power_sem_w": sem, "speed_rpm": speed}
+    return out
