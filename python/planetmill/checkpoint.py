@@ -23,8 +23,9 @@ import math
 import os
 import struct
 import time
+import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -35,6 +36,17 @@ from .exceptions import StateError, read_input
 MAGIC = b"PLANETMILL-CKPT\n"
 FORMAT_VERSION = 1
 STATE_ARRAYS = ("positions", "velocities", "spins", "pair_index", "pair_history", "wall_history", "ledger")
+
+
+class CheckpointWriteError(StateError):
+    """The run finished but its closing checkpoint could not be written. The finished run is
+    kept: ``mill`` and ``series`` are the run as it ended, so the caller can still report it."""
+
+    def __init__(self, path: str | Path, error: OSError, mill: Any, series: dict[str, np.ndarray]):
+        super().__init__(f"checkpoint {path} could not be written: {error.strerror or error}")
+        self.path = Path(path)
+        self.mill = mill
+        self.series = series
 
 
 def _code_version() -> str:
@@ -144,12 +156,16 @@ def run_with_checkpoints(
     *,
     sample_interval: float = 1e-3,
     every_wall_seconds: float = 60.0,
+    on_progress: Callable[[float], None] | None = None,
 ) -> tuple[Any, dict[str, np.ndarray], bool]:
     """Mill ``config`` for ``seconds``, checkpointing to ``path`` every ``every_wall_seconds`` of
     wall time and at the end. If ``path`` holds a checkpoint of the same run, resume from it.
 
     Returns the mill, the full series and whether the run was resumed. The run advances in
     chunks of whole sampling intervals, so the series is the same as an uninterrupted run's.
+    ``on_progress(milled_seconds)`` is called after each chunk (a progress bar). A checkpoint
+    that cannot be written mid-run is warned about and the run goes on; if the closing one
+    cannot be written, CheckpointWriteError carries the finished run.
     """
     cfg = config.resolved()
     if not (math.isfinite(every_wall_seconds) and every_wall_seconds > 0):
@@ -181,12 +197,22 @@ def run_with_checkpoints(
         # The resumed mill repeats no sample: its series starts after the checkpoint.
         return {k: np.concatenate([series[k], new[k]]) for k in series}
 
+    if on_progress is not None:
+        on_progress(max(0, mill.step_index) * dt)
     while mill.step_index < total:
         n = min(chunk, total - mill.step_index)
         mill.run_steps(n, every)
+        if on_progress is not None:
+            on_progress(mill.step_index * dt)
         if time.monotonic() - last >= every_wall_seconds:
-            save(path, mill, cfg, sample_interval, merged())
+            try:
+                save(path, mill, cfg, sample_interval, merged())
+            except OSError as e:
+                warnings.warn(f"checkpoint {path} could not be written ({e.strerror or e}); the run goes on", stacklevel=2)
             last = time.monotonic()
     full = merged()
-    save(path, mill, cfg, sample_interval, full)
+    try:
+        save(path, mill, cfg, sample_interval, full)
+    except OSError as e:
+        raise CheckpointWriteError(path, e, mill, full) from e
     return mill, full, resumed

@@ -10,12 +10,41 @@ import argparse
 import importlib
 import json
 import math
+import os
+import re
 import sys
+import tempfile
+import time
+from pathlib import Path
 from typing import Any, Callable
+
+import numpy as np
 
 from .config import MillConfig, run_settings
 from .exceptions import ConfigError, InstabilityError, PlanetmillError
-from .simulate import DEFAULT_SECONDS, simulate
+from .simulate import (
+    DEFAULT_SAMPLE_INTERVAL,
+    DEFAULT_SECONDS,
+    SimulationResult,
+    result_of,
+)
+
+#: The most time steps (settle + milling) one run may take: ~1 day at 1e6 steps/s. Anything
+#: beyond is a typo (``--settle 1e30``, ``--dt 1e-30``) that would otherwise hang silently.
+MAX_STEPS = 1e11
+
+#: Negative numbers in every spelling float() reads, so ``--dt -1e-7`` reaches the option's own
+#: check (argparse's default pattern knows only ``-1`` and ``-1.5`` and calls the rest options).
+NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse that reads ``-1e-7``, ``-3e2`` and ``-inf`` as values, not as options (its
+    subcommand parsers are of this class too)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER
 
 #: Modules that add a subcommand: each has ``add_subcommand(subparsers, add_model_options)``.
 SUBCOMMAND_MODULES: list[str] = ["planetmill.sweep", "planetmill.report", "planetmill.study", "planetmill.loop"]
@@ -85,7 +114,108 @@ def config_from_args(args: argparse.Namespace) -> tuple[MillConfig, float]:
     _finite("--seconds", seconds)
     if seconds <= 0:
         raise ConfigError(f"invalid option: --seconds = {seconds}: a number > 0")
+    check_step_count(cfg, float(seconds))
     return cfg, float(seconds)
+
+
+def check_step_count(cfg: MillConfig, seconds: float, default: MillConfig | None = None) -> None:
+    """Refuse a run of more than MAX_STEPS time steps, naming the setting that makes it so
+    long: of settle time, milled time and dt, the one whose default value shortens the run most."""
+    dt = float(cfg.dt)  # resolved
+    steps = (cfg.settle_seconds + seconds) / dt
+    if steps <= MAX_STEPS:
+        return
+    d = (default or MillConfig()).resolved()
+    options = {
+        "--settle": (cfg.settle_seconds, (d.settle_seconds + seconds) / dt),
+        "--seconds": (seconds, (cfg.settle_seconds + DEFAULT_SECONDS) / dt),
+        "--dt": (dt, (cfg.settle_seconds + seconds) / float(d.dt)),
+    }
+    name = min(options, key=lambda k: options[k][1])
+    raise ConfigError(
+        f"invalid option: {name} = {options[name][0]:g}: the run would take {steps:.2g} time steps "
+        f"(settle {cfg.settle_seconds:g} s + milled {seconds:g} s at dt = {dt:.3g} s), more than the {MAX_STEPS:.0e} allowed"
+    )
+
+
+# -- output paths: checked before any work, and a failed write never loses a finished run -------
+
+#: Options naming something a command writes: attribute, option, "file" or "dir".
+OUTPUT_OPTIONS = [
+    ("checkpoint", "--checkpoint", "file"),
+    ("store", "--store", "file"),
+    ("out", "--out", "dir"),
+    ("vtk", "--vtk", "dir"),
+]
+
+
+def _writable_dir(option: str, path: Path, d: Path) -> None:
+    try:
+        with tempfile.TemporaryFile(dir=d):
+            pass
+    except OSError as e:
+        raise ConfigError(f"invalid option: {option} {path}: cannot write in {d} ({e.strerror or e})") from None
+
+
+def check_output_path(option: str, path: str | Path, kind: str) -> None:
+    """ConfigError naming ``option`` unless ``path`` can be written: a file whose directory
+    exists and is writable, or a directory that exists (or whose nearest existing parent is a
+    directory) and is writable. Nothing is created."""
+    p = Path(path)
+    if str(path) == "":
+        raise ConfigError(f"invalid option: {option}: an empty path")
+    if kind == "file":
+        if p.is_dir():
+            raise ConfigError(f"invalid option: {option} {p}: is a directory; give a file name")
+        parent = p.parent if str(p.parent) else Path(".")
+        if not parent.exists():
+            raise ConfigError(f"invalid option: {option} {p}: directory {parent} does not exist")
+        if not parent.is_dir():
+            raise ConfigError(f"invalid option: {option} {p}: {parent} is not a directory")
+        if p.exists() and not os.access(p, os.R_OK | os.W_OK):
+            raise ConfigError(f"invalid option: {option} {p}: not readable and writable")
+        _writable_dir(option, p, parent)
+        return
+    if p.exists():
+        if not p.is_dir():
+            raise ConfigError(f"invalid option: {option} {p}: is a file, not a directory")
+        _writable_dir(option, p, p)
+        return
+    ancestor = p.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ConfigError(f"invalid option: {option} {p}: {ancestor} is a file, not a directory")
+    _writable_dir(option, p, ancestor)
+
+
+def check_output_paths(args: argparse.Namespace) -> None:
+    """Check every output option the command was given (see OUTPUT_OPTIONS)."""
+    for attr, option, kind in OUTPUT_OPTIONS:
+        value = getattr(args, attr, None)
+        if isinstance(value, (str, Path)):
+            check_output_path(option, value, kind)
+
+
+def save_beside(obj: Any, name: str, near: Path | None = None) -> Path | None:
+    """Write ``obj`` as JSON to ``near/name``, or if that fails to the temporary directory;
+    the path written, or None if neither could be."""
+    places = ([near] if near is not None else []) + [Path.cwd(), Path(tempfile.gettempdir())]
+    for d in places:
+        target = d / name
+        try:
+            target.write_text(json.dumps(json_safe(obj), indent=1) + "\n", encoding="utf-8")
+            return target
+        except OSError:
+            continue
+    return None
+
+
+def report_lost_write(command: str, what: str, error: Any, saved: Path | None) -> None:
+    """One line on stderr: the run finished, ``what`` could not be written, and where its
+    result went instead."""
+    where = f"its summary is printed above and saved to {saved}" if saved else "its summary is printed above"
+    print(f"planetmill {command}: error: {what} could not be written ({error}); the run finished and {where}", file=sys.stderr)
 
 
 SUMMARY_ROWS = [
@@ -139,28 +269,135 @@ def print_json(obj: Any) -> None:
     print(json.dumps(json_safe(obj), indent=None, sort_keys=False))
 
 
+class Progress:
+    """A tqdm bar of milled seconds with the time left, on stderr; ``enabled=None`` shows it
+    only when stderr is a terminal (tqdm's rule), False never."""
+
+    def __init__(self, seconds: float, settle_seconds: float, enabled: bool | None):
+        from tqdm import tqdm
+
+        self.bar = tqdm(
+            total=round(seconds, 9), unit="s milled", desc=f"settling {settle_seconds:g} s", file=sys.stderr,
+            disable=None if enabled is None else not enabled, dynamic_ncols=True, leave=False,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}]",
+        )
+
+    def __call__(self, milled_seconds: float) -> None:
+        if self.bar.disable:
+            return
+        self.bar.set_description_str("milling", refresh=False)
+        self.bar.update(max(0.0, round(milled_seconds, 9) - self.bar.n))
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def run_simulation(
+    cfg: MillConfig,
+    seconds: float,
+    *,
+    sample_interval: float = DEFAULT_SAMPLE_INTERVAL,
+    record_balls: bool = False,
+    on_progress: Callable[[float], None] | None = None,
+) -> SimulationResult:
+    """``simulate.simulate`` stepped in chunks of whole sampling intervals, calling
+    ``on_progress(milled_seconds)`` after each: the same steps and samples as one ``Mill.run``
+    (the kernel ends its own chunks on sampling instants too), so the same result."""
+    from . import _core
+
+    cfg = cfg.resolved()
+    mill = _core.Mill(cfg.core_dict())
+    mill.record_balls = record_balls
+    dt = float(cfg.dt)
+    total = round(seconds / dt)
+    every = max(1, round(sample_interval / dt))
+    if total > 0:
+        mill.settle()
+    chunk = every * max(1, round(2e5 / every))  # ~0.1 s of wall time per chunk for 15 balls
+    if on_progress is not None:
+        on_progress(0.0)
+    while mill.step_index < total:
+        mill.run_steps(min(chunk, total - mill.step_index), every)
+        if on_progress is not None:
+            on_progress(mill.step_index * dt)
+    return result_of(cfg, mill)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     cfg, seconds = config_from_args(args)
-    if args.checkpoint:
-        from .checkpoint import run_with_checkpoints
-        from .simulate import result_of
+    _finite("--checkpoint-every", args.checkpoint_every)
+    if args.vtk is not None:
+        if args.checkpoint:
+            raise ConfigError("invalid options: --vtk and --checkpoint together: the checkpoint does not keep the ball paths")
+        _finite("--vtk-every", args.vtk_every)
+        if not args.vtk_every > 0:
+            raise ConfigError(f"invalid option: --vtk-every = {args.vtk_every:g}: a number > 0 [s]")
+        from .vtk import _meshio
 
-        _finite("--checkpoint-every", args.checkpoint_every)
-        mill, series, resumed = run_with_checkpoints(cfg, seconds, args.checkpoint, every_wall_seconds=args.checkpoint_every)
-        result = result_of(cfg, mill, series=series)
-        result.summary["resumed"] = resumed
-    else:
-        result = simulate(cfg, seconds=seconds)
+        _meshio()  # refused before the run if meshio is missing
+    progress = Progress(seconds, cfg.settle_seconds, False if args.no_progress else None)
+    lost: tuple[str, Any, Path | None] | None = None
+    try:
+        if args.checkpoint:
+            from .checkpoint import CheckpointWriteError, run_with_checkpoints
+
+            try:
+                mill, series, resumed = run_with_checkpoints(
+                    cfg, seconds, args.checkpoint, every_wall_seconds=args.checkpoint_every, on_progress=progress
+                )
+            except CheckpointWriteError as e:
+                mill, series, resumed = e.mill, e.series, False
+                lost = (f"--checkpoint {args.checkpoint}", str(e), Path(args.checkpoint).parent)
+            result = result_of(cfg.resolved(), mill, series=series)
+            result.summary["resumed"] = resumed
+        else:
+            result = run_simulation(cfg, seconds, record_balls=args.vtk is not None, on_progress=progress)
+    finally:
+        progress.close()
+    # The result goes to stdout before anything else is written, so a failed write loses nothing.
     if args.json:
         print_json(result.summary)
     else:
         print(f"planetmill simulate: {cfg.n_balls} balls, {cfg.speed_rpm:g} r/min, {seconds:g} s milled")
         print(format_summary(result.summary))
+    sys.stdout.flush()
+    if args.vtk is not None and lost is None:
+        try:
+            pvd = write_vtk(result, args.vtk, args.vtk_every)
+            if not args.json:
+                print(f"  ParaView series: {pvd}")
+        except OSError as e:
+            lost = (f"--vtk {args.vtk}", e.strerror or str(e), None)
+    if lost is not None:
+        what, error, near = lost
+        stamp = time.strftime("%Y%m%dT%H%M%S")
+        saved = save_beside(result.summary, f"planetmill-simulate-{stamp}.json", near if near and near.is_dir() else None)
+        report_lost_write("simulate", what, error, saved)
+        return 1
     return 0
 
 
+def write_vtk(result: SimulationResult, out_dir: str | Path, every_seconds: float) -> Path:
+    """The run's ball paths as a ParaView series (``vtk.write_result``), one frame every
+    ``every_seconds`` [s] of the recorded samples, from the first (t = 0) to the last."""
+    from types import SimpleNamespace
+
+    from .vtk import write_result
+
+    t = np.asarray(result.series["time"], float)
+    step = max(1, round(every_seconds / float(np.median(np.diff(t))))) if len(t) > 1 else 1
+    keep = list(range(0, len(t), step))
+    if keep[-1] != len(t) - 1:  # the final state always; it replaces a frame less than half a step before
+        if t[-1] - t[keep[-1]] < 0.5 * every_seconds and len(keep) > 1:
+            keep[-1] = len(t) - 1
+        else:
+            keep.append(len(t) - 1)
+    series = {k: np.asarray(result.series[k])[keep] for k in ("time", "positions_bowl", "velocities")}
+    return write_result(SimpleNamespace(series=series, config=result.config), out_dir)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="planetmill", description="Discrete-element simulation of a planetary ball mill (PFC linear model)."
     )
     from . import __version__
@@ -172,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_model_options(p)
     p.add_argument("--checkpoint", metavar="FILE", help="checkpoint file: resume from it if it holds this run, save to it as the run goes")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S", help="wall seconds between checkpoints (default 60)")
+    p.add_argument("--vtk", metavar="DIR", help="write the run as a ParaView series here (.vtu frames + planetmill.pvd)")
+    p.add_argument("--vtk-every", type=float, default=0.01, metavar="S", help="milled seconds between VTK frames (default 0.01)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (it is shown on stderr when that is a terminal)")
     p.set_defaults(func=cmd_simulate)
     for name in SUBCOMMAND_MODULES:
         module = importlib.import_module(name)
@@ -184,6 +424,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func
     try:
+        check_output_paths(args)
         return func(args)
     except InstabilityError as e:
         print(f"planetmill {args.command}: unstable: {e}", file=sys.stderr)

@@ -3,9 +3,12 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
+from planetmill import MillConfig
 from planetmill.cli import main
 
 SHORT = ["--seconds", "0.01", "--settle", "0.01"]
@@ -64,3 +67,150 @@ def test_bad_options_exit_2_naming_the_option(args, needle):
     assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
     assert needle in p.stderr
     assert "Traceback" not in p.stderr
+
+
+# -- issue 13: what a new user trips over ------------------------------------------------------
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--dt", "-1e-7"], "dt = -0.0000001"),
+    (["--speed", "-3e2"], "speed_rpm = -300"),
+    (["--settle", "-inf"], "--settle = -inf"),
+])
+def test_negative_numbers_reach_the_options_own_check(args, needle, capsys):
+    # argparse alone calls '-1e-7' an option and says 'expected one argument'.
+    assert main(["simulate", *args, *SHORT[:2]]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "expected one argument" not in err
+
+
+@pytest.mark.parametrize("args, option", [
+    (["--settle", "1e30"], "--settle"),
+    (["--settle", "100000000"], "--settle"),
+    (["--dt", "1e-30"], "--dt"),
+    (["--seconds", "1e9"], "--seconds"),
+])
+def test_a_run_of_absurdly_many_steps_is_refused_naming_the_setting(args, option, capsys):
+    assert main(["simulate", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"invalid option: {option} = " in err
+    # The step count it names is (settle + milled) / dt, worked out here from the numbers given.
+    steps = float(err.split("would take ")[1].split(" time steps")[0])
+    settle = 1e30 if args[1] == "1e30" else 1e8 if args[1] == "100000000" else 0.3
+    seconds = 1e9 if args[0] == "--seconds" else 2.0
+    dt = 1e-30 if args[0] == "--dt" else MillConfig().resolved().dt
+    assert steps == pytest.approx((settle + seconds) / dt, rel=0.05)
+
+
+@pytest.mark.parametrize("option, value, needle", [
+    ("--checkpoint", "/nonexistent_dir/x.ckpt", "directory /nonexistent_dir does not exist"),
+    ("--checkpoint", "{tmp}", "is a directory"),
+    ("--vtk", "{file}", "is a file, not a directory"),
+    ("--vtk", "{file}/sub", "is a file, not a directory"),
+])
+def test_output_paths_are_checked_before_the_run(option, value, needle, tmp_path, capsys, monkeypatch):
+    (tmp_path / "f").write_text("x")
+    value = value.format(tmp=tmp_path, file=tmp_path / "f")
+    import planetmill.cli as cli
+
+    def no_run(*a, **k):  # the check must come before any stepping
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(cli, "run_simulation", no_run)
+    assert main(["simulate", option, value, *SHORT]) == 2
+    err = capsys.readouterr().err
+    assert f"invalid option: {option} {value}" in err and needle in err
+
+
+@pytest.mark.parametrize("command", [["sweep", "--speeds", "100"], ["reproduce", "--tiny"], ["loop"], ["study", "balls", "3"]])
+def test_every_commands_output_options_are_checked_first(command, capsys):
+    option = "--store" if command[0] == "sweep" else "--out"
+    rc = main([*command, option, "/nonexistent_dir/x/y" if option == "--store" else "/etc/passwd/x"])
+    assert rc == 2
+    assert f"invalid option: {option}" in capsys.readouterr().err
+
+
+def test_a_failed_checkpoint_write_keeps_the_finished_run(tmp_path, capsys, monkeypatch):
+    import planetmill.checkpoint as ck
+
+    ckpt = tmp_path / "x.ckpt"
+
+    def full_disk(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(ck, "save", full_disk)
+    monkeypatch.chdir(tmp_path)
+    rc = main(["simulate", "--checkpoint", str(ckpt), "--json", "--no-progress", *SHORT])
+    out, err = capsys.readouterr()
+    assert rc == 1
+    summary = json.loads(out)  # the run is printed, not thrown away
+    assert summary["seconds"] == pytest.approx(0.01, abs=summary["dt"]) and summary["power_w"] > 0
+    assert "--checkpoint" in err and "No space left" in err and "Traceback" not in err
+    saved = Path(err.split("saved to ")[1].strip())
+    assert json.loads(saved.read_text())["power_w"] == summary["power_w"]
+
+
+def test_chunked_run_with_progress_equals_one_simulate_call():
+    from planetmill import simulate
+    from planetmill.cli import run_simulation
+    from planetmill.sweep import comparable
+
+    cfg = MillConfig(speed_rpm=300, settle_seconds=0.01)
+    seen = []
+    a = run_simulation(cfg, 0.0523, on_progress=seen.append)  # not a whole number of samples
+    b = simulate(cfg, seconds=0.0523)
+    assert comparable(a.summary) == comparable(b.summary)
+    assert np.array_equal(a.series["wall_work"], b.series["wall_work"])
+    assert seen[0] == 0.0 and seen[-1] == pytest.approx(0.0523, abs=a.summary["dt"]) and seen == sorted(seen)
+
+
+def _stderr_on_a_terminal(*args):
+    import os
+    import pty
+
+    import fcntl
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a fresh pty is 0 columns wide
+    p = subprocess.Popen([sys.executable, "-m", "planetmill.cli", *args], stdout=subprocess.PIPE, stderr=slave, text=True)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 4096)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    p.wait(timeout=120)
+    os.close(master)
+    return p.returncode, b"".join(chunks).decode(errors="replace")
+
+
+def test_progress_bar_with_time_left_on_a_terminal_only():
+    rc, err = _stderr_on_a_terminal("simulate", "--seconds", "0.3", "--settle", "0.01", "--balls", "3")
+    assert rc == 0
+    assert "milling" in err and "%|" in err and "<" in err  # [elapsed<remaining]
+    rc, err = _stderr_on_a_terminal("simulate", "--seconds", "0.05", "--settle", "0.01", "--balls", "3", "--no-progress")
+    assert rc == 0 and "%|" not in err
+    p = run_cli("simulate", "--seconds", "0.05", "--settle", "0.01", "--balls", "3")  # stderr a pipe
+    assert p.returncode == 0 and "%|" not in p.stderr
+
+
+def test_simulate_vtk_writes_a_paraview_series(tmp_path, capsys):
+    from planetmill.vtk import read_pvd
+
+    out = tmp_path / "pv"
+    assert main(["simulate", "--vtk", str(out), "--vtk-every", "0.005", "--json", *SHORT, "--balls", "4"]) == 0
+    entries = read_pvd(out / "planetmill.pvd")
+    times = sorted({t for t, _, _ in entries})
+    # 0.01 s milled, a frame every 0.005 s of the 1 ms samples from t = 0: 0, 0.005 and the end, 0.01.
+    assert times == pytest.approx([0.0, 0.005, 0.01], abs=1e-6)
+    assert all(f.exists() for _, _, f in entries)
+    import meshio
+
+    balls = meshio.read(next(f for t, part, f in entries if part == 0))
+    assert balls.points.shape == (4, 3)
