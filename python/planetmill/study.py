@@ -1,11 +1,12 @@
 """Design studies: vary one factor of the paper's mill, the rest fixed, and see what the power,
 the kinetic energy relative to the bowl, the impacts and the motion regime do.
 
-``planetmill study PARAM VALUES... [--speed RPM ...] [--seconds S] [--out DIR] [--json]``
+``planetmill study PARAM VALUES... [--speeds RPM ...] [--seconds S] [--out DIR] [--json]``
 
 PARAM (docs/studies.md): ``speed`` [r/min], ``speed-ratio`` [-], ``ball-diameter-mass`` [mm]
 (same filling mass: the number of balls scales as d^-3, rounded), ``ball-diameter-number`` [mm]
 (same number of balls), ``balls`` [-], ``bowl-diameter`` [mm], ``bowl-height`` [mm],
+(lengths also with a unit suffix, parsed: ``15mm``, ``1.5cm``, ``0.015m``; a bare number is mm)
 ``friction`` [-] (ball and wall alike), ``restitution`` [-] (mapped to V_dn = V_ds = beta with
 e = exp(-pi beta / sqrt(1 - beta^2)), the dp_mode 0 binary restitution). A changed ball
 diameter scales the ball stiffness per the paper's Eq. 5, k = 4 r E.
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -118,16 +120,35 @@ def factor(name: str) -> Factor:
     return FACTORS[key]
 
 
+#: Length units a study value may carry, in metres each.
+LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
+_WITH_UNIT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zµ]+)\s*$", re.IGNORECASE)
+
+
+def parse_value(f: Factor, v: str | float) -> float:
+    """One study value in the factor's unit: a number (read in that unit) or, for a length, a
+    number with a unit suffix (``15mm``, ``1.5cm``, ``0.015m``); ConfigError naming it."""
+    if isinstance(v, str) and (m := _WITH_UNIT.match(v)):
+        unit = m.group(2).lower()
+        if f.unit not in LENGTH_UNITS:
+            raise ConfigError(f"invalid VALUE {v!r} for {f.name}: a plain number" + (f" [{f.unit}]" if f.unit else ""))
+        if unit not in LENGTH_UNITS:
+            raise ConfigError(f"invalid VALUE {v!r} for {f.name}: a length, with a unit of {', '.join(LENGTH_UNITS)}")
+        return float(m.group(1)) * LENGTH_UNITS[unit] / LENGTH_UNITS[f.unit]
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"invalid VALUE {v!r} for {f.name}: a number" + (f" [{f.unit}] or with a unit, e.g. 15mm" if f.unit in LENGTH_UNITS else "")) from None
+
+
 def parse_values(f: Factor, values: Sequence[str | float]) -> list[float]:
-    """The study values as numbers, each checked; ConfigError naming the first bad one."""
+    """The study values as numbers in the factor's unit, each checked; ConfigError naming the
+    first bad one."""
     if not values:
         raise ConfigError(f"invalid VALUES for {f.name}: give at least one")
     out = []
     for v in values:
-        try:
-            x = float(v)
-        except (TypeError, ValueError):
-            raise ConfigError(f"invalid VALUE {v!r} for {f.name}: a number") from None
+        x = parse_value(f, v)
         if not math.isfinite(x):
             raise ConfigError(f"invalid VALUE {v!r} for {f.name}: a finite number")
         why = f.check(x)
@@ -142,12 +163,12 @@ def study_configs(base: MillConfig, param: str, values: Sequence[float], speeds:
     f = factor(param)
     vals = parse_values(f, values)
     if speeds is not None and f.name == "speed":
-        raise ConfigError("invalid option: --speed cannot be given when PARAM is speed")
+        raise ConfigError("invalid option: --speeds (or --speed) cannot be given when PARAM is speed")
     speeds = [base.speed_rpm] if not speeds or f.name == "speed" else list(speeds)
     out = []
     for s in speeds:
         if not (math.isfinite(s) and s >= 0):
-            raise ConfigError(f"invalid option: --speed = {s}: a number >= 0")
+            raise ConfigError(f"invalid option: --speeds {s}: each a number >= 0 [r/min]")
         for v in vals:
             # With base.dt = None each value picks its own recommended step (stiffness, mass
             # and damping change with some factors).
@@ -155,7 +176,9 @@ def study_configs(base: MillConfig, param: str, values: Sequence[float], speeds:
             try:
                 cfg = cfg.resolved()
             except ConfigError as e:
-                raise ConfigError(f"{e} (study {f.name} = {v:g})") from None
+                unit = f" {f.unit}" if f.unit else ""
+                hint = f"; a bare number is {f.unit}, write {v:g}m for metres" if f.unit == "mm" and v < 1 else ""
+                raise ConfigError(f"{e} (study {f.name} = {v:g}{unit}{hint})") from None
             out.append((cfg.speed_rpm, v, cfg))
     return out
 
@@ -305,14 +328,13 @@ def cmd_study(args: argparse.Namespace) -> int:
     from .cli import config_from_args, json_safe, print_json
 
     f = factor(args.param)
-    speeds = args.speed
-    args.speed = None  # the model options' --speed is a single value; the study takes a list
+    speeds = args.speeds
     base, seconds = config_from_args(args)
     if args.dt is None:
         base = base.with_(dt=None)
-    if args.threads < 0:
-        raise ConfigError(f"invalid option: --threads = {args.threads}: a whole number >= 0")
-    study = run_study(base, f.name, args.values, speeds, seconds, threads=args.threads)
+    if args.workers is not None and args.workers < 0:
+        raise ConfigError(f"invalid option: --workers = {args.workers}: a whole number >= 1 (0: all cores)")
+    study = run_study(base, f.name, args.values, speeds, seconds, threads=args.workers or 0)
     if args.out:
         out = Path(args.out)
         plot_study(study, out)
@@ -337,11 +359,14 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
         description=f"Vary one design factor, the rest of the mill fixed. PARAM is one of: {names}.",
     )
     p.add_argument("param", metavar="PARAM", help="the factor to vary (see above)")
-    p.add_argument("values", nargs="+", metavar="VALUE", help="its values, in the unit given above")
+    p.add_argument("values", nargs="+", metavar="VALUE", help="its values, in the unit given above (lengths also as 15mm, 1.5cm, 0.015m)")
     add_model_options(p, speed=False)
-    p.add_argument("--speed", type=float, nargs="+", metavar="RPM", help="disc speed(s) [r/min] to run the study at (default 400)")
+    # --speeds and --workers as in sweep and reproduce; --speed and --threads are the older spellings.
+    p.add_argument("--speeds", "--speed", dest="speeds", type=float, nargs="+", metavar="RPM",
+                   help="disc speed(s) [r/min] to run the study at (default 400); --speed is the same")
     p.add_argument("--out", metavar="DIR", help="write PNG plots, study.json and study.txt here")
-    p.add_argument("--threads", type=int, default=0, metavar="N", help="runs at once (default 0: all cores)")
+    p.add_argument("--workers", "--threads", dest="workers", type=int, metavar="N",
+                   help="runs at once (default: all cores); --threads is the same")
     p.set_defaults(func=cmd_study)
 
 

@@ -96,3 +96,38 @@ def test_recorded_runs_of_a_speed_study_equal_single_runs_with_ball_paths():
         for name, values in single.series.items():
             np.testing.assert_array_equal(rec.series[name], values, err_msg=name)
         assert rec.series["positions_bowl"].shape == (len(single.series["time"]), 15, 3)
+
+
+# -- issue 13 item 5: one name per concept, units parsed ----------------------------------------
+
+
+@pytest.mark.parametrize("value", ["15mm", "1.5cm", "0.015m", "15 mm", "15000um", "15"])
+def test_length_values_take_a_unit_suffix(value):
+    (_, v, c), = configs("ball-diameter-mass", [value])
+    assert v == pytest.approx(15.0)  # the factor's unit, mm
+    assert c.ball_radius == pytest.approx(0.0075)
+    # Same filling mass: N = round(15 (20 mm / 15 mm)^3) = round(35.56) = 36 balls.
+    assert c.n_balls == 36
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["study", "ball-diameter-mass", "15kg"], "invalid VALUE '15kg' for ball-diameter-mass: a length"),
+    (["study", "balls", "3mm"], "invalid VALUE '3mm' for balls: a plain number"),
+    (["study", "ball-diameter-mass", "0.015"], "write 0.015m for metres"),
+])
+def test_a_wrong_unit_is_refused_naming_the_value(capsys, argv, message):
+    assert cli.main([*argv, "--seconds", "0.01"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_study_takes_speeds_and_workers_like_sweep_with_the_old_spellings_kept(monkeypatch):
+    seen = []
+
+    def fake_run_study(base, param, values, speeds, seconds, threads=0):
+        seen.append((list(speeds), threads))
+        return study.Study(param=param, unit="", seconds=seconds)
+
+    monkeypatch.setattr(study, "run_study", fake_run_study)
+    for argv in (["--speeds", "200", "300", "--workers", "2"], ["--speed", "200", "300", "--threads", "2"]):
+        assert cli.main(["study", "balls", "3", "--json", *argv]) == 0
+    assert seen == [([200.0, 300.0], 2), ([200.0, 300.0], 2)]
