@@ -1,6 +1,9 @@
 """``planetmill reproduce`` end to end (the --tiny preset) and the markdown renderer."""
 
 import json
+import re
+import shutil
+import subprocess
 
 import pytest
 
@@ -100,10 +103,65 @@ def test_sections_are_extensible():
 
 def test_markdown_to_html_renders_the_reports_constructs():
     md = "# Title *x*\n\nSome `code` and **bold** <b>.\n\n| a | b |\n|---|---|\n| 1 | 2 < 3 |\n\n- one\n- two\n\n![Fig. 6](fig6.png)\n"
-    h = markdown_to_html(md)
+    h = re.sub(r">\s+<", "><", markdown_to_html(md))  # line breaks between tags mean nothing in HTML
     assert "<h1>Title <em>x</em></h1>" in h
     assert "<p>Some <code>code</code> and <strong>bold</strong> &lt;b&gt;.</p>" in h
     assert "<tr><th>a</th><th>b</th></tr>" in h and "<tr><td>1</td><td>2 &lt; 3</td></tr>" in h
     assert "---" not in h
     assert "<ul><li>one</li><li>two</li></ul>" in h
     assert '<img src="fig6.png" alt="Fig. 6">' in h
+
+
+def test_markdown_to_html_is_a_full_commonmark_renderer():
+    # What the old hand-written converter got wrong: fenced code (the loop section's account),
+    # links, numbered lists, and emphasis with a '*' inside a table cell.
+    md = "```\nx < y\n  indented\n```\n\nSee [docs](docs/loop.md).\n\n1. first\n2. second\n\n| a |\n|---|\n| **b** |\n"
+    h = re.sub(r">\s+<", "><", markdown_to_html(md))
+    assert "<pre><code>x &lt; y\n  indented\n</code></pre>" in h
+    assert '<a href="docs/loop.md">docs</a>' in h
+    assert "<ol><li>first</li><li>second</li></ol>" in h
+    assert "<td><strong>b</strong></td>" in h
+
+
+def _chromium():
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+#: Appended to a copy of report.html beside it: after the page loads, write what loaded into the page.
+CHECK_SCRIPT = """<script>
+window.addEventListener("load", () => {
+  const imgs = [...document.images].map(i => ({src: i.getAttribute("src"), ok: i.complete && i.naturalWidth > 0}));
+  const tables = [...document.querySelectorAll("table")].map(t => ({rows: t.rows.length, cols: t.rows[0].cells.length,
+    width: t.getBoundingClientRect().width}));
+  const pre = document.createElement("pre"); pre.id = "planetmill-check";
+  pre.textContent = JSON.stringify({imgs, tables}); document.body.appendChild(pre);
+});
+</script>"""
+
+
+@pytest.mark.skipif(_chromium() is None, reason="no chromium (apt-get install chromium); the browser check is opt-in")
+def test_report_html_in_a_headless_browser_every_image_loads_and_tables_render(tiny_report):
+    out, _ = tiny_report
+    page = (out / "report.html").read_text()
+    check = out / "browser-check.html"
+    check.write_text(page.replace("</body>", CHECK_SCRIPT + "</body>"))
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000"]
+    p = subprocess.run([_chromium(), *flags, "--dump-dom", check.as_uri()], capture_output=True, text=True, timeout=120)
+    found = re.search(r'<pre id="planetmill-check">(.*?)</pre>', p.stdout, re.S)
+    assert found, p.stderr[-2000:]
+    import html as htmllib
+
+    result = json.loads(htmllib.unescape(found.group(1)))
+    md = (out / "report.md").read_text()
+    assert len(result["imgs"]) == md.count("](") and result["imgs"]
+    assert all(i["ok"] for i in result["imgs"]), [i for i in result["imgs"] if not i["ok"]]
+    assert len(result["tables"]) == md.count("\n|---")
+    assert all(t["rows"] >= 2 and t["cols"] >= 1 and t["width"] > 0 for t in result["tables"])
+    # The screenshot check of docs/reproduce.md: the page renders to a PNG that is not blank.
+    shot = out / "report-screenshot.png"
+    subprocess.run([_chromium(), *flags, "--window-size=1200,2400", f"--screenshot={shot}", (out / "report.html").as_uri()],
+                   capture_output=True, timeout=120)
+    from matplotlib.image import imread
+
+    pixels = imread(shot)
+    assert pixels.shape[:2] == (2400, 1200) and pixels.reshape(-1, pixels.shape[-1]).std(axis=0).max() > 0.05
