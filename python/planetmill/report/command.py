@@ -19,13 +19,13 @@ from .webpage import markdown_to_html
 
 def write_report(study: Study, out: str | Path) -> dict[str, Path]:
     """Write the figures, report.md, report.html and summary.json into ``out``."""
-    from .cli import json_safe
+    from ..cli import json_safe
 
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
     make_figures(study, d)
     if study.loop is not None:
-        from .loop import write_figures
+        from ..loop import write_figures
 
         for path in write_figures(study.loop, d):
             study.figures[path.stem] = path.name
@@ -64,7 +64,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid option: --workers = {args.workers}: a whole number >= 1")
     base = MillConfig.from_toml(args.config) if args.config else MillConfig()
     if args.store is not None:
-        from .store import ResultStore
+        from ..store import ResultStore
 
         ResultStore(args.store).close()
     study = run_study(settings, base, store=args.store, workers=args.workers, scheduler=args.scheduler,

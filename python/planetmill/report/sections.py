@@ -325,7 +325,7 @@ def section_runs(study: Study) -> str:
 
 def section_loop(study: Study) -> str:
     """The loop of issue 4 on the paper's measured power."""
-    from .loop import format_report
+    from ..loop import format_report
 
     if study.loop is None:
         return ""

@@ -96,8 +96,8 @@ def run_study(
     progress: bool = True,
 ) -> Study:
     """Run every simulation the report needs (progress bar per sweep) and return them."""
-    from .store import run_key
-    from .sweep import run_sweep
+    from ..store import run_key
+    from ..sweep import run_sweep
 
     t0 = time.perf_counter()
     base = (base or MillConfig()).with_(settle_seconds=settings.settle_seconds)
@@ -151,8 +151,8 @@ def run_study(
 
     # The loop of issue 4 on the paper's power: the base model is the paper's (L_d = 0.4, one
     # global V), every candidate effect tried. Runs go through the same store.
-    from . import burgio
-    from .loop import run_loop
+    from .. import burgio
+    from ..loop import run_loop
 
     loop_seconds = LOOP_SECONDS.get(settings.name, settings.seconds)
     loop_result = run_loop(

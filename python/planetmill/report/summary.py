@@ -109,7 +109,7 @@ def build_summary(study: Study) -> dict[str, Any]:
     ]
     out["n_runs"] = len(study.runs) + 1
     out["wall_seconds"] = study.wall_seconds
-    from .store import CODE_VERSION
+    from ..store import CODE_VERSION
 
     out["code_version"] = CODE_VERSION
     return out
