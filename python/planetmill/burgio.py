@@ -240,13 +240,18 @@ def model(config: MillConfig | None = None, epsilon: float = DEFAULT_EPSILON, k:
 # Beside the DEM
 
 
-def dem_rows(configs: Sequence[MillConfig], seconds: float, threads: int = 0, epsilon: float = DEFAULT_EPSILON) -> list[dict[str, Any]]:
+def dem_rows(
+    configs: Sequence[MillConfig], seconds: float, threads: int = 0, epsilon: float = DEFAULT_EPSILON,
+    results: Sequence[Any] | None = None,
+) -> list[dict[str, Any]]:
     """Run the DEM for each config (``simulate_many``, all cores) and put each beside its
-    Burgio figures: one dict per config."""
+    Burgio figures: one dict per config. ``results``: the runs of ``configs`` made already
+    (SimulationResults in that order), so the caller can keep them."""
     from .impacts import hist_edges, impact_summary
     from .simulate import simulate_many
 
-    results = simulate_many(list(configs), seconds=seconds, threads=threads)
+    if results is None:
+        results = simulate_many(list(configs), seconds=seconds, threads=threads)
     rows = []
     for res in results:
         b = model(res.config, epsilon=epsilon)
@@ -284,6 +289,16 @@ def _fmt(x: Any, spec: str = ".3g") -> str:
     return format(x, spec)
 
 
+def report_configs(
+    base: MillConfig, speeds: Sequence[float] = (200, 300, 400, 500), n_balls: Sequence[int] = (1, 5, 15, 30)
+) -> tuple[list[MillConfig], list[MillConfig]]:
+    """The DEM runs of ``report_section``: every speed [r/min] in both kinematics readings, and
+    every filling at 400 r/min disc-relative."""
+    speed_cfgs = [base.with_(speed_rpm=float(s), kinematics=k) for k in ("paper", "disc-relative") for s in speeds]
+    fill_cfgs = [base.with_(speed_rpm=400.0, kinematics="disc-relative", n_balls=int(n)) for n in n_balls]
+    return speed_cfgs, fill_cfgs
+
+
 def report_section(
     config: MillConfig | None = None,
     speeds: Sequence[float] = (200, 300, 400, 500),
@@ -300,8 +315,7 @@ def report_section(
     config's settle), unless ``rows`` from an earlier ``dem_rows`` call are given (the speed
     rows first, then the filling rows, as this function builds them)."""
     base = config or MillConfig()
-    speed_cfgs = [base.with_(speed_rpm=float(s), kinematics=k) for k in ("paper", "disc-relative") for s in speeds]
-    fill_cfgs = [base.with_(speed_rpm=400.0, kinematics="disc-relative", n_balls=int(n)) for n in n_balls]
+    speed_cfgs, fill_cfgs = report_configs(base, speeds, n_balls)
     if rows is None:
         rows = dem_rows(speed_cfgs + fill_cfgs, seconds, threads=threads, epsilon=epsilon)
     rows = list(rows)

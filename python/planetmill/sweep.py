@@ -538,7 +538,27 @@ def run_sweep(
         raise type(err)(f"sweep entry {i} (speed_rpm={cfg.speed_rpm:g}): {err}{more}") if isinstance(
             err, PlanetmillError
         ) else err
-    return [results[k] for k in keys]
+    out = [results[k] for k in keys]
+    for log in _RUN_LOGS:
+        log.extend((desc, r) for r in out)
+    return out
+
+
+#: The lists ``collect_runs`` blocks are filling (innermost last).
+_RUN_LOGS: list[list[tuple[str, RunRecord]]] = []
+
+
+@contextmanager
+def collect_runs() -> Iterator[list[tuple[str, RunRecord]]]:
+    """Within the block, every record a ``run_sweep`` call returns (in this process) is appended
+    to the yielded list as (its ``desc``, RunRecord): how the report lists the runs that other
+    parts of the study make (the loop's design runs) without asking each for them."""
+    log: list[tuple[str, RunRecord]] = []
+    _RUN_LOGS.append(log)
+    try:
+        yield log
+    finally:
+        _RUN_LOGS.remove(log)
 
 
 def speed_sweep(
@@ -684,4 +704,4 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
     p.set_defaults(func=cmd_sweep)
 
 
-__all__ = ["RunRecord", "run_sweep", "speed_sweep", "comparable", "TIMING_KEYS", "DEFAULT_SPEEDS", "add_subcommand"]
+__all__ = ["RunRecord", "run_sweep", "collect_runs", "speed_sweep", "comparable", "TIMING_KEYS", "DEFAULT_SPEEDS", "add_subcommand"]

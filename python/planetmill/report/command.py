@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any, Callable
 
@@ -63,15 +64,31 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"invalid option: --workers = {args.workers}: a whole number >= 1")
     base = MillConfig.from_toml(args.config) if args.config else MillConfig()
+    from ..cli import check_step_count
+
+    # The longest run at the smallest dt (the largest V of the grid) must be a sane number of steps.
+    v = max(settings.viscous_grid)
+    slowest = base.with_(settle_seconds=settings.settle_seconds, viscous_normal=v, viscous_shear=v).resolved()
+    check_step_count(slowest, max(settings.seconds, settings.long_seconds))
     if args.store is not None:
         from ..store import ResultStore
 
         ResultStore(args.store).close()
     study = run_study(settings, base, store=args.store, workers=args.workers, scheduler=args.scheduler,
                       progress=not args.no_progress)
-    paths = write_report(study, args.out)
-    print(f"planetmill reproduce ({settings.name}): {len(study.runs) + 1} runs in {study.wall_seconds:.0f} s; wrote "
-          f"{paths['md']}, {paths['html'].name}, {paths['json'].name} and {len(study.figures)} figures")
+    try:
+        paths = write_report(study, args.out)
+    except OSError as e:
+        # The study is done: write it elsewhere rather than lose it.
+        import tempfile
+
+        fallback = Path(tempfile.mkdtemp(prefix="planetmill-report-"))
+        paths = write_report(study, fallback)
+        print(f"planetmill reproduce: error: --out {args.out} could not be written ({e.strerror or e}); the report "
+              f"of the finished study is in {fallback}", file=sys.stderr)
+        return 1
+    print(f"planetmill reproduce ({settings.name}): {study.n_runs} runs in {study.wall_seconds:.0f} s; wrote "
+          f"{paths['md']}, {paths['html'].name}, {paths['json'].name}, {paths['csv'].name} and {len(study.figures)} figures")
     return 0
 
 

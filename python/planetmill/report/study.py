@@ -16,7 +16,8 @@ from .. import paper
 from ..calibrate import DEFAULT_VISCOUS_GRID, CalibrationResult, calibrate
 from ..config import MillConfig
 from ..exceptions import ConfigError
-from ..simulate import SimulationResult, simulate
+from ..simulate import DEFAULT_SAMPLE_INTERVAL, SimulationResult, simulate, simulate_many
+from ..store import RunRecord
 
 #: Mechanical-loss options the report compares: none, and the paper's 10 %.
 LOSSES = (0.0, paper.MECHANICAL_LOSS)
@@ -65,12 +66,19 @@ class Study:
     global_runs: dict[float, Any]  # speed -> RunRecord at the global V (no mechanical loss)
     long_run: Any  # RunRecord at 200 r/min (or the lowest speed), long_seconds
     picture: SimulationResult
-    runs: list[tuple[str, Any]] = field(default_factory=list)  # (purpose, RunRecord) of every run
+    # (purpose, RunRecord) of every run but the ball picture: the calibration grid, the calibrated
+    # and global-V runs, the long run, the loop's design runs and the Burgio comparison's.
+    runs: list[tuple[str, Any]] = field(default_factory=list)
     figures: dict[str, str] = field(default_factory=dict)  # figure id -> file name
     wall_seconds: float = 0.0
     # The loop on the paper's data (issue 4) and the Burgio comparison, filled by run_study.
     loop: Any = None
     burgio_md: str = ""
+
+    @property
+    def n_runs(self) -> int:
+        """Every run of the study: the listed ones and the ball picture."""
+        return len(self.runs) + 1
 
     def model_row(self, speed: float) -> paper.ModelRow | None:
         return next((r for r in self.model_table if r.speed_rpm == speed), None)
@@ -154,13 +162,31 @@ def run_study(
     from .. import burgio
     from ..loop import run_loop
 
+    from ..sweep import collect_runs
+
     loop_seconds = LOOP_SECONDS.get(settings.name, settings.seconds)
-    loop_result = run_loop(
-        None, base.with_(settle_seconds=settings.settle_seconds), seconds=loop_seconds,
-        store=store, workers=workers, scheduler=scheduler, progress=progress,
-    )
-    burgio_md = burgio.report_section(config=base.with_(settle_seconds=settings.settle_seconds),
-                                      seconds=BURGIO_SECONDS.get(settings.name, 0.5))
+    with collect_runs() as loop_runs:
+        loop_result = run_loop(
+            None, base.with_(settle_seconds=settings.settle_seconds), seconds=loop_seconds,
+            store=store, workers=workers, scheduler=scheduler, progress=progress,
+        )
+    listed = {r.key for _, r in runs}
+    for _, r in loop_runs:  # the loop's design runs, each once, unless the study made it already
+        if r.key not in listed:
+            listed.add(r.key)
+            runs.append(("loop design", r))
+    # The Burgio comparison's runs are made here, so that they are listed with the rest.
+    burgio_base = base.with_(settle_seconds=settings.settle_seconds)
+    burgio_seconds = BURGIO_SECONDS.get(settings.name, 0.5)
+    speed_cfgs, fill_cfgs = burgio.report_configs(burgio_base)
+    burgio_results = simulate_many(speed_cfgs + fill_cfgs, seconds=burgio_seconds, threads=workers or 0)
+    rows = burgio.dem_rows(speed_cfgs + fill_cfgs, burgio_seconds, results=burgio_results)
+    burgio_md = burgio.report_section(config=burgio_base, seconds=burgio_seconds, rows=rows)
+    for res in burgio_results:
+        runs.append(("Burgio comparison", RunRecord(
+            key=run_key(res.config, burgio_seconds, DEFAULT_SAMPLE_INTERVAL), config=res.config, seconds=burgio_seconds,
+            sample_interval=DEFAULT_SAMPLE_INTERVAL, summary=res.summary, series=res.series,
+        )))
 
     return Study(
         settings=settings, base=base, measured=measured, model_table=paper.load_model_table(),
