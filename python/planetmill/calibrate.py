@@ -4,9 +4,9 @@ with the local damping held (L_d = 0.4 by default).
 How (docs/reproduce.md):
 
 1. One parallel sweep runs every speed at a small grid of V (``DEFAULT_VISCOUS_GRID``).
-2. Each run gives its steady power: the wall work of the second half of the run over its time,
-   with the standard error of 8 block averages (``steady_power``). The start of a run, when the
-   charge is still picking up kinetic energy, is left out.
+2. Each run gives its steady power (``steady_power``, ``planetmill.steady``): the start-up,
+   when the charge is still picking up kinetic energy, is cut off where the series shows it
+   ends (Chodera 2016), and the error comes from the series' statistical inefficiency.
 3. Per speed, a smooth curve P(V) is fitted to those points by weighted least squares (weights
    1 / SEM^2): a low-order polynomial in u = 1 / (1 + V / V0) (cubic with 5 or more points,
    else quadratic or lower), V0 the one of ``CURVE_SCALES`` with the smallest chi^2. The power
@@ -41,7 +41,7 @@ from scipy.optimize import brentq, minimize_scalar
 from .config import MillConfig
 from .exceptions import ConfigError, DataError
 from .paper import MeasuredPower
-from .simulate import block_power
+from .steady import steady_observables
 
 #: V grid of a calibration sweep: dense where the power changes fastest. The upper end is the
 #: paper's largest value (1.2): the power only falls further beyond it, and dt shrinks with V.
@@ -53,15 +53,14 @@ SCAN_POINTS = 401
 
 
 def steady_power(series: dict[str, np.ndarray], summary: dict[str, Any] | None = None) -> tuple[float, float]:
-    """Power of the second half of a run [W] and its block-average standard error [W].
-
-    From the series (wall work over the second half / its time; 8 blocks); a run too short for
-    that falls back to the summary's ``power_steady_w`` and ``power_sem_w``.
+    """Steady power of a run [W] and its standard error [W] (``planetmill.steady``: start-up
+    cut off where detected, error from the statistical inefficiency), from the series; a run
+    too short for that falls back to the summary's ``power_steady_w`` and ``power_steady_sem_w``.
     """
-    p, sem = block_power(np.asarray(series["time"]), np.asarray(series["wall_work"]))
-    if not math.isfinite(p) and summary is not None:
-        p, sem = float(summary.get("power_steady_w", float("nan"))), float(summary.get("power_sem_w", float("nan")))
-    return p, sem
+    est = steady_observables(series, 1)["power"] if "time" in series else None
+    if (est is None or not math.isfinite(est.mean)) and summary is not None:
+        return float(summary.get("power_steady_w", float("nan"))), float(summary.get("power_steady_sem_w", float("nan")))
+    return (est.mean, est.sem) if est is not None else (float("nan"), float("nan"))
 
 
 def _basis(v: Any, degree: int, scale: float) -> np.ndarray:

@@ -15,6 +15,7 @@ import numpy as np
 from . import _core
 from .config import MillConfig
 from .exceptions import PlanetmillError
+from .steady import summary_fields
 
 #: Default milled time of one run [s].
 DEFAULT_SECONDS = 2.0
@@ -72,13 +73,8 @@ def summarize(
     steps = int(round(seconds / dt)) if seconds > 0 else 0
     per_second = (lambda x: x / seconds) if seconds > 0 else (lambda x: float("nan"))
     wall_work = ledger["wall_work"]
-    half = t >= 0.5 * seconds
-    if half.sum() >= 2:
-        power_steady = float(np.polyfit(t[half], series["wall_work"][half], 1)[0])
-    else:
-        power_steady = float("nan")
-    _, power_sem = block_power(t, series["wall_work"])
     n = config.n_balls
+    steady = summary_fields(series, n)
     summary: dict[str, Any] = {
         "speed_rpm": config.speed_rpm,
         "kinematics": config.kinematics,
@@ -91,9 +87,12 @@ def summarize(
         "viscous_normal": config.viscous_normal,
         "viscous_shear": config.viscous_shear,
         "dashpot_mode": config.dashpot_mode,
+        # The paper's power (wall work / milled time, start-up included) under both names;
+        # power_sem_w is its error (docs/model.md, 'Power').
         "power_w": per_second(wall_work),
-        "power_steady_w": power_steady,
-        "power_sem_w": power_sem,
+        "power_mean_w": per_second(wall_work),
+        "power_sem_w": steady["power_mean_sem_w"],
+        **steady,
         "kinetic_per_ball_j": float(np.mean(series["kinetic"]) / n) if len(t) else float("nan"),
         "kinetic_rel_per_ball_j": float(np.mean(series["kinetic_rel"]) / n) if len(t) else float("nan"),
         "friction_power_w": per_second(ledger["friction"]),
