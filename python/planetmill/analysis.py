@@ -19,6 +19,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .fitting import weighted_least_squares
 from .simulate import SINKS
 
 
@@ -101,13 +102,10 @@ def power_law_fit(x: Sequence[float], y: Sequence[float]) -> PowerLawFit:
 
 def _polyfit_cov(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Straight-line least squares with the usual covariance (residual variance, n-2 dof)."""
-    A = np.vstack([x, np.ones_like(x)]).T
-    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-    dof = len(x) - 2
-    if dof <= 0:
-        return coef, np.full((2, 2), np.nan)
-    s2 = float(np.sum((y - A @ coef) ** 2)) / dof
-    return coef, s2 * np.linalg.inv(A.T @ A)
+    fit = weighted_least_squares(np.vstack([x, np.ones_like(x)]).T, y)
+    if fit.dof <= 0:
+        return fit.coef, np.full((2, 2), np.nan)
+    return fit.coef, fit.residual_variance * fit.cov
 
 
 def linear_fit(x: Sequence[float], y: Sequence[float]) -> LinearFit:

@@ -9,7 +9,9 @@ How (docs/reproduce.md):
    ends (Chodera 2016), and the error comes from the series' statistical inefficiency.
 3. Per speed, a smooth curve P(V) is fitted to those points by weighted least squares (weights
    1 / SEM^2): a low-order polynomial in u = 1 / (1 + V / V0) (cubic with 5 or more points,
-   else quadratic or lower), V0 the one of ``CURVE_SCALES`` with the smallest chi^2. The power
+   else quadratic or lower), V0 the one of ``CURVE_SCALES`` with the smallest chi^2,
+   constrained to be monotone in V (``PowerCurve``: Bernstein coefficients in order), so
+   that the noise of short runs cannot make a hump the root finder would read as a V. The power
    falls steeply between V = 0 and 0.2 and is nearly flat beyond; this basis follows that shape
    with few parameters where a polynomial in V needs many more (measured at 200-500 r/min:
    chi^2 per degree of freedom ~0.3-3 against ~10-20 for a quadratic in V). When chi^2/dof > 1
@@ -41,6 +43,7 @@ from scipy.optimize import brentq, minimize_scalar
 from .config import MillConfig
 from .exceptions import ConfigError, DataError
 from .paper import MeasuredPower
+from .fitting import weighted_least_squares
 from .steady import steady_observables
 
 #: V grid of a calibration sweep: dense where the power changes fastest. The upper end is the
@@ -63,25 +66,53 @@ def steady_power(series: dict[str, np.ndarray], summary: dict[str, Any] | None =
     return (est.mean, est.sem) if est is not None else (float("nan"), float("nan"))
 
 
-def _basis(v: Any, degree: int, scale: float) -> np.ndarray:
+def _t_of(v: Any, scale: float, v_max: float) -> np.ndarray:
+    """t in [0, 1] over V in [0, v_max]: t = (u - u_min) / (1 - u_min), u = 1 / (1 + V / scale)."""
     u = 1.0 / (1.0 + np.asarray(v, dtype=float) / scale)
-    return np.stack([u**k for k in range(degree + 1)], axis=-1)
+    u_min = 1.0 / (1.0 + v_max / scale)
+    return (u - u_min) / (1.0 - u_min)
 
 
-def _dbasis(v: Any, degree: int, scale: float) -> np.ndarray:
+def _dt_dv(v: Any, scale: float, v_max: float) -> np.ndarray:
+    u = 1.0 / (1.0 + np.asarray(v, dtype=float) / scale)
+    u_min = 1.0 / (1.0 + v_max / scale)
+    return -(u**2) / scale / (1.0 - u_min)
+
+
+def _bernstein(t: np.ndarray, degree: int) -> np.ndarray:
+    t = np.asarray(t, dtype=float)
+    return np.stack([math.comb(degree, j) * t**j * (1.0 - t) ** (degree - j) for j in range(degree + 1)], axis=-1)
+
+
+def _basis(v: Any, degree: int, scale: float, v_max: float) -> np.ndarray:
+    """Rows of the curve's design in its coefficients theta: P = sum_j b_j B_j(t) with
+    b_j = theta_0 + theta_1 + ... + theta_j (Bernstein coefficients, cumulative)."""
+    return _bernstein(_t_of(v, scale, v_max), degree) @ np.tril(np.ones((degree + 1, degree + 1)))
+
+
+def _dbasis(v: Any, degree: int, scale: float, v_max: float) -> np.ndarray:
+    """d/dV of ``_basis``: dP/dt = degree sum_j theta_(j+1) B_(j, degree-1)(t)."""
     va = np.asarray(v, dtype=float)
-    u = 1.0 / (1.0 + va / scale)
-    du = -(u**2) / scale
-    return np.stack([k * u ** max(k - 1, 0) * du if k else np.zeros_like(va) for k in range(degree + 1)], axis=-1)
+    rows = np.zeros(va.shape + (degree + 1,))
+    if degree > 0:
+        rows[..., 1:] = degree * _bernstein(_t_of(va, scale, v_max), degree - 1)
+    return rows * _dt_dv(va, scale, v_max)[..., None]
 
 
 @dataclass(frozen=True)
 class PowerCurve:
-    """A smooth estimate of the steady power P(V) [W] at one speed, fitted to simulated points.
+    """A smooth, monotone estimate of the steady power P(V) [W] at one speed, fitted to simulated
+    points.
 
-    ``viscous``, ``power_w``, ``power_sem_w``: the points (V, P, SEM of P). ``coef`` and ``cov``:
-    the weighted least-squares coefficients of the basis u^k, u = 1/(1 + V/scale), k = 0..degree,
-    and their covariance (scaled by ``birge`` = max(1, chi^2/dof) when there are spare points).
+    ``viscous``, ``power_w``, ``power_sem_w``: the points (V, P, SEM of P). The curve is a
+    polynomial of ``degree`` in u = 1/(1 + V/scale), written in the Bernstein basis of u over the
+    points' V range with coefficients b_0 <= b_1 <= ... (or >= for a rising curve): a sufficient
+    condition for P to be monotone in V, in the direction (``monotone``) of the points' weighted
+    trend. The noise of short runs cannot then make a hump that a root finder reads as a second
+    V of the same power (issue 12 item 6). ``coef`` (theta: b_0 and its increments) and ``cov``
+    (scaled by ``birge`` = max(1, chi^2/dof) when there are spare points) come from the shared
+    bounded weighted least squares (``planetmill.fitting``); an increment held at 0 by the
+    constraint has no variance of its own.
     """
 
     speed_rpm: float
@@ -94,6 +125,7 @@ class PowerCurve:
     scale: float
     chi2_dof: float
     birge: float
+    monotone: str = "decreasing"
 
     @classmethod
     def fit(
@@ -124,21 +156,26 @@ class PowerCurve:
         if degree is None:
             degree = 3 if distinct >= 5 else min(2, distinct - 1)
         degree = int(min(degree, distinct - 1))
-        w = 1.0 / s
+        v_max = float(v.max())
+        trend = weighted_least_squares(np.stack([np.ones_like(v), v], axis=1), p, s).coef[1]
+        direction = "decreasing" if trend <= 0 else "increasing"
+        # t grows as V falls: a curve falling in V has non-negative increments.
+        lower = np.r_[-np.inf, np.zeros(degree)] if direction == "decreasing" else None
+        upper = None if direction == "decreasing" else np.r_[np.inf, np.zeros(degree)]
         best = None
         for scale in scales:
-            A = _basis(v, degree, scale)
-            Aw = A * w[:, None]
-            coef, *_ = np.linalg.lstsq(Aw, p * w, rcond=None)
-            chi2 = float(np.sum(((p - A @ coef) * w) ** 2))
-            if best is None or chi2 < best[0] - 1e-12:
-                best = (chi2, scale, coef, np.linalg.inv(Aw.T @ Aw))
+            fit = weighted_least_squares(_basis(v, degree, scale, v_max), p, s, lower, upper)
+            if best is None or fit.chi2 < best[0].chi2 - 1e-12:
+                best = (fit, scale)
         assert best is not None
-        chi2, scale, coef, cov = best
+        fit, scale = best
         dof = len(v) - (degree + 1)
-        chi2_dof = chi2 / dof if dof > 0 else float("nan")
+        chi2_dof = fit.chi2 / dof if dof > 0 else float("nan")
         birge = max(1.0, chi2_dof) if dof > 0 else 1.0
-        return cls(float(speed_rpm), v, p, s, coef, cov * birge, degree, float(scale), chi2_dof, birge)
+        return cls(float(speed_rpm), v, p, s, fit.coef, fit.cov * birge, degree, float(scale), chi2_dof, birge, direction)
+
+    def _rows(self, v: Any) -> np.ndarray:
+        return _basis(v, self.degree, self.scale, float(self.viscous.max()))
 
     @property
     def bounds(self) -> tuple[float, float]:
@@ -147,17 +184,17 @@ class PowerCurve:
 
     def __call__(self, v: Any) -> Any:
         """P(V) [W]."""
-        out = _basis(v, self.degree, self.scale) @ self.coef
+        out = self._rows(v) @ self.coef
         return float(out) if np.ndim(out) == 0 else out
 
     def derivative(self, v: Any) -> Any:
         """dP/dV [W]."""
-        out = _dbasis(v, self.degree, self.scale) @ self.coef
+        out = _dbasis(v, self.degree, self.scale, float(self.viscous.max())) @ self.coef
         return float(out) if np.ndim(out) == 0 else out
 
     def sigma(self, v: Any) -> Any:
         """Standard error of P(V) from the fit covariance [W]."""
-        B = _basis(v, self.degree, self.scale)
+        B = self._rows(v)
         out = np.sqrt(np.einsum("...i,ij,...j->...", B, self.cov, B))
         return float(out) if np.ndim(out) == 0 else out
 

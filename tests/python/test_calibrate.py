@@ -233,3 +233,39 @@ def test_sensitivity_power_falls_with_viscous_damping():
     e = [x.power_sem_w for x in pts]
     assert p[0] - p[1] > 3 * math.hypot(e[0], e[1])
     assert p[0] - p[2] > 3 * math.hypot(e[0], e[2])
+
+
+def test_curve_is_monotone_where_noise_makes_a_hump():
+    """Issue 12 item 6: a 500 r/min grid whose V = 0.05 point lies 10 W above its V = 0 point
+    (noise on a falling truth). An unconstrained cubic in the basis rises there, and a root
+    finder would read the hump as a V; the fitted curve falls everywhere on the range, so each
+    target has at most one V."""
+    from planetmill.fitting import weighted_least_squares
+
+    truth = 40.0 + 130.0 * np.exp(-GRID / 0.1)
+    p = truth.copy()
+    p[1] = truth[0] + 10.0
+    sem = np.full(GRID.size, 3.0)
+    c = PowerCurve.fit(500, GRID, p, sem)
+    assert c.monotone == "decreasing"
+    dense = np.linspace(0.0, 1.2, 2001)
+    assert np.all(np.diff(c(dense)) <= 1e-9)
+    assert np.all(c.derivative(dense) <= 1e-9)
+    # The premise: without the constraint the same basis makes the hump.
+    from planetmill.calibrate import _basis
+
+    free = weighted_least_squares(_basis(GRID, 3, c.scale, 1.2), p, sem)
+    assert np.any(np.diff(_basis(dense, 3, c.scale, 1.2) @ free.coef) > 1e-6)
+    # One crossing per target: above the curve's top there is no root, not a hump's V.
+    top = c(0.0)
+    assert calibrate_speed(c, top + 1.0).status == "above_range"
+    cal = calibrate_speed(c, float(c(0.3)))
+    assert cal.status == "root" and cal.viscous == pytest.approx(0.3, abs=1e-6)
+
+
+def test_rising_points_give_a_rising_curve():
+    rising = 200.0 - basis_curve(GRID)  # in the basis, rising in V
+    c = PowerCurve.fit(300, GRID, rising, np.full(GRID.size, 0.5))
+    assert c.monotone == "increasing"
+    assert np.all(np.diff(c(np.linspace(0, 1.2, 200))) >= -1e-9)
+    np.testing.assert_allclose(c(GRID), rising, rtol=1e-8)
