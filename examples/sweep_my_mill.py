@@ -48,18 +48,26 @@ def main() -> None:
     base = MY_MILL.with_(settle_seconds=args.settle)
     runs = speed_sweep(base, args.speeds, seconds=args.seconds, store=args.store, scheduler=args.scheduler)
 
-    print(f"{'speed r/min':>12} {'power W':>10} {'±sem W':>8} {'KE/ball J':>11} {'friction %':>10} {'reused':>7}")
+    # Two powers per run: the mean (wall work / milled time, the paper's definition, start-up
+    # included) and the steady draw after the start-up; compare a measured power with the steady one.
+    print(f"{'speed r/min':>12} {'mean W':>9} {'±sem W':>7} {'steady W':>9} {'±sem W':>7} {'KE/ball J':>10} "
+          f"{'friction %':>10} {'reused':>7}")
     for r in runs:
         s = r.summary
         print(
-            f"{s['speed_rpm']:>12.0f} {s['power_w']:>10.2f} {s['power_sem_w']:>8.2f} "
-            f"{s['kinetic_per_ball_j']:>11.4g} {100 * s['friction_fraction']:>10.1f} {str(r.reused):>7}"
+            f"{s['speed_rpm']:>12.0f} {s['power_mean_w']:>9.2f} {s['power_mean_sem_w']:>7.2f} "
+            f"{s['power_steady_w']:>9.2f} {s['power_steady_sem_w']:>7.2f} "
+            f"{s['kinetic_per_ball_j']:>10.4g} {100 * s['friction_fraction']:>10.1f} {str(r.reused):>7}"
         )
 
     speeds = [r.summary["speed_rpm"] for r in runs]
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.5), constrained_layout=True)
-    a.errorbar(speeds, [r.summary["power_w"] for r in runs], yerr=[r.summary["power_sem_w"] for r in runs], marker="o")
+    a.errorbar(speeds, [r.summary["power_mean_w"] for r in runs], yerr=[r.summary["power_mean_sem_w"] for r in runs],
+               marker="o", label="mean (wall work / milled time)")
+    a.errorbar(speeds, [r.summary["power_steady_w"] for r in runs], yerr=[r.summary["power_steady_sem_w"] for r in runs],
+               marker="s", label="steady (start-up cut off)")
     a.set(xlabel="disc speed [r/min]", ylabel="power [W]", title="power drawn")
+    a.legend(fontsize=8)
     b.plot(speeds, [r.summary["kinetic_per_ball_j"] for r in runs], marker="s")
     b.set(xlabel="disc speed [r/min]", ylabel="kinetic energy per ball [J]", title="mean kinetic energy (lab)")
     fig.savefig(args.out, dpi=120)

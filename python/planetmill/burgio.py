@@ -336,13 +336,13 @@ def report_section(
         "The disc-relative reading (-0.82 W) is below it.",
         "",
         f"DEM: {seconds:g} s milled per run after a {base.settle_seconds:g} s settle, L_d = {base.local_damping:g},",
-        f"V_dn = {base.viscous_normal:g}, V_ds = {base.viscous_shear:g}. 'contact W' is the ledger's dissipation in",
+        f"V_dn = {base.viscous_normal:g}, V_ds = {base.viscous_shear:g}. 'DEM mean power W' is the wall work over the milled time, start-up included (short runs: mostly start-up). 'contact W' is the ledger's dissipation in",
         "contacts (dashpots + friction + rolling), 'local damping W' PFC's local damping, which is not a contact",
         "sink; 'wall contacts/ball' counts every ball-wall contact that ended (rattles included), 'big hits/ball'",
         "only those with an impact energy 0.5 m v_n^2 above a tenth of the model's energy per hit in the",
         "disc-relative reading at that speed.",
         "",
-        "| reading | r/min | Burgio detaches | Burgio v_b m/s | Burgio E_hit J | Burgio hits/ball 1/s | Burgio P W | DEM power W | DEM contact W | DEM local damping W | DEM wall contacts/ball 1/s | DEM big hits/ball 1/s | DEM mean wall impact J |",
+        "| reading | r/min | Burgio detaches | Burgio v_b m/s | Burgio E_hit J | Burgio hits/ball 1/s | Burgio P W | DEM mean power W | DEM contact W | DEM local damping W | DEM wall contacts/ball 1/s | DEM big hits/ball 1/s | DEM mean wall impact J |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in speed_rows:
@@ -358,7 +358,7 @@ def report_section(
         "",
         "Filling, 400 r/min, disc-relative reading:",
         "",
-        "| balls | n_v | phi_b | Burgio P W | Burgio P without phi_b W | DEM power W | DEM contact W | DEM ball-ball share |",
+        "| balls | n_v | phi_b | Burgio P W | Burgio P without phi_b W | DEM mean power W | DEM contact W | DEM ball-ball share |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in fill_rows:

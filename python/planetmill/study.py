@@ -104,7 +104,8 @@ FACTORS: dict[str, Factor] = {
 
 #: Quantities of a study row drawn against the factor: key, label, unit, file name.
 PLOTS = [
-    ("power_w", "power (wall work / time)", "W", "power.png"),
+    ("power_w", "mean power (wall work / milled time)", "W", "power.png"),
+    ("power_steady_w", "steady power (start-up cut off)", "W", "power_steady.png"),
     ("kinetic_rel_per_ball_j", "kinetic energy per ball, relative to the bowl", "J", "kinetic_rel.png"),
     ("collision_frequency_hz", "collisions per second (all contacts)", "1/s", "collision_frequency.png"),
     ("mean_impact_energy_j", "mean impact energy 0.5 m_c v_n^2", "J", "mean_impact_energy.png"),
@@ -208,6 +209,9 @@ def row_of(param: str, value: float, res: SimulationResult) -> dict[str, Any]:
         "dt": cfg.dt,
         "power_w": s["power_w"],
         "power_sem_w": s["power_sem_w"],
+        "power_mean_w": s["power_mean_w"],
+        "power_steady_w": s["power_steady_w"],
+        "power_steady_sem_w": s["power_steady_sem_w"],
         "kinetic_rel_per_ball_j": s["kinetic_rel_per_ball_j"],
         "collision_frequency_hz": imp["collision_frequency_hz"],
         "collision_frequency_per_ball_hz": imp["collision_frequency_per_ball_hz"],
@@ -260,7 +264,8 @@ COLUMNS = [
     ("speed_rpm", "r/min", "{:.0f}"),
     ("value", "", "{:g}"),
     ("n_balls", "balls", "{:d}"),
-    ("power_w", "P W", "{:.3g}"),
+    ("power_w", "P mean W", "{:.3g}"),
+    ("power_steady_w", "P steady W", "{:.3g}"),
     ("kinetic_rel_per_ball_j", "Ek_rel/ball J", "{:.3g}"),
     ("collision_frequency_hz", "coll 1/s", "{:.3g}"),
     ("mean_impact_energy_j", "E_imp J", "{:.3g}"),

@@ -606,18 +606,20 @@ def _fmt(v: Any, spec: str) -> str:
 
 
 def format_table(records: Sequence[RunRecord]) -> str:
-    """The sweep as a table: one line per run."""
+    """The sweep as a table: one line per run, the mean power (wall work / milled time, start-up
+    included) and the steady power (start-up cut off), each with its own standard error."""
     head = (
-        f"{'speed':>7} {'power':>9} {'±sem':>7} {'KE/ball lab':>12} {'friction':>9} {'share':>6} "
-        f"{'residual':>9} {'reused':>6}\n"
-        f"{'r/min':>7} {'W':>9} {'W':>7} {'J':>12} {'W':>9} {'':>6} {'':>9} {'':>6}"
+        f"{'speed':>7} {'mean power':>10} {'±sem':>7} {'steady power':>12} {'±sem':>7} {'KE/ball lab':>12} "
+        f"{'friction':>9} {'share':>6} {'residual':>9} {'reused':>6}\n"
+        f"{'r/min':>7} {'W':>10} {'W':>7} {'W':>12} {'W':>7} {'J':>12} {'W':>9} {'':>6} {'':>9} {'':>6}"
     )
     lines = [head]
     for r in records:
         s = r.summary
         lines.append(
-            f"{_fmt(s.get('speed_rpm'), '.0f'):>7} {_fmt(s.get('power_w'), '.2f'):>9} "
-            f"{_fmt(s.get('power_sem_w'), '.2f'):>7} {_fmt(s.get('kinetic_per_ball_j'), '.4g'):>12} "
+            f"{_fmt(s.get('speed_rpm'), '.0f'):>7} {_fmt(s.get('power_mean_w', s.get('power_w')), '.2f'):>10} "
+            f"{_fmt(s.get('power_mean_sem_w', s.get('power_sem_w')), '.2f'):>7} {_fmt(s.get('power_steady_w'), '.2f'):>12} "
+            f"{_fmt(s.get('power_steady_sem_w'), '.2f'):>7} {_fmt(s.get('kinetic_per_ball_j'), '.4g'):>12} "
             f"{_fmt(s.get('friction_power_w'), '.2f'):>9} {_fmt(s.get('friction_fraction'), '.3f'):>6} "
             f"{_fmt(s.get('energy_residual'), '.1e'):>9} {'yes' if r.reused else 'no':>6}"
         )

@@ -5,6 +5,7 @@ import re
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
 from planetmill import cli
@@ -16,11 +17,25 @@ SPEED_KEYS = ("calibrated_viscous", "power_w", "measured_power_w", "relative_err
               "kinetic_rel_per_ball_j", "friction_fraction", "energy_residual")
 
 
+#: The matplotlib figures the report drew, by figure id (filled by tiny_report).
+DRAWN: dict = {}
+
+
 @pytest.fixture(scope="module")
 def tiny_report(tmp_path_factory):
+    from planetmill.report import figures
+
     out = tmp_path_factory.mktemp("report")
     store = out / "runs.sqlite"
-    rc = cli.main(["reproduce", "--tiny", "--out", str(out), "--no-progress", "--store", str(store)])
+    save = figures._save
+
+    def keep(study, where, fig_id, fig, name=None):
+        DRAWN[fig_id] = fig
+        save(study, where, fig_id, fig, name)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(figures, "_save", keep)
+        rc = cli.main(["reproduce", "--tiny", "--out", str(out), "--no-progress", "--store", str(store)])
     assert rc == 0
     return out, store
 
@@ -48,7 +63,10 @@ def test_summary_json_contract_and_consistency(tiny_report):
         for k in SPEED_KEYS:
             assert k in d, (key, k)
         assert d["measured_power_w"] == m
-        assert d["relative_error_pct"] == pytest.approx(100 * (d["power_w"] - m) / m)
+        # Issue 13 item 2: power_w is the mean, as in every output; the comparison with the
+        # measurement uses the steady power beside it.
+        assert d["power_w"] == d["power_mean_w"] and d["power_sem_w"] == d["power_mean_sem_w"]
+        assert d["relative_error_pct"] == pytest.approx(100 * (d["power_steady_w"] - m) / m)
         assert d["friction_fraction"] == pytest.approx(d["friction_power_w"] / d["power_mean_w"])
         assert 0.0 <= d["calibrated_viscous"] <= max(PRESETS["tiny"].viscous_grid)
         assert 0.0 <= d["energy_residual"] < 0.01
@@ -77,7 +95,12 @@ def test_rerun_with_the_store_reuses_every_run(tiny_report, tmp_path):
     rc = cli.main(["reproduce", "--tiny", "--out", str(tmp_path), "--no-progress", "--store", str(store)])
     assert rc == 0
     runs = json.loads((tmp_path / "summary.json").read_text())["runs"]
-    assert runs and all(r["reused"] for r in runs)
+    # Since issue 13 'runs' lists every run, the Burgio comparison's too; those need impact
+    # statistics the store does not keep, so they are made again (and say so). Every other run
+    # is reused, as before.
+    stored = [r for r in runs if r["purpose"] != "Burgio comparison"]
+    assert stored and all(r["reused"] for r in stored)
+    assert not any(r["reused"] for r in runs if r["purpose"] == "Burgio comparison")
 
 
 @pytest.mark.parametrize(
@@ -153,7 +176,7 @@ def test_report_html_in_a_headless_browser_every_image_loads_and_tables_render(t
 
     result = json.loads(htmllib.unescape(found.group(1)))
     md = (out / "report.md").read_text()
-    assert len(result["imgs"]) == md.count("](") and result["imgs"]
+    assert len(result["imgs"]) == md.count("![") and result["imgs"]
     assert all(i["ok"] for i in result["imgs"]), [i for i in result["imgs"] if not i["ok"]]
     assert len(result["tables"]) == md.count("\n|---")
     assert all(t["rows"] >= 2 and t["cols"] >= 1 and t["width"] > 0 for t in result["tables"])
@@ -165,3 +188,63 @@ def test_report_html_in_a_headless_browser_every_image_loads_and_tables_render(t
 
     pixels = imread(shot)
     assert pixels.shape[:2] == (2400, 1200) and pixels.reshape(-1, pixels.shape[-1]).std(axis=0).max() > 0.05
+
+
+def test_header_and_runs_csv_cover_every_run_of_the_study(tiny_report):
+    # Issue 13 item 3: the header's count and largest residual left out the loop's and the
+    # Burgio comparison's runs.
+    import csv
+
+    out, _ = tiny_report
+    s = json.loads((out / "summary.json").read_text())
+    md = (out / "report.md").read_text()
+    with open(out / "runs.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    purposes = {r["purpose"] for r in rows}
+    assert {"calibration grid", "loop design", "Burgio comparison", "ball picture"} <= purposes
+    # The loop's design runs: its own count of them; the Burgio runs: 4 speeds x 2 readings + 4 fillings.
+    assert sum(r["purpose"] == "loop design" for r in rows) <= s["loop"]["settings"]["design_runs"]
+    assert sum(r["purpose"] == "Burgio comparison" for r in rows) == 12
+    assert len(rows) == s["n_runs"] == len(s["runs"]) + 1
+    assert f"{s['n_runs']} runs in all" in md
+    largest = max(float(r["energy_residual"]) for r in rows)
+    assert s["max_energy_residual"] == pytest.approx(largest, rel=1e-12)
+    assert f"{largest:.2e} of the wall work" in md
+    for r in rows[:-1]:
+        assert float(r["power_mean_w"]) == pytest.approx(next(x for x in s["runs"] if x["key"] == r["key"])["power_mean_w"])
+    assert "## Definitions and runs" in md and "Steady power" in md
+
+
+def test_figures_show_what_their_captions_say(tiny_report):
+    # Issue 13 item 8, read from the figures the report drew.
+    out, _ = tiny_report
+    md = (out / "report.md").read_text()
+    for name in ("loop_residual.png", "loop_measured_vs_predicted.png"):
+        assert f"]({name})" in md and (out / name).read_bytes()[:8] == PNG_MAGIC
+    # Figs. 7 and 12: the full-range panel shows every point, the start-up included.
+    for fig_id in ("7", "12"):
+        full = DRAWN[fig_id].axes[0]
+        ys = np.concatenate([line.get_ydata() for line in full.get_lines() if len(line.get_ydata()) > 2])
+        lo, hi = full.get_ylim()
+        ys = ys[np.isfinite(ys)]
+        assert lo <= ys.min() and ys.max() <= hi
+    # Fig. 8: a length scale and the disc-centre direction in every top view.
+    texts = [t.get_text() for ax in DRAWN["8"].axes for t in ax.texts]
+    k = len(DRAWN["8"].axes) // 2
+    assert sum(t.endswith(" mm") for t in texts) == 2 * k and sum("disc" in t for t in texts) == k
+    # Fig. 13: error bars on planetmill's friction power.
+    from matplotlib.container import ErrorbarContainer
+
+    assert any(isinstance(c, ErrorbarContainer) for c in DRAWN["13"].axes[0].containers)
+    # The loop's figures: titles, and the 1:1 line labelled and on y = x.
+    for fig_id in ("loop_residual", "loop_measured_vs_predicted"):
+        assert DRAWN[fig_id].axes[0].get_title()
+    one = [ln for ln in DRAWN["loop_measured_vs_predicted"].axes[0].get_lines() if "1:1" in ln.get_label()]
+    assert len(one) == 1 and np.array_equal(one[0].get_xdata(), one[0].get_ydata())
+    # Fig. 6: the model with the effect the loop found, at the loop's predicted powers.
+    s = json.loads((out / "summary.json").read_text())
+    labels = {ln.get_label(): ln for ln in DRAWN["6"].axes[0].get_lines()}
+    if s["loop"]["effect"] != "none":
+        line = next(ln for lab, ln in labels.items() if "the loop's effect" in lab)
+        assert list(line.get_ydata()) == pytest.approx(s["loop"]["predicted_after_w"])
+    assert any("loop's base fit" in lab for lab in labels)

@@ -323,3 +323,17 @@ def test_a_settled_charge_continues_only_a_run_of_the_same_charge():
         _core.Mill.from_settled(SHARED.resolved().core_dict(), {**charge, **milled.state()})
     with pytest.raises(StateError, match="not settled yet|has not settled"):
         milled.settle_shared()
+
+
+def test_sweep_table_prints_mean_and_steady_power_each_with_its_own_error():
+    # Issue 13 item 2: the table printed 'power_w +- power_sem_w', the SEM of another quantity.
+    from planetmill.sweep import format_table, speed_sweep
+
+    (rec,) = speed_sweep(MillConfig(settle_seconds=0.02), [300.0], seconds=0.05, workers=1, progress=False)
+    s = rec.summary
+    head, units, row = format_table([rec]).splitlines()
+    assert "mean power" in head and "steady power" in head
+    cells = row.split()
+    assert [float(c) for c in cells[1:5]] == pytest.approx(
+        [s["power_mean_w"], s["power_mean_sem_w"], s["power_steady_w"], s["power_steady_sem_w"]], abs=0.006)
+    assert s["power_mean_w"] == s["power_w"]

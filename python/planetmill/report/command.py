@@ -14,7 +14,7 @@ from ..exceptions import ConfigError
 from .figures import make_figures
 from .sections import SECTIONS
 from .study import PRESETS, Settings, Study, run_study
-from .summary import build_summary
+from .summary import RUNS_CSV, build_summary, powers
 from .webpage import markdown_to_html
 
 
@@ -24,12 +24,7 @@ def write_report(study: Study, out: str | Path) -> dict[str, Path]:
 
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
-    make_figures(study, d)
-    if study.loop is not None:
-        from ..loop import write_figures
-
-        for path in write_figures(study.loop, d):
-            study.figures[path.stem] = path.name
+    make_figures(study, d)  # the loop's figures too (figures.loop_figures)
     md = "\n\n".join(sec(study) for sec in SECTIONS) + "\n"
     paths = {"md": d / "report.md", "html": d / "report.html", "json": d / "summary.json"}
     paths["md"].write_text(md, encoding="utf-8")
@@ -38,7 +33,44 @@ def write_report(study: Study, out: str | Path) -> dict[str, Path]:
     if study.loop is not None:
         summary["loop"] = study.loop.to_json()
     paths["json"].write_text(json.dumps(json_safe(summary), indent=1) + "\n", encoding="utf-8")
+    paths["csv"] = write_runs_csv(study, d / RUNS_CSV)
     return paths
+
+
+#: The columns of runs.csv: what the run was for, the settings that differ between runs, both
+#: powers with their errors [W], the energy-balance residual, whether the store had it.
+CSV_COLUMNS = ["purpose", "key", "speed_rpm", "kinematics", "n_balls", "local_damping", "viscous_normal", "viscous_shear",
+               "dt", "settle_seconds", "seconds", "power_mean_w", "power_mean_sem_w", "power_steady_w", "power_steady_sem_w",
+               "steady_start_s", "energy_residual", "reused"]
+
+
+def write_runs_csv(study: Study, path: Path) -> Path:
+    """Every run of the study, the ball picture last, one line each (``CSV_COLUMNS``)."""
+    import csv
+
+    def line(purpose: str, key: str, cfg: Any, seconds: float, pw: dict[str, float], residual: float, reused: bool) -> list[Any]:
+        values = {"purpose": purpose, "key": key, "speed_rpm": cfg.speed_rpm, "kinematics": cfg.kinematics,
+                  "n_balls": cfg.n_balls, "local_damping": cfg.local_damping, "viscous_normal": cfg.viscous_normal,
+                  "viscous_shear": cfg.viscous_shear, "dt": cfg.dt, "settle_seconds": cfg.settle_seconds, "seconds": seconds,
+                  **pw, "energy_residual": residual, "reused": int(reused)}
+        return [_csv_value(values.get(c)) for c in CSV_COLUMNS]
+
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_COLUMNS)
+        for purpose, r in study.runs:
+            w.writerow(line(purpose, r.key, r.config, r.seconds, powers(r), r.summary["energy_residual"], bool(r.reused)))
+        ps = study.picture.summary
+        pic = {"power_mean_w": ps["power_w"], "power_mean_sem_w": ps.get("power_sem_w"), "power_steady_w": None,
+               "power_steady_sem_w": None, "steady_start_s": None}
+        w.writerow(line("ball picture", "", study.picture.config, ps["seconds"], pic, ps["energy_residual"], False))
+    return path
+
+
+def _csv_value(v: Any) -> Any:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return ""
+    return repr(v) if isinstance(v, float) else v
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:

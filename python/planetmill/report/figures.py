@@ -20,8 +20,8 @@ def _figure(w: float = 6.4, h: float = 4.0) -> Any:
     return Figure(figsize=(w, h), dpi=110, layout="constrained")
 
 
-def _save(study: Study, out: Path, fig_id: str, fig: Any) -> None:
-    name = f"fig{fig_id}.png"
+def _save(study: Study, out: Path, fig_id: str, fig: Any, name: str | None = None) -> None:
+    name = name or f"fig{fig_id}.png"
     fig.savefig(out / name)
     study.figures[fig_id] = name
 
@@ -52,12 +52,18 @@ def make_figures(study: Study, out: Path) -> None:
     if all(rows):
         ax.plot(speeds, [r.model_power_w for r in rows], "bo--", label="paper's PFC3D, Table 2")  # type: ignore[union-attr]
     pc = [run_power(study.calibrated[n]) for n in speeds]
-    ax.errorbar(speeds, [p for p, _ in pc], yerr=[e for _, e in pc], fmt="ro-", capsize=3, label="planetmill, calibrated V")
+    ax.errorbar(speeds, [p for p, _ in pc], yerr=[e for _, e in pc], fmt="ro-", capsize=3, label="planetmill, calibrated V (steady power)")
     v0 = [study.grid_record(n, min(s.viscous_grid)) for n in speeds]
     if all(v0):
-        ax.plot(speeds, [run_power(r)[0] for r in v0], "r+:", label=f"planetmill, V = {min(s.viscous_grid):g} (largest)")
+        ax.plot(speeds, [run_power(r)[0] for r in v0], "r+:", label=f"planetmill, V = {min(s.viscous_grid):g} (steady; the largest power)")
+    if study.loop is not None:
+        j = study.loop.to_json()
+        loop_speeds = [float(k) for k in j["error_before_by_speed_pct"]]
+        ax.plot(loop_speeds, j["predicted_before_w"], "gx--", label="planetmill, one V for all speeds (the loop's base fit)")
+        if j["effect"] != "none":
+            ax.plot(loop_speeds, j["predicted_after_w"], "gD-", lw=2, label=f"planetmill + {j['effect']} (the loop's effect)")
     ax.set(xlabel="disc speed [r/min]", ylabel="power [W]", title="Fig. 6: power draw vs speed")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     _save(study, out, "6", fig)
 
     # Calibration curves (no paper figure): P(V) per speed with the targets.
@@ -73,23 +79,32 @@ def make_figures(study: Study, out: Path) -> None:
     ax.legend(fontsize=8)
     _save(study, out, "cal", fig)
 
-    # Fig. 7: power over time, three V at 400 r/min.
+    # Fig. 7: power over time, three V at 400 r/min: the whole range (the start-up included) and
+    # a zoom on the steady part below it.
     sens_speed = 400.0 if 400.0 in study.calibration.curves else max(study.calibration.curves)
-    fig = _figure()
-    ax = fig.subplots()
+    fig = _figure(6.4, 6.0)
+    full, zoom = fig.subplots(2, 1, sharex=True)
+    tops = []
     for v in (0.0, 0.3, 0.6):
         r = study.grid_record(sens_speed, v)
         if r is None:
             continue
         tt, pp = analysis.running_power(r.series)
-        line = ax.plot(tt, pp, label=f"V = {v:g}, cumulative / time")[0]
         bt, bp = analysis.block_powers(r.series, blocks=20)
-        ax.plot(bt, bp, ".", color=line.get_color(), alpha=0.6)
-    top = max((run_power(r)[0] for v in (0.0, 0.3, 0.6) if (r := study.grid_record(sens_speed, v)) is not None), default=0.0)
-    if math.isfinite(top) and top > 0:
-        ax.set_ylim(0.0, 3.0 * top)  # the start-up spike (the charge picking up speed) runs off the top
-    ax.set(xlabel="time [s]", ylabel="power [W]", title=f"Fig. 7: power over time, {sens_speed:g} r/min, $L_d$ = 0.4 (dots: blocks)")
-    ax.legend(fontsize=8)
+        ps, _ = run_power(r)
+        for ax in (full, zoom):
+            line = ax.plot(tt, pp, label=f"V = {v:g}, cumulative / time")[0]
+            ax.plot(bt, bp, ".", color=line.get_color(), alpha=0.6)
+            if math.isfinite(ps):
+                ax.axhline(ps, color=line.get_color(), ls=":", lw=1)
+        tops.append(ps)
+    full.set(ylabel="power [W]", title=f"Fig. 7: power over time, {sens_speed:g} r/min, $L_d$ = 0.4")
+    full.legend(fontsize=8)
+    finite = [t for t in tops if math.isfinite(t) and t > 0]
+    if finite:
+        zoom.set_ylim(0.0, 2.0 * max(finite))
+    zoom.set(xlabel="time [s]", ylabel="power [W]", title="the same, zoomed on the steady part (dots: blocks; dotted: steady power)")
+    zoom.title.set_fontsize(9)
     _save(study, out, "7", fig)
 
     # Fig. 10: total kinetic energy over time; Fig. 12: friction power over time.
@@ -101,17 +116,24 @@ def make_figures(study: Study, out: Path) -> None:
     ax.set(xlabel="time [s]", ylabel="total kinetic energy [J]", title=f"Fig. 10: kinetic energy, {lr.config.speed_rpm:g} r/min")
     ax.legend(fontsize=8)
     _save(study, out, "10", fig)
-    fig = _figure()
-    ax = fig.subplots()
+    fig = _figure(6.4, 6.0)
+    full, zoom = fig.subplots(2, 1, sharex=True)
     tt, fp = analysis.running_power(lr.series, "friction")
-    ax.plot(tt, fp, label="cumulative friction / time")
     bt, bp = analysis.block_powers(lr.series, "friction", blocks=40)
-    ax.plot(bt, bp, ".", alpha=0.6, label="per block")
+    for ax in (full, zoom):
+        ax.plot(tt, fp, label="cumulative friction / time")
+        ax.plot(bt, bp, ".", alpha=0.6, label="per block")
+    steady_f = lr.summary.get("friction_power_steady_w", float("nan"))
+    if math.isfinite(steady_f):
+        for ax in (full, zoom):
+            ax.axhline(steady_f, color="k", ls=":", lw=1, label="steady" if ax is full else None)
+    full.set(ylabel="friction power [W]", title=f"Fig. 12: friction power, {lr.config.speed_rpm:g} r/min")
+    full.legend(fontsize=8)
     half = fp[len(fp) // 2 :]
     if len(half) and np.isfinite(half).all() and half.max() > 0:
-        ax.set_ylim(0.0, 3.0 * float(half.max()))
-    ax.set(xlabel="time [s]", ylabel="friction power [W]", title=f"Fig. 12: friction power, {lr.config.speed_rpm:g} r/min")
-    ax.legend(fontsize=8)
+        zoom.set_ylim(0.0, 2.0 * float(half.max()))
+    zoom.set(xlabel="time [s]", ylabel="friction power [W]", title="the same, zoomed on the steady part")
+    zoom.title.set_fontsize(9)
     _save(study, out, "12", fig)
 
     # Fig. 11: kinetic energy per ball vs speed with the power law.
@@ -133,7 +155,11 @@ def make_figures(study: Study, out: Path) -> None:
     # Fig. 13: friction power vs speed.
     fig = _figure()
     ax = fig.subplots()
-    ax.plot(speeds, [study.calibrated[n].summary["friction_power_w"] for n in speeds], "ro-", label="planetmill, calibrated V")
+    fsum = [study.calibrated[n].summary for n in speeds]
+    ax.errorbar(speeds, [x.get("friction_power_steady_w", float("nan")) for x in fsum],
+                yerr=[x.get("friction_power_steady_sem_w", float("nan")) for x in fsum], fmt="ro-", capsize=3,
+                label="planetmill, calibrated V: steady ± standard error")
+    ax.plot(speeds, [x["friction_power_w"] for x in fsum], "r+:", label="planetmill: mean over the run (start-up included)")
     if all(rows):
         ax.plot(speeds, [r.friction_power_w for r in rows], "bo--", label="paper (fraction x model power)")  # type: ignore[union-attr]
     ax.set(xlabel="disc speed [r/min]", ylabel="friction power [W]", title="Fig. 13: friction power vs speed")
@@ -151,6 +177,8 @@ def make_figures(study: Study, out: Path) -> None:
     from matplotlib.patches import Circle, Rectangle
 
     rb, hb, r = cfgp.bowl_radius, cfgp.bowl_height, cfgp.ball_radius
+    motion = _core.bowl_motion(cfgp.core_dict(), np.maximum(np.asarray(tp, float), 0.0))
+    bar = 0.01 if rb > 0.02 else 0.001  # a 10 mm scale bar (1 mm in a small bowl)
     for j in range(k):
         top, side = axes[0][j], axes[1][j]
         top.add_patch(Circle((0, 0), rb, fill=False, lw=1.5))
@@ -160,7 +188,58 @@ def make_figures(study: Study, out: Path) -> None:
             side.add_patch(Circle((p[0], p[2]), r, color="tab:orange", alpha=0.7))
         top.set(xlim=(-1.1 * rb, 1.1 * rb), ylim=(-1.1 * rb, 1.1 * rb), aspect="equal", title=f"t = {tp[j]:.3f} s", xticks=[], yticks=[])
         side.set(xlim=(-1.1 * rb, 1.1 * rb), ylim=(-0.05 * hb, 1.05 * hb), aspect="equal", xticks=[], yticks=[])
+        # Where the disc centre lies, seen from the bowl centre in the bowl's turning axes.
+        cx, cy = float(motion["centre_x"][j]), float(motion["centre_y"][j])
+        a = float(motion["angle"][j])
+        ux, uy = -cx, -cy
+        dx, dy = math.cos(a) * ux + math.sin(a) * uy, -math.sin(a) * ux + math.cos(a) * uy
+        norm = math.hypot(dx, dy) or 1.0
+        dx, dy = dx / norm, dy / norm
+        top.annotate("", xy=(0.95 * rb * dx, 0.95 * rb * dy), xytext=(0.0, 0.0),
+                     arrowprops={"arrowstyle": "->", "color": "tab:blue", "lw": 1.2})
+        top.text(0.5 * rb * dx, 0.5 * rb * dy, "disc\ncentre", color="tab:blue", fontsize=6, ha="center", va="center")
+        for ax in (top, side):
+            y0 = -1.05 * rb if ax is top else -0.03 * hb
+            ax.plot([-rb, -rb + bar], [y0, y0], "k-", lw=2)
+            ax.text(-rb + bar / 2, y0, f"{bar * 1e3:g} mm", fontsize=6, ha="center", va="bottom")
     axes[0][0].set_ylabel("top view (x-y)")
     axes[1][0].set_ylabel("side view (x-z)")
-    fig.suptitle(f"Figs. 2/8: balls in the bowl frame, {cfgp.speed_rpm:g} r/min, V = {cfgp.viscous_normal:g}")
+    fig.suptitle(f"Figs. 2/8: balls in the bowl frame, {cfgp.speed_rpm:g} r/min, V = {cfgp.viscous_normal:g} "
+                 "(arrow: towards the disc centre)")
     _save(study, out, "8", fig)
+    if study.loop is not None:
+        loop_figures(study, out)
+
+
+def loop_figures(study: Study, out: Path) -> None:
+    """The loop's residual against speed and measured against predicted power, each with a
+    title, the second with a labelled 1:1 line (the powers are the loop's fit, docs/loop.md)."""
+    j = study.loop.to_json()
+    speeds = np.array([float(k) for k in j["error_before_by_speed_pct"]])
+    measured = np.array(j["measured_w"], float)
+    data = study.loop.data
+    sd = np.asarray(data.power_sd, float) if getattr(data, "power_sd", None) is not None else np.full(len(measured), np.nan)
+    if not np.isfinite(sd).any():
+        sd = j["settings"].get("assumed_sd_pct", 3.0) / 100.0 * measured
+    before, after = np.array(j["predicted_before_w"], float), np.array(j["predicted_after_w"], float)
+    fig = _figure()
+    ax = fig.subplots()
+    ax.errorbar(speeds, measured - before, yerr=sd, fmt="o-", capsize=3, label="before: the paper's model, one V")
+    if j["effect"] != "none":  # no effect chosen: 'after' is 'before'
+        ax.errorbar(speeds + 3, measured - after, yerr=sd, fmt="s-", capsize=3, label=f"after: + {j['effect']}")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set(xlabel="disc speed [r/min]", ylabel="measured - model power [W]",
+           title="The loop: power residual against speed, before and after")
+    ax.legend(fontsize=8)
+    _save(study, out, "loop_residual", fig, "loop_residual.png")
+    fig = _figure(5.2, 5.0)
+    ax = fig.subplots()
+    ax.errorbar(measured, before, xerr=sd, fmt="o", capsize=3, label="before: the paper's model, one V")
+    if j["effect"] != "none":
+        ax.errorbar(measured, after, xerr=sd, fmt="s", capsize=3, label=f"after: + {j['effect']}")
+    hi = 1.1 * float(np.nanmax(np.concatenate([measured, before, after])))
+    ax.plot([0.0, hi], [0.0, hi], "k--", lw=0.8, label="1:1 (model = measurement)")
+    ax.set(xlim=(0.0, hi), ylim=(0.0, hi), aspect="equal", xlabel="measured power [W]", ylabel="predicted power [W]",
+           title="The loop: measured against predicted power")
+    ax.legend(fontsize=8)
+    _save(study, out, "loop_measured_vs_predicted", fig, "loop_measured_vs_predicted.png")

@@ -8,7 +8,7 @@ from typing import Any, Callable, Sequence
 
 from .. import analysis, paper
 from .study import Study
-from .summary import _sensitivity, build_summary, run_power
+from .summary import RUNS_CSV, _sensitivity, build_summary, max_residual, powers, run_power
 
 
 def _f(v: Any, spec: str = ".3g") -> str:
@@ -31,7 +31,6 @@ def section_overview(study: Study) -> str:
     s = study.settings
     all_runs = [r for _, r in study.runs]
     dts = sorted({r.summary["dt"] for r in all_runs})
-    res = [r.summary["energy_residual"] for r in all_runs] + [study.picture.summary["energy_residual"]]
     sm = build_summary(study)
     speeds = [m.speed_rpm for m in study.measured]
     unreachable = [n for n in speeds if study.calibration.per_speed[0.0][n].status == "above_range"]
@@ -39,13 +38,15 @@ def section_overview(study: Study) -> str:
     lines = [
         "# planetmill reproduces Guzman et al. (2015), *Application of PFC3D to simulate a planetary ball mill*",
         "",
-        f"Preset **{s.name}**: {len(all_runs) + 1} runs ({len(study.calibration.records)} in the calibration grid), "
-        f"{_f(s.seconds, 'g')} s milled per run after {_f(s.settle_seconds, 'g')} s of settling, "
-        f"{_f(s.long_seconds, 'g')} s for the long run at {study.long_run.config.speed_rpm:g} r/min; "
-        f"time step dt = {', '.join(_f(d, '.3g') for d in dts)} s (recommended dt for each V); "
-        f"series sampled every {_f(s.sample_interval, 'g')} s; wall time {study.wall_seconds:.0f} s. "
-        f"Largest energy-balance residual of any run: {_f(max(res), '.2e')} of the wall work "
-        "(every run is listed in the last section).",
+        f"Preset **{s.name}**: {study.n_runs} runs in all ("
+        + ", ".join(f"{g['runs']} {g['purpose']}" for g in run_groups(study))
+        + f"; see 'Definitions and runs'), {_f(s.seconds, 'g')} s milled per run of the calibration after "
+        f"{_f(s.settle_seconds, 'g')} s of settling, {_f(s.long_seconds, 'g')} s for the long run at "
+        f"{study.long_run.config.speed_rpm:g} r/min; time step dt = {_f(dts[0], '.3g')}"
+        + (f" to {_f(dts[-1], '.3g')}" if dts[-1] != dts[0] else "")
+        + f" s (recommended dt for each V); series sampled every {_f(s.sample_interval, 'g')} s; wall time "
+        f"{study.wall_seconds:.0f} s. Largest energy-balance residual of any of the {study.n_runs} runs: "
+        f"{_f(max_residual(study), '.2e')} of the wall work (every run is listed in the last section and in {RUNS_CSV}).",
         "",
         "## Findings",
         "",
@@ -142,8 +143,8 @@ def section_calibration(study: Study) -> str:
         vtxt = f"{c.viscous:.3f} ± {_f(c.viscous_err, '.3f')}" if c.status == "root" else f"{c.viscous:.3f} (closest; target {c.status.replace('_', ' ')})"
         rows.append([
             f"{n:g}", _f(pr.viscous_normal if pr else None, "g"), vtxt,
-            _f(pr.model_power_w if pr else None, "g"), f"{d['power_w']:.1f} ± {_f(d['power_sem_w'], '.1f')}",
-            _f(d["power_w"] - pr.model_power_w if pr else None, "+.1f"), f"{m.power_w:g}",
+            _f(pr.model_power_w if pr else None, "g"), f"{d['power_steady_w']:.1f} ± {_f(d['power_steady_sem_w'], '.1f')}",
+            _f(d["power_steady_w"] - pr.model_power_w if pr else None, "+.1f"), f"{m.power_w:g}",
             _f(pr.relative_error_pct if pr else None, "g"), _f(d["relative_error_pct"], "+.1f"),
         ])
     loss_rows = []
@@ -172,31 +173,31 @@ def section_calibration(study: Study) -> str:
     return "\n".join([
         "## Power calibration (Table 2, Fig. 6)",
         "",
-        "V = V_dn = V_ds fitted per speed with L_d = 0.4, as the paper did. Each grid run's steady power is the wall work "
-        "of its second half over that time, ± the standard error of 8 block averages; a smooth curve (a cubic, or lower "
-        "with fewer points, in u = 1/(1 + V/V0), weighted by 1/SEM^2) is fitted per speed and solved for the target by Brent's method; the "
+        "V = V_dn = V_ds fitted per speed with L_d = 0.4, as the paper did, to the measured power. Every power here is "
+        "a **steady power** (see Definitions) ± its standard error; a smooth curve of it against V (weighted by 1/SEM^2, "
+        "docs/reproduce.md) is fitted per speed and solved for the target by Brent's method; the "
         "uncertainty of V is the curve's error over its slope. Where no V in the range gives the target, the table says "
-        "so and gives the closest V (bounded minimiser) and the error left. 'planetmill power' is a separate run at the "
-        "calibrated V (rounded to 4 decimals). Relative errors: (planetmill - measured) / measured; the paper's column "
+        "so and gives the closest V (bounded minimiser) and the error left. 'planetmill steady power' is a separate run at the "
+        "calibrated V (rounded to 4 decimals). Relative errors: (planetmill steady - measured) / measured; the paper's column "
         "is unsigned. No mechanical loss in this table (the paper's relative errors match the raw measurements).",
         "",
-        _table(["speed r/min", "paper V", "planetmill V", "paper power W", "planetmill power W", "difference W",
+        _table(["speed r/min", "paper V", "planetmill V", "paper power W", "planetmill steady power W", "difference W",
                 "measured W", "paper error %", "planetmill error %"], rows),
         "",
         "### With and without the paper's 10 % mechanical loss (curve values)",
         "",
-        _table(["speed", "target W (0 %)", "V (0 %)", "curve W", "error %", "target W (10 %)", "V (10 %)", "curve W", "error %"], loss_rows),
+        _table(["speed", "target W (0 %)", "V (0 %)", "steady curve W", "error %", "target W (10 %)", "V (10 %)", "steady curve W", "error %"], loss_rows),
         "",
         "### One V for all speeds",
         "",
         "The paper found no single V that works (over 40 % error at 300 r/min). planetmill's global V minimises the sum of "
         "squared relative errors over the speeds:",
         "",
-        _table(["loss", "global V", "speed", "target W", "curve W", "error %"], g_rows),
+        _table(["loss", "global V", "speed", "target W", "steady curve W", "error %"], g_rows),
         "",
         "Runs at the global V (no loss):",
         "",
-        _table(["speed", "V", "power W"], gv_runs),
+        _table(["speed", "V", "steady power W"], gv_runs),
         "",
         "### Calibration grid",
         "",
@@ -218,15 +219,16 @@ def section_sensitivity(study: Study) -> str:
     rows = []
     for v, d in sens.items():
         paper_p = row4.model_power_w if row4 and float(v) == row4.viscous_normal else None
-        rows.append([v, _f(paper_p, "g"), f"{d['power_w']:.1f} ± {_f(d['power_sem_w'], '.1f')}",
-                     _f(d["power_w"] - paper_p if paper_p else None, "+.1f")])
+        rows.append([v, _f(paper_p, "g"), f"{d['power_steady_w']:.1f} ± {_f(d['power_steady_sem_w'], '.1f')}",
+                     f"{d['power_mean_w']:.1f} ± {_f(d['power_mean_sem_w'], '.1f')}",
+                     _f(d["power_steady_w"] - paper_p if paper_p else None, "+.1f")])
     return "\n".join([
         "## Sensitivity to the viscous damping (Fig. 7)",
         "",
         "Power at 400 r/min, L_d = 0.4. The paper gives the power only at its calibrated V = 0.6 (147 W, Table 2); its "
         "text says that more damping lowers the power, which planetmill reproduces in direction, not in size.",
         "",
-        _table(["V", "paper W", "planetmill W", "difference W"], rows),
+        _table(["V", "paper W", "planetmill steady W", "planetmill mean W", "difference (steady) W"], rows),
         "",
         _img(study, "7", "Fig. 7"),
     ])
@@ -305,21 +307,80 @@ def section_picture(study: Study) -> str:
     ])
 
 
+def _pm(value: float, err: float) -> str:
+    return f"{_f(value, '.1f')} ± {_f(err, '.1f')}"
+
+
 def section_runs(study: Study) -> str:
     rows = []
     for purpose, r in study.runs:
-        p, sem = run_power(r)
-        rows.append([purpose, f"{r.config.speed_rpm:g}", f"{r.config.viscous_normal:g}", f"{r.summary['dt']:.3g}", f"{r.seconds:g}",
-                     f"{p:.1f} ± {_f(sem, '.1f')}", f"{r.summary['energy_residual']:.2e}", "yes" if r.reused else "no"])
+        pw = powers(r)
+        rows.append([purpose, f"{r.config.speed_rpm:g}", r.config.kinematics, f"{r.config.n_balls}", f"{r.config.viscous_normal:g}",
+                     f"{r.summary['dt']:.3g}", f"{r.seconds:g}", _pm(pw["power_mean_w"], pw["power_mean_sem_w"]),
+                     _pm(pw["power_steady_w"], pw["power_steady_sem_w"]), f"{r.summary['energy_residual']:.2e}",
+                     "yes" if r.reused else "no"])
     ps = study.picture.summary
-    rows.append(["ball picture", f"{ps['speed_rpm']:g}", f"{ps['viscous_normal']:g}", f"{ps['dt']:.3g}", f"{ps['seconds']:.3g}",
-                 f"{ps['power_w']:.1f}", f"{ps['energy_residual']:.2e}", "no"])
+    rows.append(["ball picture", f"{ps['speed_rpm']:g}", ps["kinematics"], f"{ps['n_balls']}", f"{ps['viscous_normal']:g}",
+                 f"{ps['dt']:.3g}", f"{ps['seconds']:.3g}", _pm(ps["power_w"], ps.get("power_sem_w", float("nan"))), "n/a",
+                 f"{ps['energy_residual']:.2e}", "no"])
     return "\n".join([
         "## Every run",
         "",
-        "Energy-balance residual: |E_w + W_g - (dE_k + dE_s + E_f + E_v + E_l)| / E_w at the end of the run.",
+        f"All {study.n_runs} runs of this report, also in [{RUNS_CSV}]({RUNS_CSV}) (one line each, every setting that "
+        "differs between them). Energy-balance residual: |E_w + W_g - (dE_k + dE_s + E_f + E_v + E_l)| / E_w at the end of the run.",
         "",
-        _table(["purpose", "speed r/min", "V", "dt s", "milled s", "steady power W", "residual", "reused"], rows),
+        _table(["purpose", "speed r/min", "kinematics", "balls", "V", "dt s", "milled s", "mean power W", "steady power W",
+                "residual", "reused"], rows),
+    ])
+
+
+def run_groups(study: Study) -> list[dict[str, Any]]:
+    """The runs by purpose, in the order they first appear: count, milled time, dt range,
+    largest residual."""
+    groups: dict[str, list[Any]] = {}
+    for purpose, r in study.runs:
+        groups.setdefault(purpose, []).append(r)
+    out = []
+    for purpose, rs in groups.items():
+        out.append({"purpose": purpose, "runs": len(rs), "seconds": sorted({r.seconds for r in rs}),
+                    "dt": (min(r.summary["dt"] for r in rs), max(r.summary["dt"] for r in rs)),
+                    "max_residual": max(r.summary["energy_residual"] for r in rs)})
+    ps = study.picture.summary
+    out.append({"purpose": "ball picture", "runs": 1, "seconds": [ps["seconds"]], "dt": (ps["dt"], ps["dt"]),
+                "max_residual": ps["energy_residual"]})
+    return out
+
+
+#: Which power each section's tables show (the vocabulary of docs/model.md, 'Power').
+POWER_USED = {
+    "calibration grid": "steady (compared with the measured power)",
+    "calibrated / global V": "steady (compared with the measured power)",
+    "long run": "time series (Figs. 10, 12)",
+    "loop design": "the loop's fitted model power (docs/loop.md)",
+    "Burgio comparison": "mean (the Burgio table's 'DEM mean power')",
+    "ball picture": "positions only",
+}
+
+
+def section_definitions(study: Study) -> str:
+    """One set of definitions for the whole report, and what every group of runs is."""
+    rows = [[g["purpose"], f"{g['runs']}", ", ".join(f"{x:.3g}" for x in g["seconds"]),
+             f"{g['dt'][0]:.3g}" + (f"-{g['dt'][1]:.3g}" if g["dt"][1] != g["dt"][0] else ""), f"{g['max_residual']:.2e}",
+             POWER_USED.get(g["purpose"], "")] for g in run_groups(study)]
+    return "\n".join([
+        "## Definitions and runs",
+        "",
+        "- **Mean power** (`power_w` = `power_mean_w` in summary.json and every planetmill output): wall work over the "
+        "whole milled time, start-up included: the paper's definition.",
+        "- **Steady power** (`power_steady_w`): the power after the start-up, cut off where the series is found to "
+        "become stationary (`steady_start_s`), ± its standard error from the statistical inefficiency (docs/model.md). "
+        "Every comparison with a measured power uses the steady power.",
+        "- A run of a few tenths of a second is mostly start-up, so its mean power can be several times its steady "
+        "power; powers of the same setting from groups with different milled times or definitions differ for that "
+        "reason (the loop's and the Burgio comparison's runs are shorter than the calibration's, to keep the report's "
+        "cost down).",
+        "",
+        _table(["purpose", "runs", "milled s", "dt s", "largest residual", "power shown"], rows),
     ])
 
 
@@ -355,13 +416,55 @@ def section_loop(study: Study) -> str:
         f"**Effect chosen: {j['effect']}.** Mean error {j['error_before_pct']:.1f} % before, {j['error_after_pct']:.1f} % after; "
         f"leave-one-speed-out {j['loo_error_before_pct']:.1f} % before, {j['loo_error_after_pct']:.1f} % after.",
         "",
+        *_loop_extras(j),
         "```",
         format_report(study.loop),
         "```",
         "",
         _img(study, "loop_residual", "Power residual against speed, before and after"),
+        "",
         _img(study, "loop_measured_vs_predicted", "Measured against predicted power"),
     ])
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, float):
+        return _f(v, ".3g")
+    if isinstance(v, dict):
+        return ", ".join(f"{k} = {_cell(x)}" for k, x in v.items())
+    if isinstance(v, (list, tuple)):
+        return ", ".join(_cell(x) for x in v)
+    return str(v)
+
+
+def _loop_extras(j: dict[str, Any]) -> list[str]:
+    """The loop's forward steps, the effects it kept and the measurement that would best tell
+    the candidates apart, where the loop's JSON has them (older loops do not)."""
+    out: list[str] = []
+    steps = j.get("steps")
+    if steps:
+        out += ["Forward selection, one effect added per step:", "",
+                _table(["step", "added", "error %", "leave-one-out %", "AICc"],
+                       [[f"{i}", _cell(st.get("added")), _f(st.get("error_pct"), ".1f"), _f(st.get("loo_error_pct"), ".1f"),
+                         _f(st.get("aicc"), ".1f")] for i, st in enumerate(steps)]), ""]
+    effects = j.get("effects")
+    if effects:
+        if isinstance(effects, list) and all(isinstance(e, dict) for e in effects):
+            keys = list(dict.fromkeys(k for e in effects for k in e))
+            out += ["Effects kept:", "", _table(keys, [[_cell(e.get(k)) for k in keys] for e in effects]), ""]
+        elif isinstance(effects, dict) and all(isinstance(e, dict) for e in effects.values()):
+            keys = list(dict.fromkeys(k for e in effects.values() for k in e))
+            out += ["Effects kept:", "", _table(["effect", *keys], [[name, *[_cell(e.get(k)) for k in keys]] for name, e in effects.items()]), ""]
+        else:
+            out += [f"Effects kept: {_cell(effects)}.", ""]
+    nm = j.get("next_measurement")
+    if nm:
+        sep = nm.get("separation_sigma")
+        predicted = nm.get("predicted_by_candidate", nm.get("predicted"))
+        out += [f"**The measurement that would tell the candidates apart best:** {_cell(nm.get('quantity'))} at "
+                f"{_cell(nm.get('condition'))}" + (f", where their predictions are {_f(sep, '.2g')} sigma apart" if sep is not None else "")
+                + (f" ({_cell(predicted)})" if predicted else "") + ".", ""]
+    return out
 
 
 def section_burgio(study: Study) -> str:
@@ -372,6 +475,7 @@ def section_burgio(study: Study) -> str:
 #: The report, in order: each function takes the Study and returns a markdown section.
 SECTIONS: list[Callable[[Study], str]] = [
     section_overview,
+    section_definitions,
     section_bowl_motion,
     section_calibration,
     section_sensitivity,

@@ -13,8 +13,27 @@ from .study import Study
 
 
 def run_power(rec: Any) -> tuple[float, float]:
-    """Steady power [W] and its block-average SEM [W] of a run (``calibrate.steady_power``)."""
+    """Steady power [W] and its standard error [W] of a run (``calibrate.steady_power``, the
+    estimator of the summary's ``power_steady_w``): what the report compares with a measurement."""
     return steady_power(rec.series, rec.summary)
+
+
+def powers(rec: Any) -> dict[str, float]:
+    """Both powers of a run under the one vocabulary (docs/model.md, 'Power'): ``power_w`` =
+    ``power_mean_w`` (wall work / milled time, start-up included, the paper's definition) with
+    ``power_sem_w`` = ``power_mean_sem_w``, and ``power_steady_w`` with ``power_steady_sem_w``
+    and ``steady_start_s`` (where the steady state was found to start)."""
+    s = rec.summary
+    p, sem = run_power(rec)
+    return {
+        "power_w": s["power_w"],
+        "power_sem_w": s.get("power_sem_w", float("nan")),
+        "power_mean_w": s.get("power_mean_w", s["power_w"]),
+        "power_mean_sem_w": s.get("power_mean_sem_w", s.get("power_sem_w", float("nan"))),
+        "power_steady_w": p,
+        "power_steady_sem_w": sem,
+        "steady_start_s": s.get("steady_start_s", float("nan")),
+    }
 
 
 def kinetic_fit(study: Study) -> analysis.PowerLawFit:
@@ -50,9 +69,7 @@ def build_summary(study: Study) -> dict[str, Any]:
             "calibrated_viscous": c0.viscous,
             "calibrated_viscous_err": c0.viscous_err,
             "calibration_status": c0.status,
-            "power_w": p,
-            "power_sem_w": sem,
-            "power_mean_w": rec.summary["power_w"],
+            **powers(rec),
             "measured_power_w": m.power_w,
             "relative_error_pct": _pct(p, m.power_w),
             "curve_power_w": c0.power_w,
@@ -74,7 +91,8 @@ def build_summary(study: Study) -> dict[str, Any]:
                 "curve_power_w": c10.power_w,
                 "relative_error_pct": c10.relative_error_pct,
             },
-            "global_viscous_power_w": run_power(study.global_runs[n])[0],
+            "global_viscous_power_w": study.global_runs[n].summary["power_w"],
+            "global_viscous_power_steady_w": run_power(study.global_runs[n])[0],
             "paper": None if row is None else asdict(row),
         }
     kf = kinetic_fit(study)
@@ -102,17 +120,28 @@ def build_summary(study: Study) -> dict[str, Any]:
     out["sensitivity_400"] = _sensitivity(study)
     out["settings"] = asdict(study.settings)
     out["runs"] = [
-        {"purpose": purpose, "key": r.key, "speed_rpm": r.config.speed_rpm, "viscous": r.config.viscous_normal,
-         "dt": r.summary["dt"], "seconds": r.seconds, "power_w": run_power(r)[0], "power_sem_w": run_power(r)[1],
-         "energy_residual": r.summary["energy_residual"], "reused": bool(r.reused)}
+        {"purpose": purpose, "key": r.key, "speed_rpm": r.config.speed_rpm, "kinematics": r.config.kinematics,
+         "n_balls": r.config.n_balls, "viscous": r.config.viscous_normal, "dt": r.summary["dt"], "seconds": r.seconds,
+         **powers(r), "energy_residual": r.summary["energy_residual"], "reused": bool(r.reused)}
         for purpose, r in study.runs
     ]
-    out["n_runs"] = len(study.runs) + 1
+    out["n_runs"] = study.n_runs
+    out["max_energy_residual"] = max_residual(study)
+    out["runs_csv"] = RUNS_CSV
     out["wall_seconds"] = study.wall_seconds
     from ..store import CODE_VERSION
 
     out["code_version"] = CODE_VERSION
     return out
+
+
+#: Every run of the study, one line each, beside the report.
+RUNS_CSV = "runs.csv"
+
+
+def max_residual(study: Study) -> float:
+    """The largest energy-balance residual of any run of the study, the picture included."""
+    return max([r.summary["energy_residual"] for _, r in study.runs] + [study.picture.summary["energy_residual"]])
 
 
 def _sensitivity(study: Study) -> dict[str, Any]:
@@ -121,6 +150,5 @@ def _sensitivity(study: Study) -> dict[str, Any]:
     for v in (0.0, 0.3, 0.6):
         r = study.grid_record(speed, v)
         if r is not None:
-            p, sem = run_power(r)
-            out[f"{v:g}"] = {"power_w": p, "power_sem_w": sem, "speed_rpm": speed}
+            out[f"{v:g}"] = {**powers(r), "speed_rpm": speed}
     return out
