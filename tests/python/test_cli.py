@@ -214,3 +214,27 @@ def test_simulate_vtk_writes_a_paraview_series(tmp_path, capsys):
 
     balls = meshio.read(next(f for t, part, f in entries if part == 0))
     assert balls.points.shape == (4, 3)
+
+
+def test_loop_base_is_an_alias_of_config(tmp_path, monkeypatch, capsys):
+    # Issue 13 item 5: one meaning for the two spellings.
+    import planetmill.loop as loop
+
+    path = tmp_path / "m.toml"
+    path.write_text("viscous_normal = 0.2\nviscous_shear = 0.2\n")
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_run_loop(data, base, **kw):
+        seen.append(base)
+        raise Stop
+
+    monkeypatch.setattr(loop, "run_loop", fake_run_loop)
+    for option in ("--base", "--config"):
+        with pytest.raises(Stop):
+            main(["loop", option, str(path), "--seconds", "0.01"])
+    assert seen[0] == seen[1] and seen[0].viscous_normal == 0.2
+    assert main(["loop", "--base", str(path), "--config", str(path)]) == 2
+    assert "--base or --config" in capsys.readouterr().err

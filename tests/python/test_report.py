@@ -111,6 +111,7 @@ def test_rerun_with_the_store_reuses_every_run(tiny_report, tmp_path):
         (["--tiny", "--workers", "0"], "--workers"),
         (["--tiny", "--speeds", "200"], "at least two"),
         (["--tiny", "--speeds", "200", "250"], "--speeds 250: no measured power"),
+        (["--tiny", "--seconds", "1e12"], "invalid option: --seconds = 1e+12: the run would take"),
     ],
 )
 def test_bad_options_exit_2(tmp_path, capsys, argv, msg):
