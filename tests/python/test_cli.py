@@ -238,3 +238,16 @@ def test_loop_base_is_an_alias_of_config(tmp_path, monkeypatch, capsys):
     assert seen[0] == seen[1] and seen[0].viscous_normal == 0.2
     assert main(["loop", "--base", str(path), "--config", str(path)]) == 2
     assert "--base or --config" in capsys.readouterr().err
+
+
+def test_the_example_config_loads_and_runs(capsys):
+    # examples/my_mill.toml (issue 13 item 6): every key it sets is read, and a short run of it works.
+    from planetmill.config import run_settings
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "my_mill.toml"
+    cfg = MillConfig.from_toml(path)
+    assert (cfg.n_balls, cfg.ball_radius, cfg.ball_density, cfg.speed_rpm, cfg.viscous_normal) == (20, 0.0075, 7800.0, 300.0, 0.5)
+    assert run_settings(path) == {"seconds": 2.0, "sample_interval": 0.001}
+    assert main(["simulate", "--config", str(path), "--seconds", "0.01", "--settle", "0.01", "--json", "--no-progress"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_balls"] == 20 and out["speed_rpm"] == 300.0 and out["energy_residual"] < 0.01

@@ -229,7 +229,8 @@ def loop_figures(study: Study, out: Path) -> None:
         ax.errorbar(speeds + 3, measured - after, yerr=sd, fmt="s-", capsize=3, label=f"after: + {j['effect']}")
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set(xlabel="disc speed [r/min]", ylabel="measured - model power [W]",
-           title="The loop: power residual against speed, before and after")
+           title="The loop: power residual against speed, before and after" if j["effect"] != "none"
+           else "The loop: power residual against speed (no effect chosen)")
     ax.legend(fontsize=8)
     _save(study, out, "loop_residual", fig, "loop_residual.png")
     fig = _figure(5.2, 5.0)
