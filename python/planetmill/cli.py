@@ -47,7 +47,7 @@ class Parser(argparse.ArgumentParser):
         self._negative_number_matcher = NEGATIVE_NUMBER
 
 #: Modules that add a subcommand: each has ``add_subcommand(subparsers, add_model_options)``.
-SUBCOMMAND_MODULES: list[str] = ["planetmill.sweep", "planetmill.report", "planetmill.study", "planetmill.loop"]
+SUBCOMMAND_MODULES: list[str] = ["planetmill.sweep", "planetmill.report", "planetmill.study", "planetmill.loop", "planetmill.config_doc"]
 
 
 def add_model_options(p: argparse.ArgumentParser, seconds: bool = True, speed: bool = True) -> None:

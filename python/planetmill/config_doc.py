@@ -56,7 +56,7 @@ def _value(v: Any) -> str:
 
 def _range(r: Any) -> str:
     if r is None or r == "":
-        return "any"
+        return "(see meaning)"  # the schema states no range
     if isinstance(r, str):
         return r
     if isinstance(r, dict):

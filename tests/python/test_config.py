@@ -147,3 +147,31 @@ def test_run_time_is_checked_in_one_place(value):
         planetmill.config.check_run_time(value)
     with pytest.raises(ConfigError, match="seconds"):
         _core.Mill({"settle_seconds": 0.0}).run(-1.0)
+
+
+def test_docs_config_md_is_the_generated_reference():
+    # Issue 13 item 6: docs/config.md is generated from config_schema(), the one place the
+    # settings live, so it cannot drift: regenerate with `python -m planetmill.config_doc --out docs/config.md`.
+    from pathlib import Path
+
+    from planetmill.config import config_schema
+    from planetmill.config_doc import render
+
+    committed = (Path(__file__).resolve().parents[2] / "docs" / "config.md").read_text(encoding="utf-8")
+    assert committed == render()
+    # Every setting, with its default and unit, is in it, the [mill] and [run] tables too.
+    for field in config_schema():
+        assert f"| `{field['name']}` |" in committed
+    assert "`[mill]`" in committed and "## `[run]`" in committed and "| `seconds` |" in committed
+
+
+def test_config_reference_command_and_check(tmp_path, capsys):
+    from planetmill import cli
+    from planetmill.config_doc import render
+
+    assert cli.main(["config-reference"]) == 0
+    assert capsys.readouterr().out == render()
+    stale = tmp_path / "config.md"
+    stale.write_text(render().replace("| `n_balls` |", "| `n_ball` |"))
+    assert cli.main(["config-reference", "--check", str(stale)]) == 1
+    assert "not the generated config reference" in capsys.readouterr().err
