@@ -241,13 +241,18 @@ def model(config: MillConfig | None = None, epsilon: float = DEFAULT_EPSILON, k:
 # Beside the DEM
 
 
-def dem_rows(configs: Sequence[MillConfig], seconds: float, threads: int = 0, epsilon: float = DEFAULT_EPSILON) -> list[dict[str, Any]]:
+def dem_rows(
+    configs: Sequence[MillConfig], seconds: float, threads: int = 0, epsilon: float = DEFAULT_EPSILON,
+    results: Sequence[Any] | None = None,
+) -> list[dict[str, Any]]:
     """Run the DEM for each config (``simulate_many``, all cores) and put each beside its
-    Burgio figures: one dict per config."""
+    Burgio figures: one dict per config. ``results``: the runs of ``configs`` made already
+    (SimulationResults in that order), so the caller can keep them."""
     from .impacts import hist_edges, impact_summary
     from .simulate import simulate_many
 
-    results = simulate_many(list(configs), seconds=seconds, threads=threads)
+    if results is None:
+        results = simulate_many(list(configs), seconds=seconds, threads=threads)
     rows = []
     for res in results:
         b = model(res.config, epsilon=epsilon)
@@ -285,6 +290,16 @@ def _fmt(x: Any, spec: str = ".3g") -> str:
     return format(x, spec)
 
 
+def report_configs(
+    base: MillConfig, speeds: Sequence[float] = (200, 300, 400, 500), n_balls: Sequence[int] = (1, 5, 15, 30)
+) -> tuple[list[MillConfig], list[MillConfig]]:
+    """The DEM runs of ``report_section``: every speed [r/min] in both kinematics readings, and
+    every filling at 400 r/min disc-relative."""
+    speed_cfgs = [base.with_(speed_rpm=float(s), kinematics=k) for k in ("paper", "disc-relative") for s in speeds]
+    fill_cfgs = [base.with_(speed_rpm=400.0, kinematics="disc-relative", n_balls=int(n)) for n in n_balls]
+    return speed_cfgs, fill_cfgs
+
+
 def report_section(
     config: MillConfig | None = None,
     speeds: Sequence[float] = (200, 300, 400, 500),
@@ -301,8 +316,7 @@ def report_section(
     config's settle), unless ``rows`` from an earlier ``dem_rows`` call are given (the speed
     rows first, then the filling rows, as this function builds them)."""
     base = config or MillConfig()
-    speed_cfgs = [base.with_(speed_rpm=float(s), kinematics=k) for k in ("paper", "disc-relative") for s in speeds]
-    fill_cfgs = [base.with_(speed_rpm=400.0, kinematics="disc-relative", n_balls=int(n)) for n in n_balls]
+    speed_cfgs, fill_cfgs = report_configs(base, speeds, n_balls)
     if rows is None:
         rows = dem_rows(speed_cfgs + fill_cfgs, seconds, threads=threads, epsilon=epsilon)
     rows = list(rows)
@@ -323,13 +337,13 @@ def report_section(
         "The disc-relative reading (-0.82 W) is below it.",
         "",
         f"DEM: {seconds:g} s milled per run after a {base.settle_seconds:g} s settle, L_d = {base.local_damping:g},",
-        f"V_dn = {base.viscous_normal:g}, V_ds = {base.viscous_shear:g}. 'contact W' is the ledger's dissipation in",
+        f"V_dn = {base.viscous_normal:g}, V_ds = {base.viscous_shear:g}. 'DEM mean power W' is the wall work over the milled time, start-up included (short runs: mostly start-up). 'contact W' is the ledger's dissipation in",
         "contacts (dashpots + friction + rolling), 'local damping W' PFC's local damping, which is not a contact",
         "sink; 'wall contacts/ball' counts every ball-wall contact that ended (rattles included), 'big hits/ball'",
         "only those with an impact energy 0.5 m v_n^2 above a tenth of the model's energy per hit in the",
         "disc-relative reading at that speed.",
         "",
-        "| reading | r/min | Burgio detaches | Burgio v_b m/s | Burgio E_hit J | Burgio hits/ball 1/s | Burgio P W | DEM power W | DEM contact W | DEM local damping W | DEM wall contacts/ball 1/s | DEM big hits/ball 1/s | DEM mean wall impact J |",
+        "| reading | r/min | Burgio detaches | Burgio v_b m/s | Burgio E_hit J | Burgio hits/ball 1/s | Burgio P W | DEM mean power W | DEM contact W | DEM local damping W | DEM wall contacts/ball 1/s | DEM big hits/ball 1/s | DEM mean wall impact J |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in speed_rows:
@@ -345,7 +359,7 @@ def report_section(
         "",
         "Filling, 400 r/min, disc-relative reading:",
         "",
-        "| balls | n_v | phi_b | Burgio P W | Burgio P without phi_b W | DEM power W | DEM contact W | DEM ball-ball share |",
+        "| balls | n_v | phi_b | Burgio P W | Burgio P without phi_b W | DEM mean power W | DEM contact W | DEM ball-ball share |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in fill_rows:

@@ -533,7 +533,27 @@ def run_sweep(
         raise type(err)(f"sweep entry {i} (speed_rpm={cfg.speed_rpm:g}): {err}{more}") if isinstance(
             err, PlanetmillError
         ) else err
-    return [results[k] for k in keys]
+    out = [results[k] for k in keys]
+    for log in _RUN_LOGS:
+        log.extend((desc, r) for r in out)
+    return out
+
+
+#: The lists ``collect_runs`` blocks are filling (innermost last).
+_RUN_LOGS: list[list[tuple[str, RunRecord]]] = []
+
+
+@contextmanager
+def collect_runs() -> Iterator[list[tuple[str, RunRecord]]]:
+    """Within the block, every record a ``run_sweep`` call returns (in this process) is appended
+    to the yielded list as (its ``desc``, RunRecord): how the report lists the runs that other
+    parts of the study make (the loop's design runs) without asking each for them."""
+    log: list[tuple[str, RunRecord]] = []
+    _RUN_LOGS.append(log)
+    try:
+        yield log
+    finally:
+        _RUN_LOGS.remove(log)
 
 
 def speed_sweep(
@@ -581,18 +601,20 @@ def _fmt(v: Any, spec: str) -> str:
 
 
 def format_table(records: Sequence[RunRecord]) -> str:
-    """The sweep as a table: one line per run."""
+    """The sweep as a table: one line per run, the mean power (wall work / milled time, start-up
+    included) and the steady power (start-up cut off), each with its own standard error."""
     head = (
-        f"{'speed':>7} {'power':>9} {'±sem':>7} {'KE/ball lab':>12} {'friction':>9} {'share':>6} "
-        f"{'residual':>9} {'reused':>6}\n"
-        f"{'r/min':>7} {'W':>9} {'W':>7} {'J':>12} {'W':>9} {'':>6} {'':>9} {'':>6}"
+        f"{'speed':>7} {'mean power':>10} {'±sem':>7} {'steady power':>12} {'±sem':>7} {'KE/ball lab':>12} "
+        f"{'friction':>9} {'share':>6} {'residual':>9} {'reused':>6}\n"
+        f"{'r/min':>7} {'W':>10} {'W':>7} {'W':>12} {'W':>7} {'J':>12} {'W':>9} {'':>6} {'':>9} {'':>6}"
     )
     lines = [head]
     for r in records:
         s = r.summary
         lines.append(
-            f"{_fmt(s.get('speed_rpm'), '.0f'):>7} {_fmt(s.get('power_w'), '.2f'):>9} "
-            f"{_fmt(s.get('power_sem_w'), '.2f'):>7} {_fmt(s.get('kinetic_per_ball_j'), '.4g'):>12} "
+            f"{_fmt(s.get('speed_rpm'), '.0f'):>7} {_fmt(s.get('power_mean_w', s.get('power_w')), '.2f'):>10} "
+            f"{_fmt(s.get('power_mean_sem_w', s.get('power_sem_w')), '.2f'):>7} {_fmt(s.get('power_steady_w'), '.2f'):>12} "
+            f"{_fmt(s.get('power_steady_sem_w'), '.2f'):>7} {_fmt(s.get('kinetic_per_ball_j'), '.4g'):>12} "
             f"{_fmt(s.get('friction_power_w'), '.2f'):>9} {_fmt(s.get('friction_fraction'), '.3f'):>6} "
             f"{_fmt(s.get('energy_residual'), '.1e'):>9} {'yes' if r.reused else 'no':>6}"
         )
@@ -678,4 +700,4 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
     p.set_defaults(func=cmd_sweep)
 
 
-__all__ = ["DEFAULT_SPEEDS", "TIMING_KEYS", "RunRecord", "add_subcommand", "comparable", "run_sweep", "speed_sweep"]
+__all__ = ["DEFAULT_SPEEDS", "TIMING_KEYS", "RunRecord", "add_subcommand", "collect_runs", "comparable", "run_sweep", "speed_sweep"]

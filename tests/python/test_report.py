@@ -1,7 +1,11 @@
 """``planetmill reproduce`` end to end (the --tiny preset) and the markdown renderer."""
 
 import json
+import re
+import shutil
+import subprocess
 
+import numpy as np
 import pytest
 
 from planetmill import cli
@@ -13,11 +17,25 @@ SPEED_KEYS = ("calibrated_viscous", "power_w", "measured_power_w", "relative_err
               "kinetic_rel_per_ball_j", "friction_fraction", "energy_residual")
 
 
+#: The matplotlib figures the report drew, by figure id (filled by tiny_report).
+DRAWN: dict = {}
+
+
 @pytest.fixture(scope="module")
 def tiny_report(tmp_path_factory):
+    from planetmill.report import figures
+
     out = tmp_path_factory.mktemp("report")
     store = out / "runs.sqlite"
-    rc = cli.main(["reproduce", "--tiny", "--out", str(out), "--no-progress", "--store", str(store)])
+    save = figures._save
+
+    def keep(study, where, fig_id, fig, name=None):
+        DRAWN[fig_id] = fig
+        save(study, where, fig_id, fig, name)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(figures, "_save", keep)
+        rc = cli.main(["reproduce", "--tiny", "--out", str(out), "--no-progress", "--store", str(store)])
     assert rc == 0
     return out, store
 
@@ -45,7 +63,10 @@ def test_summary_json_contract_and_consistency(tiny_report):
         for k in SPEED_KEYS:
             assert k in d, (key, k)
         assert d["measured_power_w"] == m
-        assert d["relative_error_pct"] == pytest.approx(100 * (d["power_w"] - m) / m)
+        # Issue 13 item 2: power_w is the mean, as in every output; the comparison with the
+        # measurement uses the steady power beside it.
+        assert d["power_w"] == d["power_mean_w"] and d["power_sem_w"] == d["power_mean_sem_w"]
+        assert d["relative_error_pct"] == pytest.approx(100 * (d["power_steady_w"] - m) / m)
         assert d["friction_fraction"] == pytest.approx(d["friction_power_w"] / d["power_mean_w"])
         assert 0.0 <= d["calibrated_viscous"] <= max(PRESETS["tiny"].viscous_grid)
         assert 0.0 <= d["energy_residual"] < 0.01
@@ -74,7 +95,12 @@ def test_rerun_with_the_store_reuses_every_run(tiny_report, tmp_path):
     rc = cli.main(["reproduce", "--tiny", "--out", str(tmp_path), "--no-progress", "--store", str(store)])
     assert rc == 0
     runs = json.loads((tmp_path / "summary.json").read_text())["runs"]
-    assert runs and all(r["reused"] for r in runs)
+    # Since issue 13 'runs' lists every run, the Burgio comparison's too; those need impact
+    # statistics the store does not keep, so they are made again (and say so). Every other run
+    # is reused, as before.
+    stored = [r for r in runs if r["purpose"] != "Burgio comparison"]
+    assert stored and all(r["reused"] for r in stored)
+    assert not any(r["reused"] for r in runs if r["purpose"] == "Burgio comparison")
 
 
 @pytest.mark.parametrize(
@@ -85,6 +111,7 @@ def test_rerun_with_the_store_reuses_every_run(tiny_report, tmp_path):
         (["--tiny", "--workers", "0"], "--workers"),
         (["--tiny", "--speeds", "200"], "at least two"),
         (["--tiny", "--speeds", "200", "250"], "--speeds 250: no measured power"),
+        (["--tiny", "--seconds", "1e12"], "invalid option: --seconds = 1e+12: the run would take"),
     ],
 )
 def test_bad_options_exit_2(tmp_path, capsys, argv, msg):
@@ -100,10 +127,125 @@ def test_sections_are_extensible():
 
 def test_markdown_to_html_renders_the_reports_constructs():
     md = "# Title *x*\n\nSome `code` and **bold** <b>.\n\n| a | b |\n|---|---|\n| 1 | 2 < 3 |\n\n- one\n- two\n\n![Fig. 6](fig6.png)\n"
-    h = markdown_to_html(md)
+    h = re.sub(r">\s+<", "><", markdown_to_html(md))  # line breaks between tags mean nothing in HTML
     assert "<h1>Title <em>x</em></h1>" in h
     assert "<p>Some <code>code</code> and <strong>bold</strong> &lt;b&gt;.</p>" in h
     assert "<tr><th>a</th><th>b</th></tr>" in h and "<tr><td>1</td><td>2 &lt; 3</td></tr>" in h
     assert "---" not in h
     assert "<ul><li>one</li><li>two</li></ul>" in h
     assert '<img src="fig6.png" alt="Fig. 6">' in h
+
+
+def test_markdown_to_html_is_a_full_commonmark_renderer():
+    # What the old hand-written converter got wrong: fenced code (the loop section's account),
+    # links, numbered lists, and emphasis with a '*' inside a table cell.
+    md = "```\nx < y\n  indented\n```\n\nSee [docs](docs/loop.md).\n\n1. first\n2. second\n\n| a |\n|---|\n| **b** |\n"
+    h = re.sub(r">\s+<", "><", markdown_to_html(md))
+    assert "<pre><code>x &lt; y\n  indented\n</code></pre>" in h
+    assert '<a href="docs/loop.md">docs</a>' in h
+    assert "<ol><li>first</li><li>second</li></ol>" in h
+    assert "<td><strong>b</strong></td>" in h
+
+
+def _chromium():
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+#: Appended to a copy of report.html beside it: after the page loads, write what loaded into the page.
+CHECK_SCRIPT = """<script>
+window.addEventListener("load", () => {
+  const imgs = [...document.images].map(i => ({src: i.getAttribute("src"), ok: i.complete && i.naturalWidth > 0}));
+  const tables = [...document.querySelectorAll("table")].map(t => ({rows: t.rows.length, cols: t.rows[0].cells.length,
+    width: t.getBoundingClientRect().width}));
+  const pre = document.createElement("pre"); pre.id = "planetmill-check";
+  pre.textContent = JSON.stringify({imgs, tables}); document.body.appendChild(pre);
+});
+</script>"""
+
+
+@pytest.mark.skipif(_chromium() is None, reason="no chromium (apt-get install chromium); the browser check is opt-in")
+def test_report_html_in_a_headless_browser_every_image_loads_and_tables_render(tiny_report):
+    out, _ = tiny_report
+    page = (out / "report.html").read_text()
+    check = out / "browser-check.html"
+    check.write_text(page.replace("</body>", CHECK_SCRIPT + "</body>"))
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000"]
+    p = subprocess.run([_chromium(), *flags, "--dump-dom", check.as_uri()], capture_output=True, text=True, timeout=120)
+    found = re.search(r'<pre id="planetmill-check">(.*?)</pre>', p.stdout, re.S)
+    assert found, p.stderr[-2000:]
+    import html as htmllib
+
+    result = json.loads(htmllib.unescape(found.group(1)))
+    md = (out / "report.md").read_text()
+    assert len(result["imgs"]) == md.count("![") and result["imgs"]
+    assert all(i["ok"] for i in result["imgs"]), [i for i in result["imgs"] if not i["ok"]]
+    assert len(result["tables"]) == md.count("\n|---")
+    assert all(t["rows"] >= 2 and t["cols"] >= 1 and t["width"] > 0 for t in result["tables"])
+    # The screenshot check of docs/reproduce.md: the page renders to a PNG that is not blank.
+    shot = out / "report-screenshot.png"
+    subprocess.run([_chromium(), *flags, "--window-size=1200,2400", f"--screenshot={shot}", (out / "report.html").as_uri()],
+                   capture_output=True, timeout=120)
+    from matplotlib.image import imread
+
+    pixels = imread(shot)
+    assert pixels.shape[:2] == (2400, 1200) and pixels.reshape(-1, pixels.shape[-1]).std(axis=0).max() > 0.05
+
+
+def test_header_and_runs_csv_cover_every_run_of_the_study(tiny_report):
+    # Issue 13 item 3: the header's count and largest residual left out the loop's and the
+    # Burgio comparison's runs.
+    import csv
+
+    out, _ = tiny_report
+    s = json.loads((out / "summary.json").read_text())
+    md = (out / "report.md").read_text()
+    with open(out / "runs.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    purposes = {r["purpose"] for r in rows}
+    assert {"calibration grid", "loop design", "Burgio comparison", "ball picture"} <= purposes
+    # The loop's design runs: its own count of them; the Burgio runs: 4 speeds x 2 readings + 4 fillings.
+    assert sum(r["purpose"] == "loop design" for r in rows) <= s["loop"]["settings"]["design_runs"]
+    assert sum(r["purpose"] == "Burgio comparison" for r in rows) == 12
+    assert len(rows) == s["n_runs"] == len(s["runs"]) + 1
+    assert f"{s['n_runs']} runs in all" in md
+    largest = max(float(r["energy_residual"]) for r in rows)
+    assert s["max_energy_residual"] == pytest.approx(largest, rel=1e-12)
+    assert f"{largest:.2e} of the wall work" in md
+    for r in rows[:-1]:
+        assert float(r["power_mean_w"]) == pytest.approx(next(x for x in s["runs"] if x["key"] == r["key"])["power_mean_w"])
+    assert "## Definitions and runs" in md and "Steady power" in md
+
+
+def test_figures_show_what_their_captions_say(tiny_report):
+    # Issue 13 item 8, read from the figures the report drew.
+    out, _ = tiny_report
+    md = (out / "report.md").read_text()
+    for name in ("loop_residual.png", "loop_measured_vs_predicted.png"):
+        assert f"]({name})" in md and (out / name).read_bytes()[:8] == PNG_MAGIC
+    # Figs. 7 and 12: the full-range panel shows every point, the start-up included.
+    for fig_id in ("7", "12"):
+        full = DRAWN[fig_id].axes[0]
+        ys = np.concatenate([line.get_ydata() for line in full.get_lines() if len(line.get_ydata()) > 2])
+        lo, hi = full.get_ylim()
+        ys = ys[np.isfinite(ys)]
+        assert lo <= ys.min() and ys.max() <= hi
+    # Fig. 8: a length scale and the disc-centre direction in every top view.
+    texts = [t.get_text() for ax in DRAWN["8"].axes for t in ax.texts]
+    k = len(DRAWN["8"].axes) // 2
+    assert sum(t.endswith(" mm") for t in texts) == 2 * k and sum("disc" in t for t in texts) == k
+    # Fig. 13: error bars on planetmill's friction power.
+    from matplotlib.container import ErrorbarContainer
+
+    assert any(isinstance(c, ErrorbarContainer) for c in DRAWN["13"].axes[0].containers)
+    # The loop's figures: titles, and the 1:1 line labelled and on y = x.
+    for fig_id in ("loop_residual", "loop_measured_vs_predicted"):
+        assert DRAWN[fig_id].axes[0].get_title()
+    one = [ln for ln in DRAWN["loop_measured_vs_predicted"].axes[0].get_lines() if "1:1" in ln.get_label()]
+    assert len(one) == 1 and np.array_equal(one[0].get_xdata(), one[0].get_ydata())
+    # Fig. 6: the model with the effect the loop found, at the loop's predicted powers.
+    s = json.loads((out / "summary.json").read_text())
+    labels = {ln.get_label(): ln for ln in DRAWN["6"].axes[0].get_lines()}
+    if s["loop"]["effect"] != "none":
+        line = next(ln for lab, ln in labels.items() if "the loop's effect" in lab)
+        assert list(line.get_ydata()) == pytest.approx(s["loop"]["predicted_after_w"])
+    assert any("loop's base fit" in lab for lab in labels)
