@@ -51,6 +51,10 @@ LIGGGHTS_SKIN = 0.002
 BLOCKS = 8
 #: Agreement: |a - b| <= AGREE_SIGMAS * sqrt(sem_a^2 + sem_b^2).
 AGREE_SIGMAS = 2.0
+#: MSER batch size [samples] of the steady-state truncation (MSER-5, White 1997).
+MSER_BATCH = 5
+#: Sokal's window factor c of the integrated autocorrelation time (the window M >= c tau).
+SOKAL_C = 5.0
 
 
 # ----------------------------------------------------------------------------- mesh and STL
@@ -298,6 +302,7 @@ def mill_values(cfg: dict[str, Any], positions: np.ndarray, steps: int, every: i
         raise ValueError(f"positions: shape {positions.shape}, expected ({cfg['n_balls']}, 3)")
     atoms = "\n".join(f"create_atoms    1 single {float(x)!r} {float(y)!r} {float(z)!r} units box" for x, y, z in positions)
     v = {k: getattr(cc, k) for k in ("kn_bb", "kn_bw", "kt_bb", "kt_bw", "gn_bb", "gn_bw", "gt_bb", "gt_bw", "mu_bb", "mu_bw")}
+    v.update(rolling_values(cfg))
     v.update(
         common="common.in",
         limit_force=limit_force(cfg["dashpot_mode"]),
@@ -314,6 +319,22 @@ def mill_values(cfg: dict[str, Any], positions: np.ndarray, steps: int, every: i
         steps=steps,
     )
     return v
+
+
+def rolling_values(cfg: dict[str, Any]) -> dict[str, str]:
+    """The ``mill.in`` fields of rolling resistance: planetmill's ``rolling_friction`` mu_r as
+    LIGGGHTS' ``rolling_friction cdt`` with ``coefficientRollingFriction`` mu_r for every type
+    pair (ball-ball and ball-wall alike, as planetmill applies one mu_r to both); empty fields
+    (no rolling model, no property) when mu_r = 0."""
+    mu_r = float(cfg.get("rolling_friction", 0.0) or 0.0)
+    if not (math.isfinite(mu_r) and mu_r >= 0):
+        raise ValueError(f"rolling_friction = {mu_r}: a finite number >= 0")
+    if mu_r == 0.0:
+        return {"rolling_model": "", "rolling_coefficient": "# (rolling resistance off)"}
+    return {
+        "rolling_model": "rolling_friction cdt ",
+        "rolling_coefficient": f"fix             mur all property/global coefficientRollingFriction peratomtypepair 2 {mu_r!r} {mu_r!r} {mu_r!r} {mu_r!r}",
+    }
 
 
 def write_inputs(run_dir: Path, cfg: dict[str, Any], dt: float, which: str, **kw: Any) -> Path:
@@ -417,6 +438,79 @@ def block_stats(values: np.ndarray, blocks: int = BLOCKS) -> tuple[float, float]
         return float("nan"), float("nan")
     means = np.array([b.mean() for b in np.array_split(half, blocks)])
     return float(means.mean()), float(means.std(ddof=1) / math.sqrt(blocks))
+
+
+def mser_truncation(values: np.ndarray, batch: int = MSER_BATCH, max_fraction: float = 0.5) -> int:
+    """Start-up to drop, by MSER-m (White 1997, "An effective truncation heuristic for bias
+    reduction in simulation output"; m = ``batch``): the series is cut into batch means
+    y_1..y_k and the truncation d (in batches) minimises sum_{i>d} (y_i - mean_{>d})^2 / (k - d)^2,
+    the squared standard error of the kept mean up to a constant, over d <= max_fraction k (a
+    minimum later than that means the series is not long enough to tell). Returns the number of
+    samples to drop."""
+    values = np.asarray(values, dtype=float)
+    k = len(values) // batch
+    if k < 4:
+        raise ValueError(f"MSER: {len(values)} samples, need at least {4 * batch}")
+    y = values[: k * batch].reshape(k, batch).mean(axis=1)
+    # Suffix sums of y and y^2: kept count, sum and sum of squares for every d at once.
+    s1 = np.cumsum(y[::-1])[::-1]
+    s2 = np.cumsum((y * y)[::-1])[::-1]
+    d_max = int(max_fraction * k)
+    d = np.arange(d_max + 1)
+    n = k - d
+    ss = s2[d] - s1[d] ** 2 / n
+    return int(np.argmin(ss / n**2)) * batch
+
+
+def integrated_autocorrelation_time(values: np.ndarray, window_factor: float = SOKAL_C) -> float:
+    """Integrated autocorrelation time tau = 1 + 2 sum_t rho(t) [samples] (the statistical
+    inefficiency: n samples carry n / tau independent ones), summed up to Sokal's automatic
+    window, the smallest M with M >= window_factor tau(M) (Sokal 1997, "Monte Carlo methods in
+    statistical mechanics", §3). rho from the FFT of the mean-free series. At least 1."""
+    x = np.asarray(values, dtype=float)
+    n = len(x)
+    if n < 8:
+        raise ValueError(f"autocorrelation: {n} samples, need at least 8")
+    x = x - x.mean()
+    size = 1 << (2 * n - 1).bit_length()
+    f = np.fft.rfft(x, size)
+    acf = np.fft.irfft(f * np.conj(f), size)[:n]
+    if acf[0] == 0.0:
+        return 1.0
+    rho = acf / acf[0]
+    taus = 2.0 * np.cumsum(rho) - 1.0  # tau(M) = 1 + 2 sum_{t=1..M} rho(t)
+    m = np.arange(n)
+    ok = m >= window_factor * taus
+    stop = int(np.argmax(ok)) if ok.any() else n - 1
+    return float(max(taus[stop], 1.0))
+
+
+@dataclass(frozen=True)
+class Steady:
+    """A steady-state mean of a sampled series: ``mean``, its standard error ``sem`` from the
+    integrated autocorrelation time, the samples dropped as start-up (``truncated``), the
+    samples kept, ``tau`` [samples] and the effective sample size kept / tau."""
+
+    mean: float
+    sem: float
+    truncated: int
+    kept: int
+    tau: float
+
+    @property
+    def effective_samples(self) -> float:
+        return self.kept / self.tau
+
+
+def steady(values: np.ndarray, truncated: int | None = None) -> Steady:
+    """Steady mean of ``values`` after dropping ``truncated`` samples (default: MSER-5's
+    choice), with the standard error sd sqrt(tau / kept)."""
+    values = np.asarray(values, dtype=float)
+    d = mser_truncation(values) if truncated is None else int(truncated)
+    kept = values[d:]
+    tau = integrated_autocorrelation_time(kept)
+    sem = float(kept.std(ddof=1) * math.sqrt(tau / len(kept)))
+    return Steady(mean=float(kept.mean()), sem=sem, truncated=d, kept=len(kept), tau=tau)
 
 
 def agree(a: tuple[float, float], b: tuple[float, float], sigmas: float = AGREE_SIGMAS) -> bool:
@@ -534,135 +628,258 @@ def power_per_interval(time_s: np.ndarray, work: np.ndarray) -> np.ndarray:
     return np.diff(work) / np.diff(time_s)
 
 
+def parse_speeds(text: str) -> list[float]:
+    """Disc speeds [r/min] from a comma-separated list ("200,300,400,500"); each finite and > 0,
+    no repeats."""
+    out: list[float] = []
+    for part in text.split(","):
+        try:
+            v = float(part)
+        except ValueError:
+            raise ValueError(f"--speeds: {part.strip()!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--speeds: {part.strip()} must be a finite number > 0 (r/min)")
+        if v in out:
+            raise ValueError(f"--speeds: {v:g} appears twice")
+        out.append(v)
+    return out
+
+
+def liggghts_version(log: str) -> str:
+    """The version line LIGGGHTS prints first ("LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, ...)")."""
+    m = re.search(r"^LIGGGHTS \((.*)\)\s*$", log, flags=re.MULTILINE)
+    return m.group(1) if m else "unknown"
+
+
+def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, run_dir: Path, every: int) -> dict[str, Any]:
+    """Path check, shared settled start, LIGGGHTS run and planetmill run at one speed. The
+    series are saved as ``series.npz`` and the run's facts as ``run.json`` in ``run_dir``, so
+    that ``--reduce`` can redo the statistics without running again."""
+    kin = kinematics(cfg)
+    turn = 2 * math.pi / kin.w
+    path = check_path(binary, cfg, run_dir / "path", args.path_dt, args.path_seconds or turn)
+    print(f"[{cfg['speed_rpm']:g} r/min] path check (bowl alone, {args.path_seconds or turn:.3g} s at dt {args.path_dt:g}): "
+          f"max node error {path['max_error_m']:.2e} m, tolerance {path['tolerance_m']:.2e} m: {'ok' if path['ok'] else 'FAILED'}", flush=True)
+    if not path["ok"]:
+        raise SystemExit("the LIGGGHTS bowl does not follow planetmill's path: no comparison")
+    mill, positions = settled_state(cfg)
+    steps = int(round(args.seconds / args.dt))
+    steps -= steps % every
+    seconds = steps * args.dt
+    mesh_every = every * max(1, (steps // every) // 4)
+    mill_dir = run_dir / "mill"
+    inp = write_inputs(mill_dir, cfg, args.dt, "mill", positions=positions, steps=steps, every=every, mesh_every=mesh_every)
+    print(f"[{cfg['speed_rpm']:g} r/min] LIGGGHTS: {steps} steps ...", flush=True)
+    l_wall, l_loop, l_cpu, log = run_liggghts(binary, mill_dir, inp)
+    mesh_path = compare_dumped_path(cfg, mill_dir, "mesh_", mesh_every, steps, args.dt)
+    p_steps, p_vals = read_ave_time(mill_dir / "power.txt")
+    d_steps, frames = read_dump(mill_dir / "balls.dump")
+    l_kin, l_rel = kinetic_energies(frames, d_steps * args.dt, cfg)
+    pm_seconds = args.planetmill_seconds or seconds
+    print(f"[{cfg['speed_rpm']:g} r/min] planetmill: {pm_seconds:g} s ...", flush=True)
+    pm = run_planetmill(mill, pm_seconds, args.sample)
+    s = pm["series"]
+    np.savez(
+        run_dir / "series.npz",
+        liggghts_power_time=p_steps * args.dt,
+        liggghts_power=p_vals,
+        liggghts_kinetic_time=d_steps * args.dt,
+        liggghts_kinetic=l_kin,
+        liggghts_kinetic_rel=l_rel,
+        planetmill_power_time=s["time"][1:],
+        planetmill_power=power_per_interval(s["time"], s["wall_work"]),
+        planetmill_kinetic_time=s["time"],
+        planetmill_kinetic=s["kinetic"],
+        planetmill_kinetic_rel=s["kinetic_rel"],
+    )
+    facts = {
+        "speed_rpm": cfg["speed_rpm"],
+        "seconds": seconds,
+        "planetmill_seconds": pm_seconds,
+        "steps": steps,
+        "path_check": path,
+        "path_check_during_run": mesh_path,
+        "liggghts_version": liggghts_version(log),
+        "planetmill_wall_s": pm["wall"],
+        "planetmill_cpu_s": pm["cpu"],
+        "liggghts_loop_s": l_loop,
+        "liggghts_process_s": l_wall,
+        "liggghts_cpu_s": l_cpu,
+        "planetmill_energy_residual": float(abs(s["residual"][-1]) / abs(s["wall_work"][-1])),
+    }
+    (run_dir / "run.json").write_text(json.dumps(facts, indent=2) + "\n")
+    return facts
+
+
+def reduce_run(run_dir: Path, n_balls: int) -> dict[str, Any]:
+    """Steady statistics of one speed's saved series (``series.npz``, ``run.json``): per code,
+    the start-up is dropped at the later of the MSER-5 truncations of power and of lab kinetic
+    energy, and every observable's mean over the rest carries its autocorrelation error.
+    The old second-half block estimate is kept beside it."""
+    facts = json.loads((run_dir / "run.json").read_text())
+    z = np.load(run_dir / "series.npz")
+    out: dict[str, Any] = dict(facts)
+    for code in ("planetmill", "liggghts"):
+        tp, power = z[f"{code}_power_time"], z[f"{code}_power"]
+        tk, kin, rel = z[f"{code}_kinetic_time"], z[f"{code}_kinetic"] / n_balls, z[f"{code}_kinetic_rel"] / n_balls
+        # A common start time for all observables: the later of the two MSER cuts.
+        t_cut = max(tp[mser_truncation(power)] - (tp[1] - tp[0]), tk[mser_truncation(kin)])
+        # Power intervals end at tp: keep those starting at or after t_cut.
+        cut_p = int(np.searchsorted(tp - (tp[1] - tp[0]), t_cut - 1e-12, side="left"))
+        cut_k = int(np.searchsorted(tk, t_cut - 1e-12, side="left"))
+        sp, sk, sr = steady(power, cut_p), steady(kin, cut_k), steady(rel, cut_k)
+        out[code] = {
+            "window_s": [float(t_cut), float(tp[-1])],
+            "truncation_s": float(t_cut),
+            "power_w": [sp.mean, sp.sem],
+            "power_tau_s": sp.tau * float(tp[1] - tp[0]),
+            "power_effective_samples": sp.effective_samples,
+            "kinetic_per_ball_j": [sk.mean, sk.sem],
+            "kinetic_rel_per_ball_j": [sr.mean, sr.sem],
+            "second_half_blocks": {"power_w": list(block_stats(power)), "kinetic_per_ball_j": list(block_stats(kin))},
+        }
+    a, b = out["planetmill"]["power_w"], out["liggghts"]["power_w"]
+    out["power_gap_pct"] = [100.0 * (b[0] - a[0]) / a[0], 100.0 * math.hypot(b[1] / a[0], b[0] * a[1] / a[0] ** 2)]
+    out["power_agree"] = agree(tuple(a), tuple(b))
+    return out
+
+
+def measured_csv(rows: list[dict[str, Any]], comments: list[str]) -> str:
+    """The LIGGGHTS steady values as a measured-data CSV (python/planetmill/measured.py):
+    ``speed_rpm, power_w, power_sd_w, kinetic_per_ball_j, kinetic_rel_per_ball_j``, with
+    ``comments`` as leading ``#`` lines; power_sd_w is the standard error of the steady mean."""
+    lines = [f"# {c}" for c in comments]
+    lines.append("speed_rpm,power_w,power_sd_w,kinetic_per_ball_j,kinetic_rel_per_ball_j")
+    for r in rows:
+        lg = r["liggghts"]
+        lines.append(
+            f"{r['speed_rpm']:g},{lg['power_w'][0]:.5g},{lg['power_w'][1]:.3g},{lg['kinetic_per_ball_j'][0]:.5g},{lg['kinetic_rel_per_ball_j'][0]:.5g}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def csv_comments(rows: list[dict[str, Any]], cfg: dict[str, Any], args: argparse.Namespace, argv: list[str]) -> list[str]:
+    """How the CSV was made, for its ``#`` lines."""
+    keys = ("n_balls", "ball_radius", "ball_density", "ball_kn", "ball_ks", "wall_kn", "wall_ks", "ball_friction", "wall_friction",
+            "viscous_normal", "viscous_shear", "dashpot_mode", "local_damping", "rolling_friction", "speed_ratio", "kinematics",
+            "disc_radius", "bowl_radius", "bowl_height", "gravity", "seed")
+    config = ", ".join(f"{k}={cfg[k]}" for k in keys if k in cfg)
+    out = [
+        "Made by an independent DEM code: LIGGGHTS, the paper's 15-ball mill, no effect of planetmill's loop"
+        if not cfg.get("rolling_friction") else
+        f"Made by an independent DEM code: LIGGGHTS with its own rolling resistance (rolling_friction cdt, coefficientRollingFriction {cfg['rolling_friction']:g})",
+        f"LIGGGHTS: {rows[0]['liggghts_version']} (Debian package liggghts, one MPI process)",
+        "command: nice -n 10 python benches/liggghts_peer.py " + " ".join(argv),
+        f"mill: {config}",
+        f"LIGGGHTS contact: model hooke/stiffness, tangential history, absolute_damping on, limitForce {limit_force(cfg['dashpot_mode'])}"
+        + (", rolling_friction cdt" if cfg.get("rolling_friction") else "") + "; bowl: STL mesh of 576 triangles moved by move/mesh",
+        f"dt = {args.dt:g} s; milled {rows[0]['seconds']:g} s per speed from planetmill's settled charge at rest (seed {cfg.get('seed')})",
+        "power: wall work rate from fix mesh/surface/stress, averaged over every step of each 1 ms; kinetic energy per ball (lab,"
+        " and relative to the bowl) from 1 ms dumps, planetmill's definitions",
+        "steady values: start-up dropped at the later of the MSER-5 truncations (White 1997) of the 1 ms power and lab kinetic"
+        " series; power_sd_w = standard error of the steady mean, sd * sqrt(tau / n), tau the integrated autocorrelation time"
+        " (Sokal window, c = 5)",
+    ]
+    for r in rows:
+        lg = r["liggghts"]
+        out.append(
+            f"{r['speed_rpm']:g} r/min: window {lg['window_s'][0]:.3f}-{lg['window_s'][1]:.3f} s (truncation {lg['truncation_s']:.3f} s), "
+            f"tau {1e3 * lg['power_tau_s']:.1f} ms, {lg['power_effective_samples']:.0f} effective samples"
+        )
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=0.6, help="milled time [s] (default 0.6)")
     p.add_argument("--dt", type=float, default=2.5e-7, help="time step of both codes [s] (default 2.5e-7)")
     p.add_argument("--speed", type=float, default=400.0, help="disc speed [r/min] (default 400)")
+    p.add_argument("--speeds", type=str, default=None, help="several disc speeds [r/min], comma-separated (overrides --speed)")
     p.add_argument("--viscous", type=float, default=0.3, help="V_dn = V_ds, critical-damping ratio (default 0.3)")
     p.add_argument("--dashpot-mode", type=int, default=2, choices=[0, 1, 2, 3], help="planetmill dp_mode; LIGGGHTS limitForce on for 1, 3 (default 2)")
+    p.add_argument("--rolling-friction", type=float, default=0.0,
+                   help="rolling resistance mu_r: LIGGGHTS rolling_friction cdt, planetmill rolling_friction (default 0: off)")
     p.add_argument("--sample", type=float, default=1e-3, help="sampling interval of power and energy [s] (default 1e-3)")
     p.add_argument("--settle", type=float, default=0.3, help="planetmill settle time before milling [s] (default 0.3)")
+    p.add_argument("--planetmill-seconds", type=float, default=None, help="milled time of the planetmill run [s] (default: --seconds)")
     p.add_argument("--path-seconds", type=float, default=None, help="simulated time of the bowl-alone path check [s] (default: one disc turn)")
     p.add_argument("--path-dt", type=float, default=1e-5, help="time step of the path check [s] (default 1e-5)")
     p.add_argument("--workdir", type=Path, default=None, help="keep LIGGGHTS files here (default: a temporary directory)")
+    p.add_argument("--reduce", action="store_true", help="do not run: redo the statistics of the runs saved in --workdir")
     p.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
+    p.add_argument("--csv", type=Path, default=None, help="write LIGGGHTS' steady values as a measured-data CSV (planetmill loop format)")
     args = p.parse_args(argv)
     for name in ("seconds", "dt", "speed", "sample", "path_dt"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             p.error(f"--{name.replace('_', '-')} = {v}: a finite number > 0")
+    if args.planetmill_seconds is not None and not (math.isfinite(args.planetmill_seconds) and args.planetmill_seconds > 0):
+        p.error(f"--planetmill-seconds = {args.planetmill_seconds}: a finite number > 0")
     if not (math.isfinite(args.viscous) and args.viscous >= 0):
         p.error(f"--viscous = {args.viscous}: a finite number >= 0")
+    if not (math.isfinite(args.rolling_friction) and args.rolling_friction >= 0):
+        p.error(f"--rolling-friction = {args.rolling_friction}: a finite number >= 0")
+    if args.reduce and args.workdir is None:
+        p.error("--reduce needs --workdir (the directory of the saved runs)")
     every = int(round(args.sample / args.dt))
     if every < 1 or abs(every * args.dt - args.sample) > 1e-9 * args.sample:
         p.error(f"--sample = {args.sample} must be a whole number of steps of --dt = {args.dt}")
+    try:
+        speeds = parse_speeds(args.speeds) if args.speeds is not None else [args.speed]
+    except ValueError as e:
+        p.error(str(e))
 
     from planetmill import MillConfig
     from planetmill.exceptions import PlanetmillError
 
-    try:
-        cfg_obj = MillConfig(
-            speed_rpm=args.speed,
-            local_damping=0.0,
-            viscous_normal=args.viscous,
-            viscous_shear=args.viscous,
-            dashpot_mode=args.dashpot_mode,
-            dt=args.dt,
-            settle_seconds=args.settle,
-        ).resolved()
-    except PlanetmillError as e:
-        p.error(str(e))
-    cfg = cfg_obj.core_dict()
-    binary = ensure_liggghts()
+    cfgs = []
+    for speed in speeds:
+        try:
+            cfg_obj = MillConfig(
+                speed_rpm=speed,
+                local_damping=0.0,
+                viscous_normal=args.viscous,
+                viscous_shear=args.viscous,
+                dashpot_mode=args.dashpot_mode,
+                rolling_friction=args.rolling_friction,
+                dt=args.dt,
+                settle_seconds=args.settle,
+            ).resolved()
+        except PlanetmillError as e:
+            p.error(str(e))
+        cfgs.append(cfg_obj.core_dict())
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="liggghts_peer_"))
     workdir.mkdir(parents=True, exist_ok=True)
-    print(f"planetmill vs LIGGGHTS: {args.speed:g} r/min, V = {args.viscous:g}, dt = {args.dt:g} s, "
-          f"{args.seconds:g} s milled, dashpot mode {args.dashpot_mode} (limitForce {limit_force(args.dashpot_mode)}); "
-          f"files in {workdir}", flush=True)
-
-    # 1. The bowl path, alone.
-    kin = kinematics(cfg)
-    turn = 2 * math.pi / kin.w
-    path = check_path(binary, cfg, workdir / "path", args.path_dt, args.path_seconds or turn)
-    print(f"path check (bowl alone, {args.path_seconds or turn:.3g} s at dt {args.path_dt:g}): max node error "
-          f"{path['max_error_m']:.2e} m, tolerance {path['tolerance_m']:.2e} m: {'ok' if path['ok'] else 'FAILED'}", flush=True)
-    if not path["ok"]:
-        print("the LIGGGHTS bowl does not follow planetmill's path: no comparison", file=sys.stderr)
-        return 1
-
-    # 2. The settled charge, shared.
-    mill, positions = settled_state(cfg)
-
-    # 3. LIGGGHTS.
-    steps = int(round(args.seconds / args.dt))
-    steps -= steps % every
-    seconds = steps * args.dt
-    mesh_every = every * max(1, (steps // every) // 4)
-    run_dir = workdir / "mill"
-    inp = write_inputs(run_dir, cfg, args.dt, "mill", positions=positions, steps=steps, every=every, mesh_every=mesh_every)
-    print(f"LIGGGHTS: {steps} steps ...", flush=True)
-    l_wall, l_loop, l_cpu, _ = run_liggghts(binary, run_dir, inp)
-    mesh_path = compare_dumped_path(cfg, run_dir, "mesh_", mesh_every, steps, args.dt)
-    p_steps, p_vals = read_ave_time(run_dir / "power.txt")
-    d_steps, frames = read_dump(run_dir / "balls.dump")
-    d_times = d_steps * args.dt
-    l_kin, l_rel = kinetic_energies(frames, d_times, cfg)
-    n = cfg["n_balls"]
-
-    # 4. planetmill, same state, dt and time.
-    print("planetmill ...", flush=True)
-    pm = run_planetmill(mill, seconds, args.sample)
-    s = pm["series"]
-    pm_power = power_per_interval(s["time"], s["wall_work"])
-
-    rows = {
-        "power_w": (block_stats(pm_power), block_stats(p_vals)),
-        "kinetic_per_ball_j": (block_stats(s["kinetic"] / n), block_stats(l_kin / n)),
-        "kinetic_rel_per_ball_j": (block_stats(s["kinetic_rel"] / n), block_stats(l_rel / n)),
-    }
-    rate_pm = seconds / pm["wall"]
-    rate_l = seconds / l_loop
-    result = {
-        "speed_rpm": args.speed,
-        "viscous": args.viscous,
-        "dashpot_mode": args.dashpot_mode,
-        "limit_force": limit_force(args.dashpot_mode),
-        "dt": args.dt,
-        "seconds": seconds,
-        "triangles": 2 * SIDE_SEGMENTS + 2 * CAP_SEGMENTS,
-        "path_check": path,
-        "path_check_during_run": mesh_path,
-        "planetmill_wall_s": pm["wall"],
-        "liggghts_loop_s": l_loop,
-        "liggghts_process_s": l_wall,
-        "planetmill_seconds_per_wall_second": rate_pm,
-        "liggghts_seconds_per_wall_second": rate_l,
-        "speed_ratio": rate_pm / rate_l,
-        "planetmill_cpu_s": pm["cpu"],
-        "liggghts_cpu_s": l_cpu,
-        "speed_ratio_cpu": l_cpu / pm["cpu"],
-        "planetmill_energy_residual": float(abs(s["residual"][-1]) / abs(s["wall_work"][-1])),
-        "compare": {k: {"planetmill": list(a), "liggghts": list(b), "agree": agree(a, b)} for k, (a, b) in rows.items()},
-    }
+    run_dirs = [workdir / f"speed_{speed:g}" for speed in speeds]
+    if not args.reduce:
+        binary = ensure_liggghts()
+        print(f"planetmill vs LIGGGHTS: {', '.join(f'{s:g}' for s in speeds)} r/min, V = {args.viscous:g}, dt = {args.dt:g} s, "
+              f"{args.seconds:g} s milled, dashpot mode {args.dashpot_mode} (limitForce {limit_force(args.dashpot_mode)}), "
+              f"rolling friction {args.rolling_friction:g}; files in {workdir}", flush=True)
+        for cfg, run_dir in zip(cfgs, run_dirs):
+            run_one_speed(binary, cfg, args, run_dir, every)
+    rows = [reduce_run(run_dir, cfgs[0]["n_balls"]) for run_dir in run_dirs]
 
     print()
-    print(f"{'':28s}{'planetmill':>22s}{'LIGGGHTS':>22s}")
-    print(f"{'wall time [s]':28s}{pm['wall']:22.2f}{l_loop:22.2f}")
-    print(f"{'CPU time [s]':28s}{pm['cpu']:22.2f}{l_cpu:22.2f}")
-    print(f"{'milled s per wall s':28s}{rate_pm:22.4g}{rate_l:22.4g}")
-    for k, (a, b) in rows.items():
-        fa = f"{a[0]:.4g} +- {a[1]:.2g}"
-        fb = f"{b[0]:.4g} +- {b[1]:.2g}"
-        print(f"{k:28s}{fa:>22s}{fb:>22s}   {'agree' if agree(a, b) else 'DIFFER'}")
-    print(f"speed ratio planetmill / LIGGGHTS: {rate_pm / rate_l:.0f}x in wall time, "
-          f"{l_cpu / pm['cpu']:.0f}x in CPU time (LIGGGHTS process {l_wall:.1f} s incl. start-up "
-          f"and the set-up of its {steps} steps; planetmill energy residual "
-          f"{result['planetmill_energy_residual']:.2e}; mesh path during the run: "
-          f"max error {mesh_path['max_error_m']:.2e} m, {'ok' if mesh_path['ok'] else 'FAILED'})")
-    print(f"errors: block averages over the second half ({BLOCKS} blocks); agree = within {AGREE_SIGMAS:g} combined sigma")
+    print(f"{'speed':>6s} {'code':>10s} {'window [s]':>13s} {'power [W]':>16s} {'tau [ms]':>8s} {'KE/ball lab [J]':>20s} {'KE/ball rel [J]':>20s}")
+    for r in rows:
+        for code in ("planetmill", "liggghts"):
+            c = r[code]
+            print(f"{r['speed_rpm']:6g} {code:>10s} {c['window_s'][0]:6.3f}-{c['window_s'][1]:6.3f} "
+                  f"{c['power_w'][0]:8.3f} +- {c['power_w'][1]:5.2f} {1e3 * c['power_tau_s']:8.1f} "
+                  f"{c['kinetic_per_ball_j'][0]:10.5f} +- {c['kinetic_per_ball_j'][1]:7.5f} "
+                  f"{c['kinetic_rel_per_ball_j'][0]:10.5f} +- {c['kinetic_rel_per_ball_j'][1]:7.5f}")
+        g = r["power_gap_pct"]
+        print(f"{'':6s} LIGGGHTS - planetmill: {g[0]:+.1f} +- {g[1]:.1f} % of planetmill's power "
+              f"({'agree' if r['power_agree'] else 'DIFFER'} within {AGREE_SIGMAS:g} sigma); LIGGGHTS {r['liggghts_cpu_s']:.0f} s CPU, "
+              f"planetmill {r['planetmill_cpu_s']:.1f} s CPU, energy residual {r['planetmill_energy_residual']:.1e}")
+    print("steady values: MSER-5 truncation, standard errors from the integrated autocorrelation time")
     if args.json:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        args.json.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+    if args.csv:
+        args.csv.parent.mkdir(parents=True, exist_ok=True)
+        args.csv.write_text(measured_csv(rows, csv_comments(rows, cfgs[0], args, argv)))
     return 0
 
 
