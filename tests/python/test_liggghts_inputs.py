@@ -357,10 +357,156 @@ def test_power_per_interval():
 
 @pytest.mark.parametrize(
     "argv, message",
-    [(["--seconds", "-1"], "--seconds"), (["--dt", "nan"], "--dt"), (["--viscous", "-0.1"], "--viscous"), (["--sample", "1.1e-7"], "--sample")],
+    [
+        (["--seconds", "-1"], "--seconds"),
+        (["--dt", "nan"], "--dt"),
+        (["--viscous", "-0.1"], "--viscous"),
+        (["--sample", "1.1e-7"], "--sample"),
+        (["--rolling-friction", "-0.01"], "--rolling-friction"),
+        (["--speeds", "200,abc"], "--speeds"),
+        (["--planetmill-seconds", "0"], "--planetmill-seconds"),
+        (["--reduce"], "--reduce needs --workdir"),
+    ],
 )
 def test_bad_options_exit_2_before_anything_runs(argv, message, capsys):
     with pytest.raises(SystemExit) as e:
         lp.main(argv)
     assert e.value.code == 2
     assert message in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- rolling resistance
+
+
+def test_rolling_resistance_is_off_unless_asked_for(tmp_path):
+    off = lp.rolling_values(paper_cfg())
+    assert off["rolling_model"] == "" and off["rolling_coefficient"].startswith("#")
+    pos = np.random.default_rng(3).uniform(-0.05, 0.05, size=(15, 3))
+    text = lp.write_inputs(tmp_path, paper_cfg(), 2.5e-7, "mill", positions=pos, steps=10, every=1, mesh_every=5).read_text()
+    assert "rolling_friction" not in text and "coefficientRollingFriction" not in text
+
+
+def test_rolling_resistance_reaches_both_contact_kinds(tmp_path):
+    pos = np.random.default_rng(3).uniform(-0.05, 0.05, size=(15, 3))
+    text = lp.write_inputs(tmp_path, paper_cfg(rolling_friction=0.05), 2.5e-7, "mill", positions=pos, steps=10, every=1, mesh_every=5).read_text()
+    # LIGGGHTS' constant directional torque in the pair style and in the wall, one coefficient.
+    assert text.count("tangential history rolling_friction cdt ") == 2
+    assert _fix_values(text, "mur") == [0.05] * 4
+    line = next(l for l in text.splitlines() if l.startswith("fix             mur"))
+    assert "property/global coefficientRollingFriction peratomtypepair 2" in line
+    with pytest.raises(ValueError, match="rolling_friction"):
+        lp.rolling_values({"rolling_friction": -0.1})
+
+
+# ----------------------------------------------------------------------------- steady statistics
+
+
+def _ar1(phi, n, seed, sigma=1.0):
+    """AR(1) x_t = phi x_{t-1} + e_t: integrated autocorrelation time (1 + phi) / (1 - phi)."""
+    rng = np.random.default_rng(seed)
+    e = rng.normal(scale=sigma, size=n)
+    x = np.empty(n)
+    x[0] = e[0] / math.sqrt(1 - phi * phi)
+    for i in range(1, n):
+        x[i] = phi * x[i - 1] + e[i]
+    return x
+
+
+def test_mser_by_hand():
+    # Batches of one: dropping the first value leaves a constant, whose MSER statistic is 0.
+    assert lp.mser_truncation(np.array([5.0, 0, 0, 0, 0, 0, 0, 0]), batch=1) == 1
+    # Batches of five: the first two batches (10 samples) are the start-up.
+    v = np.concatenate([np.full(10, 9.0), np.tile([1.0, -1.0], 20)])
+    assert lp.mser_truncation(v, batch=5) == 10
+    with pytest.raises(ValueError, match="MSER"):
+        lp.mser_truncation(np.ones(10), batch=5)
+
+
+def test_mser_finds_a_decaying_start_up():
+    # A start-up decaying over ~100 samples on top of correlated noise: dropped, within a few tau.
+    n = 4000
+    t = np.arange(n)
+    v = 20.0 * np.exp(-t / 100.0) + _ar1(0.5, n, seed=11)
+    d = lp.mser_truncation(v)
+    assert 250 <= d <= 800  # where the start-up falls below the noise (e^-3 ... e^-8 of 20)
+    assert abs(v[d:].mean()) < 0.15
+
+
+def test_autocorrelation_time_of_ar1_series():
+    for phi in (0.0, 0.5, 0.8):
+        tau = lp.integrated_autocorrelation_time(_ar1(phi, 200_000, seed=5))
+        assert tau == pytest.approx((1 + phi) / (1 - phi), rel=0.06)
+    assert lp.integrated_autocorrelation_time(np.ones(100)) == 1.0
+
+
+def test_steady_standard_error_matches_the_spread_of_replica_means():
+    # 200 replicas of a correlated series: the quoted standard error is the spread of their means.
+    phi, n = 0.8, 2000
+    means, sems = [], []
+    for seed in range(200):
+        s = lp.steady(_ar1(phi, n, seed=100 + seed) + 3.0, truncated=0)
+        means.append(s.mean)
+        sems.append(s.sem)
+    true_sem = math.sqrt(1 / (1 - phi**2) * (1 + phi) / (1 - phi) / n)  # var(x) tau / n
+    assert np.std(means, ddof=1) == pytest.approx(true_sem, rel=0.15)
+    assert np.median(sems) == pytest.approx(true_sem, rel=0.1)
+    s = lp.steady(np.arange(100.0), truncated=40)
+    assert s.truncated == 40 and s.kept == 60 and s.mean == pytest.approx(69.5)
+
+
+# ----------------------------------------------------------------------------- several speeds, CSV
+
+
+def test_parse_speeds():
+    assert lp.parse_speeds("200,300, 400,500") == [200.0, 300.0, 400.0, 500.0]
+    for bad, msg in (("200,x", "'x'"), ("200,-1", "-1"), ("300,300", "twice"), ("inf", "finite")):
+        with pytest.raises(ValueError, match=msg):
+            lp.parse_speeds(bad)
+
+
+def _fake_run(run_dir, speed, rng):
+    """A saved run (series.npz, run.json) with a start-up and known steady levels."""
+    run_dir.mkdir(parents=True)
+    t = np.arange(1, 1001) * 1e-3
+    power = {"planetmill": 30.0, "liggghts": 33.0}
+    kin = {"planetmill": 0.7, "liggghts": 0.72}
+    arrays = {}
+    for code in ("planetmill", "liggghts"):
+        arrays[f"{code}_power_time"] = t
+        arrays[f"{code}_power"] = power[code] + 500.0 * np.exp(-t / 0.01) + rng.normal(scale=3.0, size=t.size)
+        tk = np.arange(0, 1001) * 1e-3
+        arrays[f"{code}_kinetic_time"] = tk
+        arrays[f"{code}_kinetic"] = 15 * (kin[code] + 0.5 * np.exp(-tk / 0.02) + rng.normal(scale=0.01, size=tk.size))
+        arrays[f"{code}_kinetic_rel"] = 15 * (0.5 * kin[code] + rng.normal(scale=0.01, size=tk.size))
+    np.savez(run_dir / "series.npz", **arrays)
+    facts = {"speed_rpm": speed, "seconds": 1.0, "liggghts_version": "Version LIGGGHTS-PUBLIC 3.8.0, test", "planetmill_cpu_s": 1.0,
+             "liggghts_cpu_s": 100.0, "planetmill_energy_residual": 1e-4}
+    (run_dir / "run.json").write_text(__import__("json").dumps(facts))
+
+
+def test_reduced_runs_make_a_csv_the_loop_reads(tmp_path):
+    from planetmill.measured import load_measured
+
+    rng = np.random.default_rng(2)
+    rows = []
+    for speed in (200.0, 400.0):
+        _fake_run(tmp_path / f"speed_{speed:g}", speed, rng)
+        rows.append(lp.reduce_run(tmp_path / f"speed_{speed:g}", 15))
+    for r in rows:
+        lg, pm = r["liggghts"], r["planetmill"]
+        # The start-up (time constants 10 and 20 ms) is dropped: levels within a few errors.
+        assert 0.03 < lg["truncation_s"] < 0.3
+        assert lg["power_w"][0] == pytest.approx(33.0, abs=4 * lg["power_w"][1])
+        assert pm["power_w"][0] == pytest.approx(30.0, abs=4 * pm["power_w"][1])
+        assert lg["power_w"][1] == pytest.approx(3.0 / math.sqrt(1000 * (1 - lg["truncation_s"])), rel=0.3)
+        assert lg["kinetic_per_ball_j"][0] == pytest.approx(0.72, abs=4 * lg["kinetic_per_ball_j"][1])
+        assert r["power_gap_pct"][0] == pytest.approx(10.0, abs=4 * r["power_gap_pct"][1])
+    text = lp.measured_csv(rows, ["made by a test", "second line"])
+    assert text.startswith("# made by a test\n# second line\n")
+    path = tmp_path / "peer.csv"
+    path.write_text(text)
+    m = load_measured(path)
+    assert m.speeds.tolist() == [200.0, 400.0]
+    assert m.observables == ["power_w", "kinetic_per_ball_j", "kinetic_rel_per_ball_j"]
+    assert m.power_sd is not None and np.allclose(m.power_sd, [r["liggghts"]["power_w"][1] for r in rows], rtol=1e-2)
+    assert np.allclose(m.columns["power_w"], [r["liggghts"]["power_w"][0] for r in rows], rtol=1e-4)
