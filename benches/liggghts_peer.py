@@ -711,6 +711,54 @@ def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, ru
     return facts
 
 
+def steady_observables(
+    power_time: np.ndarray, power: np.ndarray, kinetic_time: np.ndarray, kinetic: np.ndarray, kinetic_rel: np.ndarray, n_balls: int
+) -> dict[str, Any]:
+    """Steady power [W] (``power`` per sampling interval ending at ``power_time``) and kinetic
+    energies per ball [J] (total ``kinetic``, ``kinetic_rel`` sampled at ``kinetic_time``): the
+    start-up is dropped at the later of the MSER-5 truncations of power and of lab kinetic
+    energy, and every observable's mean over the rest carries its autocorrelation error. The
+    old second-half block estimate is kept beside it."""
+    tp, tk = np.asarray(power_time), np.asarray(kinetic_time)
+    kin, rel = np.asarray(kinetic) / n_balls, np.asarray(kinetic_rel) / n_balls
+    interval = float(tp[1] - tp[0])
+    # A common start time for all observables: the later of the two MSER cuts.
+    t_cut = float(max(tp[mser_truncation(power)] - interval, tk[mser_truncation(kin)]))
+    # Power intervals end at tp: keep those that start at or after t_cut.
+    cut_p = int(np.searchsorted(tp - interval, t_cut - 1e-12, side="left"))
+    cut_k = int(np.searchsorted(tk, t_cut - 1e-12, side="left"))
+    sp, sk, sr = steady(power, cut_p), steady(kin, cut_k), steady(rel, cut_k)
+    return {
+        "window_s": [t_cut, float(tp[-1])],
+        "truncation_s": t_cut,
+        "power_w": [sp.mean, sp.sem],
+        "power_tau_s": sp.tau * interval,
+        "power_effective_samples": sp.effective_samples,
+        "kinetic_per_ball_j": [sk.mean, sk.sem],
+        "kinetic_rel_per_ball_j": [sr.mean, sr.sem],
+        "second_half_blocks": {"power_w": list(block_stats(power)), "kinetic_per_ball_j": list(block_stats(kin))},
+    }
+
+
+def planetmill_steady(cfg: dict[str, Any], seconds: float, sample: float) -> dict[str, Any]:
+    """planetmill alone: settle (the config's seed places the balls), mill ``seconds`` from rest
+    and reduce as the peer runs. For long runs, other seeds and switched contact-law settings."""
+    mill, _ = settled_state(cfg)
+    pm = run_planetmill(mill, seconds, sample)
+    s = pm["series"]
+    out = steady_observables(s["time"][1:], power_per_interval(s["time"], s["wall_work"]), s["time"], s["kinetic"], s["kinetic_rel"], cfg["n_balls"])
+    out.update(seed=cfg.get("seed"), seconds=seconds, cpu_s=pm["cpu"],
+               energy_residual=float(abs(s["residual"][-1]) / abs(s["wall_work"][-1])))
+    return out
+
+
+def combine_replicas(values: list[tuple[float, float]]) -> tuple[float, float]:
+    """Inverse-variance weighted mean of independent (mean, sem) estimates and its error."""
+    w = np.array([1.0 / s**2 for _, s in values])
+    m = np.array([v for v, _ in values])
+    return float((w * m).sum() / w.sum()), float(1.0 / math.sqrt(w.sum()))
+
+
 def reduce_run(run_dir: Path, n_balls: int) -> dict[str, Any]:
     """Steady statistics of one speed's saved series (``series.npz``, ``run.json``): per code,
     the start-up is dropped at the later of the MSER-5 truncations of power and of lab kinetic
@@ -720,24 +768,9 @@ def reduce_run(run_dir: Path, n_balls: int) -> dict[str, Any]:
     z = np.load(run_dir / "series.npz")
     out: dict[str, Any] = dict(facts)
     for code in ("planetmill", "liggghts"):
-        tp, power = z[f"{code}_power_time"], z[f"{code}_power"]
-        tk, kin, rel = z[f"{code}_kinetic_time"], z[f"{code}_kinetic"] / n_balls, z[f"{code}_kinetic_rel"] / n_balls
-        # A common start time for all observables: the later of the two MSER cuts.
-        t_cut = max(tp[mser_truncation(power)] - (tp[1] - tp[0]), tk[mser_truncation(kin)])
-        # Power intervals end at tp: keep those starting at or after t_cut.
-        cut_p = int(np.searchsorted(tp - (tp[1] - tp[0]), t_cut - 1e-12, side="left"))
-        cut_k = int(np.searchsorted(tk, t_cut - 1e-12, side="left"))
-        sp, sk, sr = steady(power, cut_p), steady(kin, cut_k), steady(rel, cut_k)
-        out[code] = {
-            "window_s": [float(t_cut), float(tp[-1])],
-            "truncation_s": float(t_cut),
-            "power_w": [sp.mean, sp.sem],
-            "power_tau_s": sp.tau * float(tp[1] - tp[0]),
-            "power_effective_samples": sp.effective_samples,
-            "kinetic_per_ball_j": [sk.mean, sk.sem],
-            "kinetic_rel_per_ball_j": [sr.mean, sr.sem],
-            "second_half_blocks": {"power_w": list(block_stats(power)), "kinetic_per_ball_j": list(block_stats(kin))},
-        }
+        out[code] = steady_observables(
+            z[f"{code}_power_time"], z[f"{code}_power"], z[f"{code}_kinetic_time"], z[f"{code}_kinetic"], z[f"{code}_kinetic_rel"], n_balls
+        )
     a, b = out["planetmill"]["power_w"], out["liggghts"]["power_w"]
     out["power_gap_pct"] = [100.0 * (b[0] - a[0]) / a[0], 100.0 * math.hypot(b[1] / a[0], b[0] * a[1] / a[0] ** 2)]
     out["power_agree"] = agree(tuple(a), tuple(b))
@@ -789,6 +822,28 @@ def csv_comments(rows: list[dict[str, Any]], cfg: dict[str, Any], args: argparse
     return out
 
 
+def planetmill_only(cfgs: list[dict[str, Any]], args: argparse.Namespace) -> int:
+    """Steady planetmill runs at each speed and seed; prints them and their combined value."""
+    seconds = args.planetmill_seconds or args.seconds
+    rows = []
+    for cfg in cfgs:
+        reps = [planetmill_steady(dict(cfg, seed=cfg["seed"] + r), seconds, args.sample) for r in range(args.replicas)]
+        power = combine_replicas([tuple(r["power_w"]) for r in reps])
+        kin = combine_replicas([tuple(r["kinetic_per_ball_j"]) for r in reps])
+        rel = combine_replicas([tuple(r["kinetic_rel_per_ball_j"]) for r in reps])
+        rows.append({"speed_rpm": cfg["speed_rpm"], "replicas": reps, "power_w": power, "kinetic_per_ball_j": kin, "kinetic_rel_per_ball_j": rel})
+        for r in reps:
+            print(f"{cfg['speed_rpm']:6g} seed {r['seed']:3d} window {r['window_s'][0]:.3f}-{r['window_s'][1]:.3f} s: power "
+                  f"{r['power_w'][0]:.3f} +- {r['power_w'][1]:.3f} W (tau {1e3 * r['power_tau_s']:.1f} ms), KE/ball "
+                  f"{r['kinetic_per_ball_j'][0]:.5f} +- {r['kinetic_per_ball_j'][1]:.5f} J, rel {r['kinetic_rel_per_ball_j'][0]:.5f} "
+                  f"+- {r['kinetic_rel_per_ball_j'][1]:.5f} J, residual {r['energy_residual']:.1e}", flush=True)
+        print(f"{cfg['speed_rpm']:6g} combined: power {power[0]:.3f} +- {power[1]:.3f} W, KE/ball {kin[0]:.5f} +- {kin[1]:.5f} J, "
+              f"rel {rel[0]:.5f} +- {rel[1]:.5f} J", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps({"settings": args.set, "seconds": seconds, "rows": rows}, indent=2) + "\n")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -807,6 +862,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--path-dt", type=float, default=1e-5, help="time step of the path check [s] (default 1e-5)")
     p.add_argument("--workdir", type=Path, default=None, help="keep LIGGGHTS files here (default: a temporary directory)")
     p.add_argument("--reduce", action="store_true", help="do not run: redo the statistics of the runs saved in --workdir")
+    p.add_argument("--planetmill-only", action="store_true", help="no LIGGGHTS: steady planetmill runs (--planetmill-seconds, --replicas, --set)")
+    p.add_argument("--replicas", type=int, default=1, help="planetmill-only: seeds seed, seed+1, ... (default 1)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="planetmill-only: an extra planetmill config setting (repeatable)")
     p.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
     p.add_argument("--csv", type=Path, default=None, help="write LIGGGHTS' steady values as a measured-data CSV (planetmill loop format)")
     args = p.parse_args(argv)
@@ -830,6 +888,20 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         p.error(str(e))
 
+    if args.replicas < 1:
+        p.error(f"--replicas = {args.replicas}: at least 1")
+    extra: dict[str, Any] = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            p.error(f"--set {item!r}: KEY=VALUE")
+        try:
+            extra[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            extra[key.strip()] = value
+    if extra and not args.planetmill_only:
+        p.error("--set is for --planetmill-only runs (LIGGGHTS' contact law is fixed by its input files)")
+
     from planetmill import MillConfig
     from planetmill.exceptions import PlanetmillError
 
@@ -845,10 +917,13 @@ def main(argv: list[str] | None = None) -> int:
                 rolling_friction=args.rolling_friction,
                 dt=args.dt,
                 settle_seconds=args.settle,
+                **extra,
             ).resolved()
-        except PlanetmillError as e:
+        except (PlanetmillError, TypeError) as e:
             p.error(str(e))
         cfgs.append(cfg_obj.core_dict())
+    if args.planetmill_only:
+        return planetmill_only(cfgs, args)
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="liggghts_peer_"))
     workdir.mkdir(parents=True, exist_ok=True)
     run_dirs = [workdir / f"speed_{speed:g}" for speed in speeds]
