@@ -294,8 +294,26 @@ def common_values(cfg: dict[str, Any], stl: str, dt: float) -> dict[str, Any]:
     }
 
 
-def mill_values(cfg: dict[str, Any], positions: np.ndarray, steps: int, every: int, mesh_every: int) -> dict[str, Any]:
-    """Values of ``mill.in``: coefficients, the charge, output intervals."""
+def velocity_lines(velocities: np.ndarray | None, spins: np.ndarray | None, n_balls: int) -> str:
+    """LIGGGHTS commands giving ball i (atom ID i + 1, the order of ``create_atoms``) its lab
+    velocity [m/s]; all at rest when None. LIGGGHTS 3.8's ``set`` has no spin keyword, so a
+    shared start has zero spins (``spins`` must be None or zero)."""
+    if spins is not None and np.any(np.asarray(spins) != 0.0):
+        raise ValueError("spins: LIGGGHTS 3.8 cannot set them (no 'set ... omega'); start both codes with zero spins")
+    if velocities is None:
+        return "velocity        all set 0.0 0.0 0.0"
+    v = np.asarray(velocities, dtype=float)
+    if v.shape != (n_balls, 3):
+        raise ValueError(f"velocities {v.shape}: expected ({n_balls}, 3)")
+    return "\n".join(f"set             atom {i} vx {float(x)!r} vy {float(y)!r} vz {float(z)!r}" for i, (x, y, z) in enumerate(v, start=1))
+
+
+def mill_values(
+    cfg: dict[str, Any], positions: np.ndarray, steps: int, every: int, mesh_every: int,
+    velocities: np.ndarray | None = None, spins: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """Values of ``mill.in``: coefficients, the charge (at rest unless ``velocities`` and
+    ``spins`` are given), output intervals."""
     cc = contact_coefficients(cfg)
     positions = np.asarray(positions, dtype=float)
     if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) != cfg["n_balls"]:
@@ -307,6 +325,7 @@ def mill_values(cfg: dict[str, Any], positions: np.ndarray, steps: int, every: i
         common="common.in",
         limit_force=limit_force(cfg["dashpot_mode"]),
         create_atoms=atoms,
+        velocities=velocity_lines(velocities, spins, cfg["n_balls"]),
         diameter=2.0 * cfg["ball_radius"],
         density=cfg["ball_density"],
         gravity=cfg["gravity"],
@@ -348,7 +367,7 @@ def write_inputs(run_dir: Path, cfg: dict[str, Any], dt: float, which: str, **kw
     if which == "path":
         values = {"common": "common.in", "every": kw["every"], "prefix": "path_", "steps": kw["steps"]}
     else:
-        values = mill_values(cfg, kw["positions"], kw["steps"], kw["every"], kw["mesh_every"])
+        values = mill_values(cfg, kw["positions"], kw["steps"], kw["every"], kw["mesh_every"], kw.get("velocities"), kw.get("spins"))
     path = run_dir / f"{which}.in"
     path.write_text(fill((TEMPLATES / f"{which}.in").read_text(), values))
     return path
@@ -485,17 +504,56 @@ def integrated_autocorrelation_time(values: np.ndarray, window_factor: float = S
     return float(max(taus[stop], 1.0))
 
 
+def blocking_standard_error(values: np.ndarray, confidence: float = 0.99) -> tuple[float, int]:
+    """Standard error of the mean of a correlated series by automated blocking (Flyvbjerg and
+    Petersen 1989 reblocking; the level chosen by Jonsson 2018, Phys. Rev. E 98, 043304): the
+    series is halved by pair averages level after level (an odd first sample dropped); the first
+    level k at which the summed test statistic sum_{j>=k} n_j (gamma_j / s2_j)^2 of the remaining
+    levels (gamma_j the lag-1 autocovariance, s2_j the variance at level j) falls below the
+    chi-square quantile ``confidence`` with as many degrees of freedom as levels left gives the
+    error sqrt(s2_k / n_k). Unlike a truncated autocorrelation sum it sees slow components as
+    long as the series holds a few of them. Returns (error, block length in samples)."""
+    x = np.asarray(values, dtype=float)
+    if len(x) < 16:
+        raise ValueError(f"blocking: {len(x)} samples, need at least 16")
+    from scipy.stats import chi2
+
+    s2, gamma, sizes = [], [], []
+    while len(x) >= 4:
+        if len(x) % 2:
+            x = x[1:]
+        mu = x.mean()
+        n_j = len(x)
+        s2.append(float(((x - mu) ** 2).sum() / n_j))
+        gamma.append(float(((x[:-1] - mu) * (x[1:] - mu)).sum() / n_j))
+        sizes.append(n_j)
+        x = 0.5 * (x[0::2] + x[1::2])
+    levels = len(s2)
+    stat = np.array([n * (g / v) ** 2 if v > 0 else 0.0 for n, g, v in zip(sizes, gamma, s2)])
+    tail = np.cumsum(stat[::-1])[::-1]
+    k = next((j for j in range(levels) if tail[j] < chi2.ppf(confidence, levels - j)), levels - 1)
+    block = len(values) // sizes[k] if sizes[k] else 1
+    return math.sqrt(s2[k] / sizes[k]), int(2**k if block < 1 else 2**k)
+
+
 @dataclass(frozen=True)
 class Steady:
-    """A steady-state mean of a sampled series: ``mean``, its standard error ``sem`` from the
-    integrated autocorrelation time, the samples dropped as start-up (``truncated``), the
-    samples kept, ``tau`` [samples] and the effective sample size kept / tau."""
+    """A steady-state mean of a sampled series: ``mean``; its standard error ``sem``, the larger
+    of the automated-blocking error and the autocorrelation error sd sqrt(tau_acf / kept) (the
+    two agree on a series with short memory; blocking sees slow components the truncated
+    autocorrelation sum misses, the autocorrelation sum is steadier on short series); the
+    samples dropped as start-up (``truncated``) and kept; ``tau`` = kept (sem / sd)^2, the
+    statistical inefficiency [samples] the error implies, and ``tau_acf`` the integrated
+    autocorrelation time alone."""
 
     mean: float
     sem: float
     truncated: int
     kept: int
     tau: float
+    tau_acf: float
+    sem_blocking: float
+    sem_acf: float
 
     @property
     def effective_samples(self) -> float:
@@ -504,13 +562,18 @@ class Steady:
 
 def steady(values: np.ndarray, truncated: int | None = None) -> Steady:
     """Steady mean of ``values`` after dropping ``truncated`` samples (default: MSER-5's
-    choice), with the standard error sd sqrt(tau / kept)."""
+    choice), with its standard error (see ``Steady``)."""
     values = np.asarray(values, dtype=float)
     d = mser_truncation(values) if truncated is None else int(truncated)
     kept = values[d:]
-    tau = integrated_autocorrelation_time(kept)
-    sem = float(kept.std(ddof=1) * math.sqrt(tau / len(kept)))
-    return Steady(mean=float(kept.mean()), sem=sem, truncated=d, kept=len(kept), tau=tau)
+    sd = float(kept.std(ddof=1))
+    tau_acf = integrated_autocorrelation_time(kept)
+    sem_acf = sd * math.sqrt(tau_acf / len(kept))
+    sem_blocking, _ = blocking_standard_error(kept)
+    sem = max(sem_acf, sem_blocking)
+    tau = len(kept) * (sem / sd) ** 2 if sd > 0 else 1.0
+    return Steady(mean=float(kept.mean()), sem=sem, truncated=d, kept=len(kept), tau=tau, tau_acf=tau_acf,
+                  sem_blocking=sem_blocking, sem_acf=sem_acf)
 
 
 def agree(a: tuple[float, float], b: tuple[float, float], sigmas: float = AGREE_SIGMAS) -> bool:
@@ -612,6 +675,39 @@ def settled_state(cfg: dict[str, Any]) -> tuple[Any, np.ndarray]:
     return mill, np.array(mill.positions())
 
 
+def start_turns(cfg: dict[str, Any], start_seconds: float) -> int:
+    """Whole disc turns of at least ``start_seconds`` (0 for 0): after them the bowl centre is
+    back at its start (0, -R) with velocity (V, 0), so LIGGGHTS' bowl can start there."""
+    if start_seconds <= 0:
+        return 0
+    turn = 2 * math.pi / kinematics(cfg).w
+    return int(math.ceil(start_seconds / turn - 1e-9))
+
+
+def milled_state(cfg: dict[str, Any], turns: int, sample_interval: float) -> tuple[Any, np.ndarray, np.ndarray | None, np.ndarray | None, float]:
+    """The shared start: planetmill's settled charge at rest (``turns`` = 0), or that charge
+    after ``turns`` whole disc turns of planetmill milling, past the start-up (the bowl centre
+    back at its start; the bowl's angle does not matter to an exact cylinder, so LIGGGHTS' mesh
+    starts at angle 0), with its spins and contact history cleared. Returns the mill, the lab
+    positions, velocities (None at rest), spins (None: zero) and the time t0 [s] at which the
+    shared part starts."""
+    mill, positions = settled_state(cfg)
+    if turns == 0:
+        return mill, positions, None, None, 0.0
+    t0 = turns * 2 * math.pi / kinematics(cfg).w
+    mill.run(t0, sample_interval)
+    # LIGGGHTS 3.8 cannot set spins: both codes go on with the balls' positions and velocities,
+    # zero spins and no contact history (the spins come back within milliseconds of sliding).
+    state = dict(mill.state())
+    state["spins"] = np.zeros_like(state["spins"])
+    state["pair_index"] = np.zeros((0, 2), dtype=np.int64)
+    state["pair_history"] = np.zeros((0, state["pair_history"].shape[1]))
+    state["wall_history"] = np.zeros_like(state["wall_history"])
+    mill.restore(state)
+    mill.sample()  # the shared start, as restored, is the first sample of the shared part
+    return mill, np.array(mill.positions()), np.array(mill.velocities()), None, float(mill.time)
+
+
 def run_planetmill(mill: Any, seconds: float, sample_interval: float) -> dict[str, Any]:
     """Mill ``seconds`` from the prepared state; the series and the wall time of the run."""
     cpu0 = time.process_time()
@@ -651,7 +747,7 @@ def liggghts_version(log: str) -> str:
     return m.group(1) if m else "unknown"
 
 
-def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, run_dir: Path, every: int) -> dict[str, Any]:
+def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, run_dir: Path, every: int, argv: list[str] | None = None) -> dict[str, Any]:
     """Path check, shared settled start, LIGGGHTS run and planetmill run at one speed. The
     series are saved as ``series.npz`` and the run's facts as ``run.json`` in ``run_dir``, so
     that ``--reduce`` can redo the statistics without running again."""
@@ -662,13 +758,17 @@ def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, ru
           f"max node error {path['max_error_m']:.2e} m, tolerance {path['tolerance_m']:.2e} m: {'ok' if path['ok'] else 'FAILED'}", flush=True)
     if not path["ok"]:
         raise SystemExit("the LIGGGHTS bowl does not follow planetmill's path: no comparison")
-    mill, positions = settled_state(cfg)
+    turns = start_turns(cfg, args.start_seconds)
+    mill, positions, velocities, spins, t0 = milled_state(cfg, turns, args.sample)
+    if turns:
+        print(f"[{cfg['speed_rpm']:g} r/min] shared start: planetmill's charge after {turns} disc turns ({t0:.3f} s)", flush=True)
     steps = int(round(args.seconds / args.dt))
     steps -= steps % every
     seconds = steps * args.dt
     mesh_every = every * max(1, (steps // every) // 4)
     mill_dir = run_dir / "mill"
-    inp = write_inputs(mill_dir, cfg, args.dt, "mill", positions=positions, steps=steps, every=every, mesh_every=mesh_every)
+    inp = write_inputs(mill_dir, cfg, args.dt, "mill", positions=positions, steps=steps, every=every, mesh_every=mesh_every,
+                       velocities=velocities, spins=spins)
     print(f"[{cfg['speed_rpm']:g} r/min] LIGGGHTS: {steps} steps ...", flush=True)
     l_wall, l_loop, l_cpu, log = run_liggghts(binary, mill_dir, inp)
     mesh_path = compare_dumped_path(cfg, mill_dir, "mesh_", mesh_every, steps, args.dt)
@@ -679,6 +779,11 @@ def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, ru
     print(f"[{cfg['speed_rpm']:g} r/min] planetmill: {pm_seconds:g} s ...", flush=True)
     pm = run_planetmill(mill, pm_seconds, args.sample)
     s = pm["series"]
+    if t0 > 0:  # the shared part only, on LIGGGHTS' clock (0 at the shared start)
+        first = int(np.nonzero(s["time"] <= t0 + 0.5 * args.sample)[0][-1])  # the sample taken after the restore
+        keep = np.arange(len(s["time"])) >= first
+        s = {k: (v[keep] if getattr(v, "ndim", 0) == 1 and len(v) == len(keep) else v) for k, v in s.items()}
+        s["time"] = s["time"] - t0
     np.savez(
         run_dir / "series.npz",
         liggghts_power_time=p_steps * args.dt,
@@ -693,9 +798,12 @@ def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, ru
         planetmill_kinetic_rel=s["kinetic_rel"],
     )
     facts = {
+        "command": "nice -n 10 python benches/liggghts_peer.py " + " ".join(argv or []),
         "speed_rpm": cfg["speed_rpm"],
         "seconds": seconds,
         "planetmill_seconds": pm_seconds,
+        "start_turns": turns,
+        "start_time_s": t0,
         "steps": steps,
         "path_check": path,
         "path_check_during_run": mesh_path,
@@ -705,7 +813,8 @@ def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, ru
         "liggghts_loop_s": l_loop,
         "liggghts_process_s": l_wall,
         "liggghts_cpu_s": l_cpu,
-        "planetmill_energy_residual": float(abs(s["residual"][-1]) / abs(s["wall_work"][-1])),
+        # Of the shared part alone (a restore that clears the spins is not in the ledger).
+        "planetmill_energy_residual": float(abs(s["residual"][-1] - s["residual"][0]) / abs(s["wall_work"][-1] - s["wall_work"][0])),
     }
     (run_dir / "run.json").write_text(json.dumps(facts, indent=2) + "\n")
     return facts
@@ -802,16 +911,21 @@ def csv_comments(rows: list[dict[str, Any]], cfg: dict[str, Any], args: argparse
         if not cfg.get("rolling_friction") else
         f"Made by an independent DEM code: LIGGGHTS with its own rolling resistance (rolling_friction cdt, coefficientRollingFriction {cfg['rolling_friction']:g})",
         f"LIGGGHTS: {rows[0]['liggghts_version']} (Debian package liggghts, one MPI process)",
-        "command: nice -n 10 python benches/liggghts_peer.py " + " ".join(argv),
+        *sorted({f"run: {r['command']}" for r in rows if r.get("command")}),
+        "reduced by: python benches/liggghts_peer.py " + " ".join(argv),
         f"mill: {config}",
         f"LIGGGHTS contact: model hooke/stiffness, tangential history, absolute_damping on, limitForce {limit_force(cfg['dashpot_mode'])}"
         + (", rolling_friction cdt" if cfg.get("rolling_friction") else "") + "; bowl: STL mesh of 576 triangles moved by move/mesh",
-        f"dt = {args.dt:g} s; milled {rows[0]['seconds']:g} s per speed from planetmill's settled charge at rest (seed {cfg.get('seed')})",
+        f"dt = {args.dt:g} s; LIGGGHTS milled {rows[0]['seconds']:g} s per speed from "
+        + (f"planetmill's charge (seed {cfg.get('seed')}) after whole disc turns of milling (positions and velocities; spins and contact"
+           " history zero: LIGGGHTS 3.8 cannot set spins), past the start-up: " + ", ".join(f"{r['speed_rpm']:g} r/min {r['start_turns']} turns = {r['start_time_s']:.3f} s" for r in rows)
+           if rows[0].get("start_turns") else f"planetmill's settled charge at rest (seed {cfg.get('seed')})"),
         "power: wall work rate from fix mesh/surface/stress, averaged over every step of each 1 ms; kinetic energy per ball (lab,"
         " and relative to the bowl) from 1 ms dumps, planetmill's definitions",
         "steady values: start-up dropped at the later of the MSER-5 truncations (White 1997) of the 1 ms power and lab kinetic"
-        " series; power_sd_w = standard error of the steady mean, sd * sqrt(tau / n), tau the integrated autocorrelation time"
-        " (Sokal window, c = 5)",
+        " series; power_sd_w = standard error of the steady mean, the larger of automated blocking (Flyvbjerg-Petersen levels,"
+        " Jonsson 2018 choice) and sd * sqrt(tau / n) with tau the integrated autocorrelation time (Sokal window, c = 5); it is the"
+        " error of this window's mean, not the spread between charges (see tests/data/README.md)",
     ]
     for r in rows:
         lg = r["liggghts"]
@@ -857,6 +971,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="rolling resistance mu_r: LIGGGHTS rolling_friction cdt, planetmill rolling_friction (default 0: off)")
     p.add_argument("--sample", type=float, default=1e-3, help="sampling interval of power and energy [s] (default 1e-3)")
     p.add_argument("--settle", type=float, default=0.3, help="planetmill settle time before milling [s] (default 0.3)")
+    p.add_argument("--start-seconds", type=float, default=0.0,
+                   help="start both codes from planetmill's charge after this many seconds of milling, rounded up to whole disc turns (default 0: at rest after settling)")
     p.add_argument("--planetmill-seconds", type=float, default=None, help="milled time of the planetmill run [s] (default: --seconds)")
     p.add_argument("--path-seconds", type=float, default=None, help="simulated time of the bowl-alone path check [s] (default: one disc turn)")
     p.add_argument("--path-dt", type=float, default=1e-5, help="time step of the path check [s] (default 1e-5)")
@@ -874,6 +990,8 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"--{name.replace('_', '-')} = {v}: a finite number > 0")
     if args.planetmill_seconds is not None and not (math.isfinite(args.planetmill_seconds) and args.planetmill_seconds > 0):
         p.error(f"--planetmill-seconds = {args.planetmill_seconds}: a finite number > 0")
+    if not (math.isfinite(args.start_seconds) and args.start_seconds >= 0):
+        p.error(f"--start-seconds = {args.start_seconds}: a finite number >= 0")
     if not (math.isfinite(args.viscous) and args.viscous >= 0):
         p.error(f"--viscous = {args.viscous}: a finite number >= 0")
     if not (math.isfinite(args.rolling_friction) and args.rolling_friction >= 0):
@@ -933,7 +1051,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{args.seconds:g} s milled, dashpot mode {args.dashpot_mode} (limitForce {limit_force(args.dashpot_mode)}), "
               f"rolling friction {args.rolling_friction:g}; files in {workdir}", flush=True)
         for cfg, run_dir in zip(cfgs, run_dirs):
-            run_one_speed(binary, cfg, args, run_dir, every)
+            run_one_speed(binary, cfg, args, run_dir, every, argv)
     rows = [reduce_run(run_dir, cfgs[0]["n_balls"]) for run_dir in run_dirs]
 
     print()
@@ -949,7 +1067,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'':6s} LIGGGHTS - planetmill: {g[0]:+.1f} +- {g[1]:.1f} % of planetmill's power "
               f"({'agree' if r['power_agree'] else 'DIFFER'} within {AGREE_SIGMAS:g} sigma); LIGGGHTS {r['liggghts_cpu_s']:.0f} s CPU, "
               f"planetmill {r['planetmill_cpu_s']:.1f} s CPU, energy residual {r['planetmill_energy_residual']:.1e}")
-    print("steady values: MSER-5 truncation, standard errors from the integrated autocorrelation time")
+    print("steady values: MSER-5 truncation; standard errors: the larger of automated blocking and the autocorrelation sum")
     if args.json:
         args.json.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
     if args.csv:
