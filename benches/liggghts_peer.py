@@ -862,10 +862,17 @@ def planetmill_steady(cfg: dict[str, Any], seconds: float, sample: float) -> dic
 
 
 def combine_replicas(values: list[tuple[float, float]]) -> tuple[float, float]:
-    """Inverse-variance weighted mean of independent (mean, sem) estimates and its error."""
+    """Mean of independent replica estimates (mean, sem), inverse-variance weighted, and its
+    error: the larger of the weighted error and the spread of the replica means over sqrt(k)
+    (the charge can keep a state longer than one run shows, and then only the replicas'
+    spread reveals it)."""
     w = np.array([1.0 / s**2 for _, s in values])
     m = np.array([v for v, _ in values])
-    return float((w * m).sum() / w.sum()), float(1.0 / math.sqrt(w.sum()))
+    mean = float((w * m).sum() / w.sum())
+    err = 1.0 / math.sqrt(w.sum())
+    if len(m) > 1:
+        err = max(err, float(m.std(ddof=1) / math.sqrt(len(m))))
+    return mean, float(err)
 
 
 def reduce_run(run_dir: Path, n_balls: int) -> dict[str, Any]:

@@ -510,3 +510,13 @@ def test_reduced_runs_make_a_csv_the_loop_reads(tmp_path):
     assert m.observables == ["power_w", "kinetic_per_ball_j", "kinetic_rel_per_ball_j"]
     assert m.power_sd is not None and np.allclose(m.power_sd, [r["liggghts"]["power_w"][1] for r in rows], rtol=1e-2)
     assert np.allclose(m.columns["power_w"], [r["liggghts"]["power_w"][0] for r in rows], rtol=1e-4)
+
+
+def test_combine_replicas_by_hand():
+    # Equal errors: the plain mean; error the larger of 1/sqrt(sum w) and the spread / sqrt(k).
+    m, e = lp.combine_replicas([(1.0, 0.1), (3.0, 0.1)])
+    assert m == pytest.approx(2.0) and e == pytest.approx(math.sqrt(2.0) / math.sqrt(2))
+    m, e = lp.combine_replicas([(1.0, 1.0), (1.2, 1.0), (0.8, 1.0)])
+    assert m == pytest.approx(1.0) and e == pytest.approx(1 / math.sqrt(3))
+    m, e = lp.combine_replicas([(2.0, 0.5)])
+    assert (m, e) == (2.0, 0.5)
