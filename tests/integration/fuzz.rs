@@ -6,15 +6,7 @@ use planetmill::{Error, Mill, MillConfig};
 use proptest::prelude::*;
 
 fn any_f64() -> impl Strategy<Value = f64> {
-    prop_oneof![
-        Just(f64::NAN),
-        Just(f64::INFINITY),
-        Just(-f64::INFINITY),
-        Just(0.0),
-        -1e3..1e3f64,
-        -1.0..1.0f64,
-        1e-12..1e-3f64,
-    ]
+    prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-f64::INFINITY), Just(0.0), -1e3..1e3f64, -1.0..1.0f64, 1e-12..1e-3f64,]
 }
 
 prop_compose! {
@@ -26,7 +18,7 @@ prop_compose! {
     ) -> MillConfig {
         MillConfig {
             ball_radius, ball_density, ball_kn, viscous_normal, viscous_shear, local_damping, ball_friction,
-            dt, speed_rpm, bowl_radius, n_balls, rolling_friction: rolling, air_drag_cd: drag,
+            dt: Some(dt), speed_rpm, bowl_radius, n_balls, rolling_friction: rolling, air_drag_cd: drag,
             charge_damping: charge, settle_seconds: 0.0, ..MillConfig::default()
         }
     }
