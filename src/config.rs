@@ -32,6 +32,65 @@ impl KinematicsReading {
     }
 }
 
+/// Which normal force caps the shear force in the Coulomb slip rule (SPEC §4; docs/peer.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CoulombNormal {
+    /// mu F_n,spring: the spring part of the normal force (PFC's rule, the paper's; the default).
+    Spring,
+    /// mu |F_n,spring + F_n,dashpot|: the total normal force, dashpot included (LIGGGHTS' rule).
+    Total,
+}
+
+impl CoulombNormal {
+    /// Parse `"spring"` or `"total"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "spring" => Ok(Self::Spring),
+            "total" => Ok(Self::Total),
+            _ => Err(Error::config("coulomb_normal", name, "one of 'spring', 'total'")),
+        }
+    }
+
+    /// The name used in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Spring => "spring",
+            Self::Total => "total",
+        }
+    }
+}
+
+/// How a contact's stored shear force follows its normal when the normal turns (SPEC §4;
+/// docs/peer.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShearHistory {
+    /// Projected onto the new tangent plane and rescaled to its old magnitude (PFC's rotation;
+    /// the default).
+    Rotate,
+    /// Projected onto the new tangent plane only, so it shrinks as the normal turns (LIGGGHTS'
+    /// `tangential history`).
+    Project,
+}
+
+impl ShearHistory {
+    /// Parse `"rotate"` or `"project"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "rotate" => Ok(Self::Rotate),
+            "project" => Ok(Self::Project),
+            _ => Err(Error::config("shear_history", name, "one of 'rotate', 'project'")),
+        }
+    }
+
+    /// The name used in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rotate => "rotate",
+            Self::Project => "project",
+        }
+    }
+}
+
 /// PFC's `dp_mode`: which parts of the contact dashpots are active (SPEC §5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DashpotMode {
@@ -211,6 +270,40 @@ impl Setting for KinematicsReading {
     }
 }
 
+impl Setting for CoulombNormal {
+    const TYPE: &'static str = "str";
+    const EXPECTED: &'static str = "'spring' or 'total'";
+    fn to_value(&self) -> Value {
+        Value::Text(self.name().to_string())
+    }
+    fn from_value(field: &str, v: &Value) -> Result<Self> {
+        match v {
+            Value::Text(name) => Self::parse(name),
+            _ => Err(wrong_type::<Self>(field, v)),
+        }
+    }
+    fn number(&self) -> Option<f64> {
+        None
+    }
+}
+
+impl Setting for ShearHistory {
+    const TYPE: &'static str = "str";
+    const EXPECTED: &'static str = "'rotate' or 'project'";
+    fn to_value(&self) -> Value {
+        Value::Text(self.name().to_string())
+    }
+    fn from_value(field: &str, v: &Value) -> Result<Self> {
+        match v {
+            Value::Text(name) => Self::parse(name),
+            _ => Err(wrong_type::<Self>(field, v)),
+        }
+    }
+    fn number(&self) -> Option<f64> {
+        None
+    }
+}
+
 impl Setting for DashpotMode {
     const TYPE: &'static str = "int";
     const EXPECTED: &'static str = "one of 0, 1, 2, 3";
@@ -245,13 +338,13 @@ pub enum Range {
 
 impl Range {
     /// The allowed values, in words (the schema's `range`).
-    pub fn describe(self, type_name: &str) -> String {
+    pub fn describe(self, type_name: &str, expected: &str) -> String {
         match self {
             Range::Positive => "> 0".into(),
             Range::NonNegative => ">= 0".into(),
             Range::Fraction => "0 <= x < 1".into(),
             Range::Any => match type_name {
-                "str" => KinematicsReading::EXPECTED.into(),
+                "str" => expected.into(),
                 _ => "".into(),
             },
             Range::Count => format!("1 to {MAX_BALLS}, filling at most 55 % of the bowl volume"),
@@ -320,7 +413,7 @@ macro_rules! config_fields {
                     type_name: <$ty as Setting>::TYPE,
                     default: d.$name.to_value(),
                     unit: $unit,
-                    range: Range::$range.describe(<$ty as Setting>::TYPE),
+                    range: Range::$range.describe(<$ty as Setting>::TYPE, <$ty as Setting>::EXPECTED),
                     doc: $doc.trim(),
                 }, )+]
             }
@@ -389,6 +482,10 @@ config_fields! {
     viscous_shear: f64 = 0.6, "", NonNegative;
     /// PFC dashpot mode dp_mode, 0..3 (SPEC §5).
     dashpot_mode: DashpotMode = DashpotMode::Full, "", Any;
+    /// Normal force of the Coulomb cap: 'spring' (mu F_n,spring, PFC and the paper) or 'total' (mu |spring + dashpot|, LIGGGHTS).
+    coulomb_normal: CoulombNormal = CoulombNormal::Spring, "", Any;
+    /// Stored shear force on a turning normal: 'rotate' (magnitude kept, PFC) or 'project' (projected only, LIGGGHTS).
+    shear_history: ShearHistory = ShearHistory::Rotate, "", Any;
     /// Gravitational acceleration along -z, the bowl axis.
     gravity: f64 = 9.81, "m/s^2", NonNegative;
     /// Time step; unset: the recommended step for these settings (MillConfig::recommended_dt).

@@ -5,7 +5,7 @@
 //! the unit normal from A towards B, `v_rel` the velocity of A relative to B at the contact
 //! point, so the approach speed is `v_rel . n` (> 0 while closing). Forces are those on A.
 
-use crate::config::{DashpotMode, dashpot_coefficient, series_stiffness};
+use crate::config::{CoulombNormal, DashpotMode, ShearHistory, dashpot_coefficient, series_stiffness};
 use crate::math::Vec3;
 
 /// Contact law of one kind of contact (ball-ball or ball-wall), with the entity properties
@@ -24,6 +24,10 @@ pub struct LinearContactLaw {
     pub mu: f64,
     /// PFC dashpot mode.
     pub mode: DashpotMode,
+    /// Which normal force caps the shear force (default: the spring part, as PFC).
+    pub coulomb_normal: CoulombNormal,
+    /// How the stored shear force follows a turning normal (default: rotated, magnitude kept).
+    pub shear_history: ShearHistory,
 }
 
 impl LinearContactLaw {
@@ -42,7 +46,21 @@ impl LinearContactLaw {
     ) -> Self {
         let kn = series_stiffness(kn_a, kn_b);
         let ks = series_stiffness(ks_a, ks_b);
-        Self { kn, ks, cn: dashpot_coefficient(beta_n, reduced_mass, kn), cs: dashpot_coefficient(beta_s, reduced_mass, ks), mu, mode }
+        Self {
+            kn,
+            ks,
+            cn: dashpot_coefficient(beta_n, reduced_mass, kn),
+            cs: dashpot_coefficient(beta_s, reduced_mass, ks),
+            mu,
+            mode,
+            coulomb_normal: CoulombNormal::Spring,
+            shear_history: ShearHistory::Rotate,
+        }
+    }
+
+    /// The same law with LIGGGHTS' variants where asked for (docs/peer.md).
+    pub fn with_variants(self, coulomb_normal: CoulombNormal, shear_history: ShearHistory) -> Self {
+        Self { coulomb_normal, shear_history, ..self }
     }
 }
 
@@ -71,8 +89,10 @@ impl LinearContactLaw {
     /// Advance one contact by one step.
     ///
     /// `shear` is the contact's shear spring force on A (its history); it is first rotated onto
-    /// the current tangent plane (keeping its magnitude), then incremented by -k_s v_t dt and
-    /// capped at mu F_n (spring part of the normal force, as PFC does).
+    /// the current tangent plane (keeping its magnitude; with [`ShearHistory::Project`] only
+    /// projected, as LIGGGHTS), then incremented by -k_s v_t dt and capped at mu F_n (spring
+    /// part of the normal force, as PFC does; with [`CoulombNormal::Total`] mu |spring +
+    /// dashpot|, as LIGGGHTS).
     #[inline(always)]
     pub fn apply(&self, shear: &mut Vec3, overlap: f64, n: &Vec3, v_rel: &Vec3, dt: f64) -> ContactForces {
         let v_n = v_rel.dot(n);
@@ -82,13 +102,22 @@ impl LinearContactLaw {
         let old_magnitude2 = shear.norm_squared();
         let mut fs_old = *shear - n * shear.dot(n);
         let projected2 = fs_old.norm_squared();
-        if projected2 > 0.0 && projected2 != old_magnitude2 {
+        if self.shear_history == ShearHistory::Rotate && projected2 > 0.0 && projected2 != old_magnitude2 {
             fs_old *= (old_magnitude2 / projected2).sqrt();
         }
 
         let fn_spring = self.kn * overlap;
+        let mut fn_dashpot = self.cn * v_n;
+        if self.mode.limits_tension() && fn_spring + fn_dashpot < 0.0 {
+            fn_dashpot = -fn_spring;
+        }
+        let normal_total = fn_spring + fn_dashpot;
         let mut fs = fs_old - v_t * (self.ks * dt);
-        let limit = self.mu * fn_spring;
+        let limit = self.mu
+            * match self.coulomb_normal {
+                CoulombNormal::Spring => fn_spring,
+                CoulombNormal::Total => normal_total.abs(),
+            };
         let fs2 = fs.norm_squared();
         let sliding = fs2 > limit * limit;
         let mut friction = 0.0;
@@ -100,12 +129,7 @@ impl LinearContactLaw {
         }
         *shear = fs;
 
-        let mut fn_dashpot = self.cn * v_n;
-        if self.mode.limits_tension() && fn_spring + fn_dashpot < 0.0 {
-            fn_dashpot = -fn_spring;
-        }
         let fs_dashpot = if sliding && self.mode.drops_shear_while_sliding() { Vec3::zeros() } else { v_t * (-self.cs) };
-        let normal_total = fn_spring + fn_dashpot;
         let dashpot_normal = n * (-fn_dashpot);
         ContactForces {
             force: n * (-normal_total) + fs + fs_dashpot,

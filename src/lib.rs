@@ -34,7 +34,7 @@ pub mod walls;
 #[cfg(feature = "python")]
 mod python;
 
-pub use config::{DashpotMode, KinematicsReading, MillConfig};
+pub use config::{CoulombNormal, DashpotMode, KinematicsReading, MillConfig, ShearHistory};
 pub use energy::EnergyLedger;
 pub use error::{Error, Result};
 pub use mill::{Mill, MillState};

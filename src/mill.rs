@@ -152,7 +152,8 @@ impl Mill {
             cfg.viscous_shear,
             0.5 * mass,
             cfg.dashpot_mode,
-        );
+        )
+        .with_variants(cfg.coulomb_normal, cfg.shear_history);
         let law_ball_wall = LinearContactLaw::new(
             cfg.ball_kn,
             cfg.wall_kn,
@@ -163,7 +164,8 @@ impl Mill {
             beta_ws,
             mass,
             cfg.dashpot_mode,
-        );
+        )
+        .with_variants(cfg.coulomb_normal, cfg.shear_history);
         let n = positions.len();
         let settle_steps = (cfg.settle_seconds / cfg.dt()).round() as i64;
         let motion = BowlMotion::new(&cfg);

@@ -6,6 +6,7 @@ mod integration {
     mod conservation;
     mod friction;
     mod fuzz;
+    mod liggghts_variants;
     mod mill_energy;
     mod performance;
     mod settled_charge;

@@ -82,6 +82,9 @@ class MillConfig:
     viscous_normal: float = _DEFAULTS["viscous_normal"]
     viscous_shear: float = _DEFAULTS["viscous_shear"]
     dashpot_mode: int = _DEFAULTS["dashpot_mode"]
+    # LIGGGHTS' variants of the contact law (docs/peer.md); the defaults are PFC's, the paper's.
+    coulomb_normal: str = _DEFAULTS["coulomb_normal"]
+    shear_history: str = _DEFAULTS["shear_history"]
     gravity: float = _DEFAULTS["gravity"]
     # Time stepping.
     dt: float | None = _DEFAULTS["dt"]

@@ -51,6 +51,8 @@ def test_toml_round_trip(tmp_path):
         ("kinematics = 'relative'\n", "kinematics"),
         ("n_balls = 'many'\n", "n_balls"),
         ("dashpot_mode = 4\n", "dashpot_mode"),
+        ("coulomb_normal = 'dashpot'\n", "coulomb_normal"),
+        ("shear_history = 'keep'\n", "shear_history"),
         ("speed_rpm = = 3\n", "not valid TOML"),
         ("[run]\nseconds = -1\n", "seconds"),
     ],
