@@ -965,6 +965,30 @@ def planetmill_only(cfgs: list[dict[str, Any]], args: argparse.Namespace) -> int
     return 0
 
 
+def compare_table(rows: list[dict[str, Any]], planetmill: dict[str, Any], label: str) -> str:
+    """A markdown table: per speed, LIGGGHTS' steady power and kinetic energy per ball against
+    planetmill's long steady runs (``--planetmill-only`` JSON), and the power gap
+    (LIGGGHTS - planetmill) / planetmill in % with its error."""
+    by_speed = {float(r["speed_rpm"]): r for r in planetmill["rows"]}
+    out = [f"planetmill: {label} ({planetmill['seconds']:g} s runs, settings {planetmill.get('settings') or 'default'})",
+           "| speed [r/min] | LIGGGHTS power [W] | planetmill power [W] | gap [%] | LIGGGHTS KE/ball [J] | planetmill KE/ball [J] |",
+           "|---|---|---|---|---|---|"]
+    for r in rows:
+        pm = by_speed.get(float(r["speed_rpm"]))
+        if pm is None:
+            continue
+        reps = pm.get("replicas")
+        # Combined again from the replicas, so that every table uses combine_replicas' rule.
+        power = combine_replicas([tuple(x["power_w"]) for x in reps]) if reps else pm["power_w"]
+        kb = combine_replicas([tuple(x["kinetic_per_ball_j"]) for x in reps]) if reps else pm["kinetic_per_ball_j"]
+        (a, sa), (b, sb) = r["liggghts"]["power_w"], power
+        gap, gap_err = 100 * (a - b) / b, 100 * math.hypot(sa / b, a * sb / b**2)
+        ka = r["liggghts"]["kinetic_per_ball_j"]
+        out.append(f"| {r['speed_rpm']:g} | {a:.2f} +- {sa:.2f} | {b:.2f} +- {sb:.2f} | {gap:+.1f} +- {gap_err:.1f} | "
+                   f"{ka[0]:.4f} +- {ka[1]:.4f} | {kb[0]:.4f} +- {kb[1]:.4f} |")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -989,6 +1013,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--replicas", type=int, default=1, help="planetmill-only: seeds seed, seed+1, ... (default 1)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="planetmill-only: an extra planetmill config setting (repeatable)")
     p.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
+    p.add_argument("--compare", type=Path, action="append", default=[], metavar="JSON",
+                   help="with --reduce: also compare LIGGGHTS with these --planetmill-only results (long steady runs), one table row per speed")
     p.add_argument("--csv", type=Path, default=None, help="write LIGGGHTS' steady values as a measured-data CSV (planetmill loop format)")
     args = p.parse_args(argv)
     for name in ("seconds", "dt", "speed", "sample", "path_dt"):
@@ -1075,6 +1101,9 @@ def main(argv: list[str] | None = None) -> int:
               f"({'agree' if r['power_agree'] else 'DIFFER'} within {AGREE_SIGMAS:g} sigma); LIGGGHTS {r['liggghts_cpu_s']:.0f} s CPU, "
               f"planetmill {r['planetmill_cpu_s']:.1f} s CPU, energy residual {r['planetmill_energy_residual']:.1e}")
     print("steady values: MSER-5 truncation; standard errors: the larger of automated blocking and the autocorrelation sum")
+    for path in args.compare:
+        print()
+        print(compare_table(rows, json.loads(path.read_text()), str(path)))
     if args.json:
         args.json.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
     if args.csv:

@@ -520,3 +520,11 @@ def test_combine_replicas_by_hand():
     assert m == pytest.approx(1.0) and e == pytest.approx(1 / math.sqrt(3))
     m, e = lp.combine_replicas([(2.0, 0.5)])
     assert (m, e) == (2.0, 0.5)
+
+
+def test_compare_table_gap_by_hand():
+    rows = [{"speed_rpm": 400.0, "liggghts": {"power_w": [33.0, 1.0], "kinetic_per_ball_j": [0.07, 0.001]}}]
+    pm = {"seconds": 4.0, "rows": [{"speed_rpm": 400.0, "power_w": [30.0, 0.3], "kinetic_per_ball_j": [0.072, 0.0005]}]}
+    line = lp.compare_table(rows, pm, "x.json").splitlines()[-1]
+    # (33 - 30) / 30 = +10 %; error 100 * hypot(1/30, 33 * 0.3 / 900) = 3.5 %.
+    assert "| 400 | 33.00 +- 1.00 | 30.00 +- 0.30 | +10.0 +- 3.5 |" in line
