@@ -31,7 +31,9 @@ fn main() {
     let balls = setting("PLANETMILL_PROFILE_BALLS");
     let mut mill = match balls {
         None => {
-            let mut mill = Mill::new(MillConfig::default()).expect("default config is valid");
+            // dt pinned to the step docs/performance.md's reference figures were taken at (the
+            // default was 2.5e-7 s until dt unset came to mean the recommended 2.43e-7 s).
+            let mut mill = Mill::new(MillConfig { dt: Some(2.5e-7), ..MillConfig::default() }).expect("default config is valid");
             mill.run(0.01, 0.0).expect("settle and mill 0.01 s");
             mill
         }

@@ -21,7 +21,7 @@
 use crate::contact::{ContactForces, LinearContactLaw, rolling_torque};
 use crate::energy::{Term, Terms};
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
-use crate::integrator::{kick, local_damping, local_damping_component};
+use crate::integrator::local_damping_component;
 use crate::kinematics::BowlState;
 use crate::math::Vec3;
 use crate::neighbors::{NeighborList, PairSlot};
@@ -47,6 +47,14 @@ pub(crate) struct StepParams {
     pub drag_rate: f64,
     pub drag_factor: f64,
     pub charge_rate: f64,
+}
+
+impl StepParams {
+    /// Whether air drag or charge damping act on the balls (the one place this is decided).
+    #[inline(always)]
+    pub fn has_body_forces(&self) -> bool {
+        self.drag_factor > 0.0 || self.charge_rate > 0.0
+    }
 }
 
 /// What a step added to the energy sums (ledger increments, and the strain energy now).
@@ -162,8 +170,9 @@ pub(crate) struct Workspace {
     serial: Chunk<PairContact>,
     /// Serial path: the impact events of the wall contacts that ended.
     wall_events: Vec<ImpactEvent>,
-    /// Serial path: per-ball local damping force and torque, and the body-force terms.
+    /// Serial path: the ball update's scratch; threaded path: one per chunk of balls.
     body: BodyScratch,
+    body_chunks: Vec<BodyScratch>,
     /// Serial path: the wall contacts of the step ((ball, wall), geometry), their shear springs,
     /// their contact-law results and the extras of [`wall_finish`].
     touches: Vec<((u32, u32), WallTouch)>,
@@ -192,6 +201,7 @@ impl Workspace {
             + self.wall_events.capacity() * std::mem::size_of::<ImpactEvent>()
             + (self.v_mid.capacity() + self.w_mid.capacity()) * std::mem::size_of::<Vec3>()
             + self.body.heap_bytes()
+            + self.body_chunks.iter().map(BodyScratch::heap_bytes).sum::<usize>()
             + self.touches.capacity() * std::mem::size_of::<((u32, u32), WallTouch)>()
             + self.shears.capacity() * std::mem::size_of::<Vec3>()
             + self.laws.capacity() * std::mem::size_of::<ContactForces>()
@@ -435,53 +445,7 @@ fn wall_contact(
     Ok(Some(WallContactOut { ball: i as u32, wall: wi as u32, touch, law, extras, dissipation: [0.0; 3] }))
 }
 
-/// Body forces, local damping and the leapfrog update of one ball under the contact force `f`
-/// and torque `q` (weight included). Returns the mid-step velocity and spin and the energy
-/// terms, or `Err` when the new velocity is not finite.
-#[inline(always)]
-fn advance_ball(p: &StepParams, mut f: Vec3, mut q: Vec3, x: &mut Vec3, v: &mut Vec3, w: &mut Vec3) -> Result<(Vec3, Vec3, BallTerms), ()> {
-    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
-    let mut drag_force = Vec3::zeros();
-    let mut charge_force = Vec3::zeros();
-    let mut medium_velocity = Vec3::zeros();
-    if body_forces {
-        medium_velocity = p.bowl.point_velocity(x);
-        let u = *v - medium_velocity;
-        drag_force = u * (-p.drag_factor * u.norm());
-        charge_force = u * (-p.charge_rate);
-        f += drag_force + charge_force;
-    }
-    if p.drag_rate > 0.0 {
-        q -= *w * (p.drag_rate * p.inertia);
-    }
-    let f_local = local_damping(&f, v, p.alpha);
-    let q_local = local_damping(&q, w, p.alpha);
-    let v_new = kick(v, &(f + f_local), 1.0 / p.mass, p.dt);
-    let w_new = kick(w, &(q + q_local), 1.0 / p.inertia, p.dt);
-    let speed2 = v_new.norm_squared();
-    if !(speed2 + w_new.norm_squared()).is_finite() {
-        return Err(());
-    }
-    let vm = (*v + v_new) * 0.5;
-    let wm = (*w + w_new) * 0.5;
-    let mut term = BallTerms {
-        gravity: p.mass * p.gravity * vm.z * p.dt,
-        local: (f_local.dot(&vm) + q_local.dot(&wm)) * p.dt,
-        speed2,
-        ..BallTerms::default()
-    };
-    if body_forces {
-        term.drag = drag_force.dot(&(vm - medium_velocity)) * p.dt;
-        term.charge = charge_force.dot(&(vm - medium_velocity)) * p.dt;
-        term.body_work = (drag_force + charge_force).dot(&medium_velocity) * p.dt;
-    }
-    *v = v_new;
-    *w = w_new;
-    *x += v_new * p.dt;
-    Ok((vm, wm, term))
-}
-
-/// Scratch of the serial ball update (one block of balls), reused from step to step.
+/// Scratch of the ball update (one block of balls), reused from step to step.
 #[derive(Clone, Debug, Default)]
 struct BodyScratch {
     /// Local damping force and torque of each ball this step.
@@ -510,8 +474,9 @@ fn components_mut(v: &mut [Vec3]) -> &mut [f64] {
     bytemuck::cast_slice_mut(v)
 }
 
-/// Local damping and the leapfrog kick of one component: the operations of [`advance_ball`]
-/// in the same order, over flat components, which the compiler vectorises.
+/// Local damping and the leapfrog kick of one component, over flat components, which the
+/// compiler vectorises: v_{n+1/2} = v_{n-1/2} + (f + f_local) dt / m ([`local_damping_component`],
+/// the operations of [`crate::integrator::kick`] in its order).
 #[inline(always)]
 fn kick_components(f: &[f64], v: &mut [f64], v_mid: &mut [f64], f_local: &mut [f64], scale: f64, alpha: f64) {
     // Equal lengths made plain to the compiler: no bounds checks, one vectorised loop.
@@ -526,59 +491,14 @@ fn kick_components(f: &[f64], v: &mut [f64], v_mid: &mut [f64], f_local: &mut [f
     }
 }
 
-/// Balls per block of the serial update: a block's vectors stay in the L1 cache through all
-/// of its passes (with the whole charge in one block, large charges would stream every array
-/// from memory once per pass).
+/// Balls per block of the update: a block's vectors stay in the L1 cache through all of its
+/// passes (with the whole charge in one block, large charges would stream every array from
+/// memory once per pass).
 const BLOCK: usize = 64;
 
-/// [`advance_ball`] for every ball, bit for bit, arranged for speed: blocks of [`BLOCK`] balls
-/// in ball order, each through [`advance_block`]. Returns the first ball whose velocity is not
-/// finite.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn advance_balls(
-    p: &StepParams,
-    force: &mut [Vec3],
-    torque: &mut [Vec3],
-    scratch: &mut BodyScratch,
-    x: &mut [Vec3],
-    v: &mut [Vec3],
-    w: &mut [Vec3],
-    v_mid: &mut [Vec3],
-    w_mid: &mut [Vec3],
-    sums: &mut StepSums,
-) -> Result<(), usize> {
-    let n = x.len();
-    let block_len = n.min(BLOCK);
-    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
-    for buffer in [&mut scratch.f_local, &mut scratch.q_local] {
-        buffer.resize(block_len, Vec3::zeros());
-    }
-    if body_forces {
-        for buffer in [&mut scratch.drag, &mut scratch.charge, &mut scratch.medium] {
-            buffer.resize(block_len, Vec3::zeros());
-        }
-    }
-    let mut max_speed2 = 0.0f64;
-    for start in (0..n).step_by(BLOCK) {
-        let r = start..(start + BLOCK).min(n);
-        let block = BallBlock {
-            force: &mut force[r.clone()],
-            torque: &mut torque[r.clone()],
-            x: &mut x[r.clone()],
-            v: &mut v[r.clone()],
-            w: &mut w[r.clone()],
-            v_mid: &mut v_mid[r.clone()],
-            w_mid: &mut w_mid[r.clone()],
-        };
-        advance_block(p, block, scratch, sums, &mut max_speed2).map_err(|k| start + k)?;
-    }
-    sums.max_speed = max_speed2.sqrt();
-    Ok(())
-}
-
-/// The per-ball slices of one block of balls.
-struct BallBlock<'a> {
+/// The per-ball slices of a run of balls: contact force and torque sums (weight included; the
+/// update adds the body forces), state, mid-step velocities and the energy terms it writes.
+struct BallRun<'a> {
     force: &'a mut [Vec3],
     torque: &'a mut [Vec3],
     x: &'a mut [Vec3],
@@ -586,21 +506,50 @@ struct BallBlock<'a> {
     w: &'a mut [Vec3],
     v_mid: &'a mut [Vec3],
     w_mid: &'a mut [Vec3],
+    terms: &'a mut [BallTerms],
+}
+
+/// The ball update, the one both steps call (serially over all balls, on the pool over chunks
+/// of balls): body forces, local damping, kick and drift, in blocks of [`BLOCK`] balls in ball
+/// order, each ball's energy terms written to `terms` (summed by [`add_ball_terms`]). Returns
+/// the first ball (index in the run) whose velocity or spin is not finite.
+#[inline(always)]
+fn advance_balls(p: &StepParams, run: BallRun<'_>, scratch: &mut BodyScratch) -> Result<(), usize> {
+    let BallRun { force, torque, x, v, w, v_mid, w_mid, terms } = run;
+    let n = x.len();
+    let block_len = n.min(BLOCK);
+    for buffer in [&mut scratch.f_local, &mut scratch.q_local] {
+        buffer.resize(block_len, Vec3::zeros());
+    }
+    if p.has_body_forces() {
+        for buffer in [&mut scratch.drag, &mut scratch.charge, &mut scratch.medium] {
+            buffer.resize(block_len, Vec3::zeros());
+        }
+    }
+    for start in (0..n).step_by(BLOCK) {
+        let r = start..(start + BLOCK).min(n);
+        let block = BallRun {
+            force: &mut force[r.clone()],
+            torque: &mut torque[r.clone()],
+            x: &mut x[r.clone()],
+            v: &mut v[r.clone()],
+            w: &mut w[r.clone()],
+            v_mid: &mut v_mid[r.clone()],
+            w_mid: &mut w_mid[r.clone()],
+            terms: &mut terms[r.clone()],
+        };
+        advance_block(p, block, scratch).map_err(|k| start + k)?;
+    }
+    Ok(())
 }
 
 /// One block: body forces per ball, then local damping, kick and drift over the flat
-/// components of the block, then the per-ball energy terms summed in ball order.
+/// components of the block, then the per-ball energy terms.
 #[inline(always)]
-fn advance_block(
-    p: &StepParams,
-    b: BallBlock<'_>,
-    scratch: &mut BodyScratch,
-    sums: &mut StepSums,
-    max_speed2: &mut f64,
-) -> Result<(), usize> {
-    let BallBlock { force, torque, x, v, w, v_mid, w_mid } = b;
+fn advance_block(p: &StepParams, b: BallRun<'_>, scratch: &mut BodyScratch) -> Result<(), usize> {
+    let BallRun { force, torque, x, v, w, v_mid, w_mid, terms } = b;
     let n = x.len();
-    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
+    let body_forces = p.has_body_forces();
     let f_local = &mut scratch.f_local[..n];
     let q_local = &mut scratch.q_local[..n];
     if body_forces {
@@ -638,18 +587,37 @@ fn advance_block(
         if !(speed2 + w[i].norm_squared()).is_finite() {
             return Err(i);
         }
-        *max_speed2 = max_speed2.max(speed2);
         let (vm, wm) = (v_mid[i], w_mid[i]);
-        sums.energy[Term::GravityWork] -= p.mass * p.gravity * vm.z * p.dt;
-        sums.energy[Term::LocalDamping] -= (f_local[i].dot(&vm) + q_local[i].dot(&wm)) * p.dt;
+        let mut term = BallTerms {
+            gravity: p.mass * p.gravity * vm.z * p.dt,
+            local: (f_local[i].dot(&vm) + q_local[i].dot(&wm)) * p.dt,
+            speed2,
+            ..BallTerms::default()
+        };
         if body_forces {
             let relative = vm - scratch.medium[i];
-            sums.energy[Term::AirDrag] -= scratch.drag[i].dot(&relative) * p.dt;
-            sums.energy[Term::ChargeDamping] -= scratch.charge[i].dot(&relative) * p.dt;
-            sums.energy[Term::WallWork] += (scratch.drag[i] + scratch.charge[i]).dot(&scratch.medium[i]) * p.dt;
+            term.drag = scratch.drag[i].dot(&relative) * p.dt;
+            term.charge = scratch.charge[i].dot(&relative) * p.dt;
+            term.body_work = (scratch.drag[i] + scratch.charge[i]).dot(&scratch.medium[i]) * p.dt;
         }
+        terms[i] = term;
     }
     Ok(())
+}
+
+/// The balls' energy terms into the step's sums, in ball order, and the largest speed.
+fn add_ball_terms(p: &StepParams, terms: &[BallTerms], sums: &mut StepSums) {
+    sums.max_speed = terms.iter().fold(0.0f64, |m, t| m.max(t.speed2)).sqrt();
+    let body_forces = p.has_body_forces();
+    for term in terms {
+        sums.energy[Term::GravityWork] -= term.gravity;
+        sums.energy[Term::LocalDamping] -= term.local;
+        if body_forces {
+            sums.energy[Term::AirDrag] -= term.drag;
+            sums.energy[Term::ChargeDamping] -= term.charge;
+            sums.energy[Term::WallWork] += term.body_work;
+        }
+    }
 }
 
 /// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain
@@ -789,7 +757,7 @@ fn step_fused_avx2(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<S
 #[inline(always)]
 fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     let n = s.x.len();
-    let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, laws, extras, .. } = ws;
+    let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, laws, extras, terms, .. } = ws;
     touches.clear();
     shears.clear();
     serial.clear();
@@ -838,8 +806,10 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
             extras.push(e);
         }
     }
-    let (x, v, w) = (&mut s.x[..n], &mut s.v[..n], &mut s.w[..n]);
-    advance_balls(p, force, torque, body, x, v, w, v_mid, w_mid, &mut sums).map_err(|i| (i, NOT_FINITE.to_string()))?;
+    terms.resize(n, BallTerms::default());
+    let run = BallRun { force, torque, x: &mut s.x[..n], v: &mut s.v[..n], w: &mut s.w[..n], v_mid, w_mid, terms };
+    advance_balls(p, run, body).map_err(|i| (i, NOT_FINITE.to_string()))?;
+    add_ball_terms(p, terms, &mut sums);
     let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
     for pc in &serial.contacts {
         let [e_n, e_s, e_r] = pair_dissipation(pc, v_mid, w_mid, p.dt);
@@ -873,7 +843,7 @@ fn step_phased(
     let n_pairs = s.neighbors.pairs.len();
     let pair_len = n_pairs.div_ceil(chunks).max(1);
     let ball_len = n.div_ceil(chunks).max(1);
-    let Workspace { pair_chunks, wall_chunks, terms, force, torque, v_mid, w_mid, .. } = ws;
+    let Workspace { pair_chunks, wall_chunks, terms, force, torque, v_mid, w_mid, body_chunks, .. } = ws;
     pair_chunks.resize_with(chunks, Default::default);
     wall_chunks.resize_with(chunks, Default::default);
     pair_chunks.iter_mut().for_each(Chunk::clear);
@@ -932,34 +902,26 @@ fn step_phased(
         scatter_wall(wc.ball as usize, &wc.touch, &wc.law, &wc.extras, force, torque, mu_r, &mut sums);
     }
 
-    // 4. Body forces, local damping, leapfrog, per ball.
-    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
-    let (force, torque): (&[Vec3], &[Vec3]) = (force, torque);
-    let views =
-        s.x.chunks_mut(ball_len)
-            .zip(s.v.chunks_mut(ball_len))
-            .zip(s.w.chunks_mut(ball_len))
-            .zip(v_mid.chunks_mut(ball_len))
-            .zip(w_mid.chunks_mut(ball_len))
-            .zip(terms.chunks_mut(ball_len));
+    // 4. The ball update over chunks of balls.
+    body_chunks.resize_with(chunks, Default::default);
+    let views = force
+        .chunks_mut(ball_len)
+        .zip(torque.chunks_mut(ball_len))
+        .zip(s.x.chunks_mut(ball_len))
+        .zip(s.v.chunks_mut(ball_len))
+        .zip(s.w.chunks_mut(ball_len))
+        .zip(v_mid.chunks_mut(ball_len))
+        .zip(w_mid.chunks_mut(ball_len))
+        .zip(terms.chunks_mut(ball_len))
+        .zip(body_chunks.iter_mut());
     let first_failure = std::sync::Mutex::new(None::<usize>);
-    drive(pool, views, |c, (((((xs, vs), ws_), vms), wms), ts)| {
-        let base = c * ball_len;
-        for k in 0..xs.len() {
-            let i = base + k;
-            match advance_ball(p, force[i], torque[i], &mut xs[k], &mut vs[k], &mut ws_[k]) {
-                Ok((vm, wm, term)) => {
-                    vms[k] = vm;
-                    wms[k] = wm;
-                    ts[k] = term;
-                }
-                Err(()) => {
-                    let mut first = first_failure.lock().unwrap_or_else(|e| e.into_inner());
-                    if first.is_none_or(|b| i < b) {
-                        *first = Some(i);
-                    }
-                    return;
-                }
+    drive(pool, views, |c, ((((((((force, torque), x), v), w), v_mid), w_mid), terms), scratch)| {
+        let run = BallRun { force, torque, x, v, w, v_mid, w_mid, terms };
+        if let Err(k) = advance_balls(p, run, scratch) {
+            let i = c * ball_len + k;
+            let mut first = first_failure.lock().unwrap_or_else(|e| e.into_inner());
+            if first.is_none_or(|b| i < b) {
+                *first = Some(i);
             }
         }
     });
@@ -990,16 +952,7 @@ fn step_phased(
     });
 
     // 6. The remaining sums, in the plain loop's order: balls, then pairs and walls; events likewise.
-    sums.max_speed = terms.iter().fold(0.0f64, |m, t| m.max(t.speed2)).sqrt();
-    for term in terms.iter() {
-        sums.energy[Term::GravityWork] -= term.gravity;
-        sums.energy[Term::LocalDamping] -= term.local;
-        if body_forces {
-            sums.energy[Term::AirDrag] -= term.drag;
-            sums.energy[Term::ChargeDamping] -= term.charge;
-            sums.energy[Term::WallWork] += term.body_work;
-        }
-    }
+    add_ball_terms(p, terms, &mut sums);
     let mut add_dissipation = |[e_n, e_s, e_r]: [f64; 3]| {
         sums.energy[Term::ViscousNormal] += e_n;
         sums.energy[Term::ViscousShear] += e_s;

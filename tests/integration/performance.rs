@@ -92,8 +92,8 @@ fn pool_sized_charge() -> MillConfig {
 
 #[test]
 fn threads_give_the_serial_result_bit_for_bit() {
-    // The second charge has the body forces on, whose serial update is arranged differently
-    // from the threaded one (flat over components there, per ball here).
+    // The second charge has the body forces on: both paths run the one ball update
+    // (`advance_balls`), the threaded one over chunks of balls, whose blocks start elsewhere.
     let with_body_forces = MillConfig { air_drag_cd: 0.47, charge_damping: 2.0, ..pool_sized_charge() };
     for cfg in [pool_sized_charge(), with_body_forces] {
         assert_threads_give_serial_result(cfg);
