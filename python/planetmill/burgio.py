@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
+from . import _core
 from .config import MillConfig
 
 #: Close-packed volume fraction used for the number of balls that fill the bowl.
@@ -44,12 +45,9 @@ DEFAULT_K = 1.0
 
 
 def bowl_spin_factor(config: MillConfig) -> float:
-    """Absolute bowl spin per unit disc speed, as the kernel reads the speed ratio."""
-    if config.kinematics == "paper":
-        return -config.speed_ratio
-    if config.kinematics == "disc-relative":
-        return 1.0 - config.speed_ratio
-    raise ValueError(f"invalid kinematics {config.kinematics!r}: 'paper' or 'disc-relative'")
+    """Absolute bowl spin per unit disc speed, as the kernel reads the speed ratio (asked of it:
+    ``_core.bowl_spin_factor``; a bad kinematics reading is a ConfigError)."""
+    return _core.bowl_spin_factor(config)
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _core
 from .config import MillConfig
 from .exceptions import PlanetmillError
 
@@ -31,8 +32,8 @@ HISTORY_COLUMNS = ("shear_x", "shear_y", "shear_z", "active", "t_start", "approa
 
 
 def ball_mass(config: MillConfig) -> float:
-    """Mass of one ball [kg]."""
-    return config.ball_density * 4.0 / 3.0 * math.pi * config.ball_radius**3
+    """Mass of one ball [kg], the kernel's (``_core.ball_mass``)."""
+    return _core.ball_mass(config)
 
 
 def charge_mass(config: MillConfig) -> float:

@@ -53,8 +53,9 @@ def _recorded(series: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np
 
 
 def spin_factor(config: MillConfig) -> float:
-    """Absolute bowl spin per unit disc speed, as the kernel reads the speed ratio."""
-    return -config.speed_ratio if config.kinematics == "paper" else 1.0 - config.speed_ratio
+    """Absolute bowl spin per unit disc speed, as the kernel reads the speed ratio (asked of it:
+    ``_core.bowl_spin_factor``; a bad kinematics reading is a ConfigError)."""
+    return _core.bowl_spin_factor(config)
 
 
 def free_flight(positions: np.ndarray, config: MillConfig, tolerance: float = TOUCH_TOLERANCE) -> np.ndarray:

@@ -44,7 +44,18 @@ pub fn value_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny
 /// A config from a dict of settings; missing keys take the defaults, keys of [`RUN_FLAGS`] are
 /// ignored. Names and types are checked here, ranges where the config is used
 /// ([`MillConfig::validate`], called once by every constructor of a mill).
-pub fn config_from_dict(d: &Bound<'_, PyDict>) -> PyResult<MillConfig> {
+/// A config may also be given as a `planetmill.MillConfig` (anything with a `core_dict()`).
+pub fn config_from_dict(config: &Bound<'_, PyAny>) -> PyResult<MillConfig> {
+    let owned;
+    let d = match config.cast::<PyDict>() {
+        Ok(d) => d,
+        Err(_) => {
+            let shown = || config.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into());
+            let not_a_config = || Error::config("config", shown(), "a dict of settings or a planetmill.MillConfig");
+            owned = config.call_method0("core_dict").map_err(|_| not_a_config())?;
+            owned.cast::<PyDict>().map_err(|_| not_a_config())?
+        }
+    };
     let mut c = MillConfig::default();
     for (k, value) in d.iter() {
         let key: String = k

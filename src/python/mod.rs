@@ -35,8 +35,8 @@ impl From<Error> for PyErr {
 ///
 /// Parameters
 /// ----------
-/// config : dict
-///     Settings by name (see ``planetmill.MillConfig``); missing keys take the paper's defaults.
+/// config : planetmill.MillConfig or dict
+///     The settings (a dict: by name, missing keys take the paper's defaults).
 /// positions : array of shape (N, 3), optional
 ///     Ball centres in bowl coordinates [m] (e.g. ``lattice_pile(config)``); default: the
 ///     seeded poured pile.
@@ -49,7 +49,7 @@ pub struct PyMill {
 impl PyMill {
     #[new]
     #[pyo3(signature = (config, positions = None))]
-    fn new(config: &Bound<'_, PyDict>, positions: Option<PyReadonlyArray2<'_, f64>>) -> PyResult<Self> {
+    fn new(config: &Bound<'_, PyAny>, positions: Option<PyReadonlyArray2<'_, f64>>) -> PyResult<Self> {
         let cfg = config_from_dict(config)?;
         let inner = match positions {
             None => Mill::new(cfg)?,
@@ -320,12 +320,12 @@ impl PyMill {
     /// for a charge of another config, or for a state that is not a settled, not yet milling one.
     #[staticmethod]
     #[pyo3(signature = (config, settled, record_balls = false, keep_impact_log = false))]
-    fn from_settled(config: &Bound<'_, PyDict>, settled: &Bound<'_, PyDict>, record_balls: bool, keep_impact_log: bool) -> PyResult<Self> {
+    fn from_settled(config: &Bound<'_, PyAny>, settled: &Bound<'_, PyDict>, record_balls: bool, keep_impact_log: bool) -> PyResult<Self> {
         let cfg = config_from_dict(config)?;
         let bad = |m: String| Error::State(format!("invalid settled charge: {m}"));
         let get = |key: &str| settled.get_item(key)?.ok_or_else(|| PyErr::from(bad(format!("missing '{key}'"))));
         let source_item = get("config")?;
-        let source = config_from_dict(source_item.cast::<PyDict>().map_err(|_| bad("'config' must be a dict".into()))?)?;
+        let source = config_from_dict(&source_item)?;
         let state = state_from_dict(settled)?;
         let reference = vec3_from(settled, "list_reference")?;
         let pairs_item = get("list_pairs")?;
@@ -355,7 +355,7 @@ impl PyMill {
 /// Validate a config dict; return the complete config as it runs (defaults filled in, an unset
 /// ``dt`` resolved to the recommended step) or raise ConfigError.
 #[pyfunction]
-fn validate_config<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+fn validate_config<'py>(py: Python<'py>, config: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
     let cfg = config_from_dict(config)?;
     cfg.validate()?;
     config_to_dict(py, &cfg.resolved())
@@ -415,26 +415,39 @@ fn check_duration(seconds: f64, name: &str) -> PyResult<f64> {
 /// ``speed_rpm`` and ``ramp_seconds`` 0 (the disc is at rest until milling starts). Configs
 /// with equal keys settle alike, bit for bit (``MillConfig::settle_key``).
 #[pyfunction]
-fn settle_key<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+fn settle_key<'py>(py: Python<'py>, config: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
     config_to_dict(py, &config_from_dict(config)?.settle_key())
+}
+
+/// Absolute bowl spin per unit disc speed for a config's kinematics reading (``-speed_ratio``
+/// in the paper's reading, ``1 - speed_ratio`` disc-relative), as the kernel moves the bowl.
+#[pyfunction]
+fn bowl_spin_factor(config: &Bound<'_, PyAny>) -> PyResult<f64> {
+    Ok(BowlMotion::new(&config_from_dict(config)?).spin_factor)
+}
+
+/// Mass of one ball of a config [kg], as the kernel uses it.
+#[pyfunction]
+fn ball_mass(config: &Bound<'_, PyAny>) -> PyResult<f64> {
+    Ok(config_from_dict(config)?.ball_mass())
 }
 
 /// The recommended time step for a config [s]: 0.3 of the stability limit, at most 2.5e-7.
 #[pyfunction]
-fn recommended_dt(config: &Bound<'_, PyDict>) -> PyResult<f64> {
+fn recommended_dt(config: &Bound<'_, PyAny>) -> PyResult<f64> {
     Ok(config_from_dict(config)?.recommended_dt())
 }
 
 /// The stability limit of the time step for a config [s].
 #[pyfunction]
-fn critical_dt(config: &Bound<'_, PyDict>) -> PyResult<f64> {
+fn critical_dt(config: &Bound<'_, PyAny>) -> PyResult<f64> {
     Ok(config_from_dict(config)?.critical_dt())
 }
 
 /// The bowl's prescribed motion at milling times ``t`` [s]: a dict of arrays ``centre_x``,
 /// ``centre_y`` [m], ``velocity_x``, ``velocity_y`` [m/s], ``spin`` [rad/s], ``angle`` [rad].
 #[pyfunction]
-fn bowl_motion<'py>(py: Python<'py>, config: &Bound<'py, PyDict>, t: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
+fn bowl_motion<'py>(py: Python<'py>, config: &Bound<'py, PyAny>, t: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
     let motion = BowlMotion::new(&config_from_dict(config)?);
     let states: Vec<_> = t.as_array().iter().map(|&ti| motion.at(ti)).collect();
     let d = PyDict::new(py);
@@ -454,7 +467,7 @@ fn bowl_motion<'py>(py: Python<'py>, config: &Bound<'py, PyDict>, t: PyReadonlyA
 /// share ``filling`` of the bowl volume (0 < filling <= 0.55), as a dict.
 #[pyfunction]
 #[pyo3(signature = (config, n_balls, filling = 0.35))]
-fn scaled_bowl<'py>(py: Python<'py>, config: &Bound<'py, PyDict>, n_balls: usize, filling: f64) -> PyResult<Bound<'py, PyDict>> {
+fn scaled_bowl<'py>(py: Python<'py>, config: &Bound<'py, PyAny>, n_balls: usize, filling: f64) -> PyResult<Bound<'py, PyDict>> {
     let cfg = crate::packing::scaled_bowl(&config_from_dict(config)?, n_balls, filling)?;
     config_to_dict(py, &cfg)
 }
@@ -462,7 +475,7 @@ fn scaled_bowl<'py>(py: Python<'py>, config: &Bound<'py, PyDict>, n_balls: usize
 /// Ball centres [m], shape (N, 3), bowl coordinates, of a dense face-centred cubic charge
 /// filled from the bottom (for ``Mill(config, positions)``; large charges settle fast from it).
 #[pyfunction]
-fn lattice_pile<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyAny>> {
+fn lattice_pile<'py>(py: Python<'py>, config: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let cfg = config_from_dict(config)?;
     Ok(vec3_array(py, &crate::packing::lattice_pile(&cfg)?))
 }
@@ -479,12 +492,13 @@ fn run_many<'py>(
     sample_interval: f64,
     threads: usize,
 ) -> PyResult<Bound<'py, PyList>> {
-    let cfgs = configs.iter().map(|c| config_from_dict(c.cast::<PyDict>()?)).collect::<PyResult<Vec<_>>>()?;
+    let cfgs = configs.iter().map(|c| config_from_dict(&c)).collect::<PyResult<Vec<_>>>()?;
     // Per run: (record_balls, keep_impact_log), as the dict gives them (default off).
     let flags = configs
         .iter()
         .map(|c| {
-            let d = c.cast::<PyDict>()?;
+            // A MillConfig carries no flags: both off.
+            let Ok(d) = c.cast::<PyDict>() else { return Ok((false, false)) };
             let flag = |key: &str| -> PyResult<bool> {
                 match d.get_item(key)? {
                     None => Ok(false),
@@ -521,6 +535,8 @@ fn planetmill_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(config_schema, m)?)?;
     m.add_function(wrap_pyfunction!(check_duration, m)?)?;
     m.add_function(wrap_pyfunction!(settle_key, m)?)?;
+    m.add_function(wrap_pyfunction!(bowl_spin_factor, m)?)?;
+    m.add_function(wrap_pyfunction!(ball_mass, m)?)?;
     m.add_function(wrap_pyfunction!(critical_dt, m)?)?;
     m.add_function(wrap_pyfunction!(recommended_dt, m)?)?;
     m.add_function(wrap_pyfunction!(bowl_motion, m)?)?;
