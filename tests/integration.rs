@@ -4,6 +4,7 @@ mod integration {
     mod binary_impacts;
     pub mod common;
     mod conservation;
+    mod contact_law;
     mod friction;
     mod fuzz;
     mod mill_energy;

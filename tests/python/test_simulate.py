@@ -65,6 +65,8 @@ def test_batch_keeps_ball_paths_and_impact_log_like_single_runs(tiny):
 
 
 def test_avx2_switch_changes_the_speed_only(tiny):
+    if not _core.uses_avx2():
+        pytest.skip("this CPU has no AVX2: both runs would take the baseline copy, nothing to compare")
     on = simulate(tiny, seconds=0.01, sample_interval=1e-3)
     _core.allow_avx2(False)
     try:
