@@ -32,19 +32,6 @@ pub const ENERGY_GROWTH_LIMIT: f64 = 0.05;
 /// Smallest charge stepped on the thread pool: below it the phases are too short to share.
 pub const PARALLEL_MIN_BALLS: usize = 256;
 
-/// The neighbour list of a settled charge, as [`Mill::continue_settled`] needs it to rebuild
-/// the list at the same steps as the settled mill would: the ball centres at its last build
-/// (empty if never built), every listed pair (i, j) sorted, and the rebuilds so far.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct SettledList {
-    /// Ball centres at the list's last build [m], lab frame.
-    pub reference: Vec<Vec3>,
-    /// Every listed pair, touching or not.
-    pub pairs: Vec<(u32, u32)>,
-    /// List rebuilds so far.
-    pub rebuilds: u64,
-}
-
 /// Full dynamic state of a mill, enough to resume a run bit for bit.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MillState {
@@ -464,32 +451,26 @@ impl Mill {
     }
 
     /// [`Mill::settle`] for a charge that other processes continue from (with
-    /// [`Mill::continue_settled`]): also returns the ball centres at the neighbour list's last
-    /// build during the settle (empty if it was never built). The list is rebuilt once a ball
-    /// has moved half the skin from there, so a continuation needs them to rebuild at the same
-    /// steps as this mill would (and report the same `neighbor_rebuilds`). Refused once milling
-    /// has begun.
-    pub fn settle_for_transfer(&mut self) -> Result<Vec<Vec3>> {
+    /// [`Mill::continue_settled`], given this mill's [`Mill::state`] afterwards); refused once
+    /// milling has begun.
+    pub fn settle_for_transfer(&mut self) -> Result<()> {
         if self.milling {
             return Err(Error::State("settle_for_transfer needs a mill that has not settled yet".into()));
         }
         let start = std::time::Instant::now();
         let outcome = self.settle();
         self.wall_seconds += start.elapsed().as_secs_f64();
-        outcome.map(|()| self.neighbors.reference().to_vec())
-    }
-
-    /// Every pair in the neighbour list now, as (i, j) sorted, touching or not (for
-    /// [`Mill::continue_settled`]; [`Mill::state`] keeps only pairs with a contact history).
-    pub fn listed_pair_indices(&self) -> Vec<(u32, u32)> {
-        self.neighbors.pairs.iter().map(|p| (p.i, p.j)).collect()
+        outcome
     }
 
     /// The mill of `cfg` continuing from a charge settled by the mill of `source` in another
-    /// process, exactly as [`Mill::settled_copy_for`] of that mill would: `state` is its
-    /// [`Mill::state`] right after [`Mill::settle_for_transfer`], `list` its neighbour list then, and
-    /// `settle_wall_seconds` its wall time (counted in this mill's, as in a batch). `prepare`
-    /// sets up the mill (ball paths, impact log) before the first sample, taken at t = 0.
+    /// process, as [`Mill::settled_copy_for`] of that mill would, bit for bit in every result
+    /// but the diagnostic `neighbor_rebuilds` (a timing figure: the list is rebuilt from the
+    /// state's positions here, and only its composition beyond the touching pairs, which never
+    /// enters a result, depends on when it was built). `state` is the source's [`Mill::state`]
+    /// right after [`Mill::settle_for_transfer`], `settle_wall_seconds` its wall time (counted in
+    /// this mill's, as in a batch). `prepare` sets up the mill (ball paths, impact log) before
+    /// the first sample, taken at t = 0.
     ///
     /// Refused (a state error) if `cfg` differs from `source` in more than speed_rpm and
     /// ramp_seconds, or the state is not one of a charge settled and not yet milling; a config
@@ -498,7 +479,6 @@ impl Mill {
         cfg: MillConfig,
         source: &MillConfig,
         state: MillState,
-        list: SettledList,
         settle_wall_seconds: f64,
         prepare: impl FnOnce(&mut Mill),
     ) -> Result<Mill> {
@@ -523,38 +503,10 @@ impl Mill {
                 state.step_index, state.milling
             )));
         }
-        let SettledList { reference, pairs, rebuilds } = list;
-        let saved = state.pair_contacts.clone();
         // The balls' places come from the state: no pile to pour first.
         let n = cfg.n_balls;
         let mut mill = Mill::assemble(cfg, vec![Vec3::zeros(); n]);
         mill.restore(state)?;
-        let n = mill.x.len();
-        if !(reference.is_empty() || reference.len() == n) || (reference.is_empty() && !pairs.is_empty()) {
-            return Err(Error::State(format!("the list reference has {} positions, the config needs {n}", reference.len())));
-        }
-        if pairs.windows(2).any(|w| w[0] >= w[1]) || pairs.iter().any(|&(i, j)| i >= j || j as usize >= n) {
-            return Err(Error::State(format!("listed pairs must be sorted (i, j) without repeats, 0 <= i < j < {n}")));
-        }
-        // The list as the settle left it: built at `reference` (where its drift counts from),
-        // holding `pairs` with the histories of `state`.
-        let (r, skin) = (mill.radius, mill.cfg.neighbor_skin);
-        let has_reference = !reference.is_empty();
-        let mut list = NeighborList::resumed(reference, pairs.iter().copied(), rebuilds);
-        for (i, j, h) in saved {
-            let k = pairs
-                .binary_search(&(i, j))
-                .map_err(|_| Error::State(format!("the state has a contact of balls {i} and {j}, which are not listed")))?;
-            list.set_history(k, h);
-        }
-        if has_reference && skin > 0.0 {
-            // A drift bound from the true drift (the settled mill's own is only an upper bound
-            // of it): the list is rebuilt at the steps where the true drift exceeds half the
-            // skin either way, now too if the settled mill would rebuild at its next step.
-            // With no skin the next step rebuilds anyway.
-            list.update(&mill.x, r, skin);
-        }
-        mill.neighbors = list;
         prepare(&mut mill);
         mill.series.clear();
         mill.sample();

@@ -71,20 +71,6 @@ impl NeighborList {
         self.drift_bound += max_speed * dt * (1.0 + 1e-9) + 1e-15;
     }
 
-    /// The list as another process left it: built at `reference` (empty if never built) with
-    /// `rebuilds` builds so far, holding `pairs` (sorted by (i, j)) without contact histories.
-    /// Call [`NeighborList::update`] next to bound the drift from there.
-    pub fn resumed(reference: Vec<Vec3>, pairs: impl IntoIterator<Item = (u32, u32)>, rebuilds: u64) -> Self {
-        let pairs: Vec<PairSlot> = pairs.into_iter().map(|(i, j)| PairSlot { i, j, active: false }).collect();
-        let histories = vec![ContactHistory::default(); pairs.len()];
-        Self { pairs, histories, reference, rebuilds, ..Self::default() }
-    }
-
-    /// Ball centres at the last build, from which the drift is counted (empty before the first).
-    pub fn reference(&self) -> &[Vec3] {
-        &self.reference
-    }
-
     /// Set the contact history of listed pair `k` (and its `active` flag with it).
     pub fn set_history(&mut self, k: usize, history: ContactHistory) {
         self.pairs[k].active = history.active;

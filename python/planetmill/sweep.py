@@ -43,7 +43,9 @@ from .store import CODE_VERSION, ResultStore, RunRecord, run_key
 #: The paper's speeds [r/min].
 DEFAULT_SPEEDS = (200.0, 300.0, 400.0, 500.0)
 #: Summary keys that measure the machine, not the mill: they differ between equal runs.
-TIMING_KEYS = ("wall_seconds", "steps_per_second")
+#: ``neighbor_rebuilds`` is one: a run continued from a shared settle rebuilds its neighbour list
+#: at other steps than one that settled alone, with the same results (docs/sweeps.md).
+TIMING_KEYS = ("wall_seconds", "steps_per_second", "neighbor_rebuilds")
 #: How long a sweep waits to reach a Dask scheduler before it gives up.
 DASK_CONNECT_TIMEOUT = "10s"
 #: How many worker processes may die in a row, with no run finished between, before a sweep gives up.

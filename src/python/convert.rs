@@ -95,7 +95,7 @@ pub fn vec3_array<'py>(py: Python<'py>, v: &[Vec3]) -> Bound<'py, PyAny> {
     numpy::ndarray::Array2::from_shape_vec((n, 3), flat).expect("n x 3 elements").into_pyarray(py).into_any()
 }
 
-pub fn vec3_from(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<Vec3>> {
+fn vec3_from(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<Vec3>> {
     let item = d.get_item(key)?.ok_or_else(|| PyErr::from(Error::State(format!("missing '{key}'"))))?;
     let arr: PyReadonlyArray2<'_, f64> =
         item.extract().map_err(|_| PyErr::from(Error::State(format!("'{key}' must be a float64 array of shape (N, 3)"))))?;

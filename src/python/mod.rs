@@ -9,8 +9,8 @@ use crate::error::Error;
 use crate::kinematics::BowlMotion;
 use crate::mill::Mill;
 use crate::monitor::SERIES_NAMES;
-use convert::{config_from_dict, config_to_dict, ledger_to_dict, state_from_dict, state_to_dict, vec3_array, vec3_from};
-use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use convert::{config_from_dict, config_to_dict, ledger_to_dict, state_from_dict, state_to_dict, vec3_array};
+use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
@@ -290,22 +290,15 @@ impl PyMill {
 
     /// Settle the charge (the disc at rest) and return it for ``Mill.from_settled``, which
     /// continues it as the mill of any config that differs only in ``speed_rpm`` and
-    /// ``ramp_seconds``, bit for bit as if that mill had settled itself. A dict of plain arrays
-    /// and numbers (picklable): the ``state()`` after the settle, ``config`` (this mill's),
-    /// ``list_reference`` (N, 3) [m] (ball centres at the neighbour list's last build; (0, 3) if
-    /// never built), ``list_pairs`` (P, 2) int64 (every listed pair), ``list_rebuilds`` and
-    /// ``wall_seconds`` (of the settle). Refused once the mill has settled.
+    /// ``ramp_seconds``, bit for bit as if that mill had settled itself (but for the timing
+    /// figure ``neighbor_rebuilds``). A dict of plain arrays and numbers (picklable): the
+    /// ``state()`` after the settle, ``config`` (this mill's) and ``wall_seconds`` (of the
+    /// settle). Refused once the mill has settled.
     fn settle_shared<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let inner = &mut self.inner;
-        let reference = py.detach(|| inner.settle_for_transfer())?;
+        py.detach(|| inner.settle_for_transfer())?;
         let d = state_to_dict(py, &self.inner.state())?;
         d.set_item("config", config_to_dict(py, self.inner.config())?)?;
-        d.set_item("list_reference", vec3_array(py, &reference))?;
-        let pairs = self.inner.listed_pair_indices();
-        let flat: Vec<i64> = pairs.iter().flat_map(|&(i, j)| [i as i64, j as i64]).collect();
-        let pairs = numpy::ndarray::Array2::from_shape_vec((pairs.len(), 2), flat).map_err(|e| Error::State(e.to_string()))?;
-        d.set_item("list_pairs", pairs.into_pyarray(py))?;
-        d.set_item("list_rebuilds", self.inner.neighbor_rebuilds())?;
         d.set_item("wall_seconds", self.inner.wall_seconds())?;
         Ok(d)
     }
@@ -322,29 +315,12 @@ impl PyMill {
     #[pyo3(signature = (config, settled, record_balls = false, keep_impact_log = false))]
     fn from_settled(config: &Bound<'_, PyAny>, settled: &Bound<'_, PyDict>, record_balls: bool, keep_impact_log: bool) -> PyResult<Self> {
         let cfg = config_from_dict(config)?;
-        let bad = |m: String| Error::State(format!("invalid settled charge: {m}"));
-        let get = |key: &str| settled.get_item(key)?.ok_or_else(|| PyErr::from(bad(format!("missing '{key}'"))));
-        let source_item = get("config")?;
-        let source = config_from_dict(&source_item)?;
+        let bad = |m: String| PyErr::from(Error::State(format!("invalid settled charge: {m}")));
+        let get = |key: &str| settled.get_item(key)?.ok_or_else(|| bad(format!("missing '{key}'")));
+        let source = config_from_dict(&get("config")?)?;
         let state = state_from_dict(settled)?;
-        let reference = vec3_from(settled, "list_reference")?;
-        let pairs_item = get("list_pairs")?;
-        let pairs: PyReadonlyArray2<'_, i64> =
-            pairs_item.extract().map_err(|_| bad("'list_pairs' must be an int64 array of shape (P, 2)".into()))?;
-        if pairs.shape()[1] != 2 {
-            return Err(bad("'list_pairs' must have shape (P, 2)".into()).into());
-        }
-        let mut list_pairs = Vec::with_capacity(pairs.shape()[0]);
-        for ij in pairs.as_array().rows() {
-            if ij.iter().any(|&v| v < 0 || v > u32::MAX as i64) {
-                return Err(bad("'list_pairs' entries must be ball indices".into()).into());
-            }
-            list_pairs.push((ij[0] as u32, ij[1] as u32));
-        }
-        let rebuilds: u64 = get("list_rebuilds")?.extract().map_err(|_| bad("'list_rebuilds' must be a whole number >= 0".into()))?;
         let wall: f64 = get("wall_seconds")?.extract().map_err(|_| bad("'wall_seconds' must be a number".into()))?;
-        let list = crate::mill::SettledList { reference, pairs: list_pairs, rebuilds };
-        let inner = Mill::continue_settled(cfg, &source, state, list, wall, |m| {
+        let inner = Mill::continue_settled(cfg, &source, state, wall, |m| {
             m.series_mut().record_balls = record_balls;
             m.set_keep_impact_log(keep_impact_log);
         })?;

@@ -1,10 +1,11 @@
 //! A charge settled in one mill and continued in another (what a process-pool sweep does with
 //! `Mill::settle_for_transfer` / `Mill::continue_settled`) gives the run of a mill that settles
-//! alone, bit for bit, including its neighbour-list rebuilds.
+//! alone, bit for bit. The neighbour list is rebuilt from the state's positions there, so its
+//! rebuild count is a timing figure: it may differ, and is left out of the comparison.
 
 use planetmill::config::MillConfig;
 use planetmill::error::Error;
-use planetmill::mill::{Mill, SettledList};
+use planetmill::mill::Mill;
 
 /// Everything a run leaves behind, as bit patterns.
 fn bits(mill: &mut Mill) -> Vec<u64> {
@@ -16,23 +17,27 @@ fn bits(mill: &mut Mill) -> Vec<u64> {
     out.push(mill.impacts().kinds[0].count);
     out.push(mill.impacts().kinds[1].count);
     out.push(mill.impacts().log.len() as u64);
-    out.push(mill.neighbor_rebuilds());
     out
 }
 
-fn settled(cfg: &MillConfig) -> (MillConfig, planetmill::mill::MillState, SettledList) {
+fn settled(cfg: &MillConfig) -> (MillConfig, planetmill::mill::MillState) {
     let source = cfg.settle_key();
     let mut mill = Mill::new(source.clone()).expect("valid");
-    let reference = mill.settle_for_transfer().expect("stable");
-    let list = SettledList { reference, pairs: mill.listed_pair_indices(), rebuilds: mill.neighbor_rebuilds() };
-    (source, mill.state(), list)
+    mill.settle_for_transfer().expect("stable");
+    (source, mill.state())
 }
 
 #[test]
 fn continued_charges_equal_charges_settled_alone() {
-    for skin in [1e-3, 2e-5, 0.0] {
-        let base = MillConfig { settle_seconds: 0.01, neighbor_skin: skin, ..MillConfig::default() };
-        let (source, state, list) = settled(&base);
+    let paper = MillConfig { settle_seconds: 0.01, ..MillConfig::default() };
+    // 2e-5 m: a skin so small that the list is rebuilt every few steps, at other steps in the
+    // continued mill than in the one that settled alone (their rebuild counts differ).
+    let mut bases: Vec<MillConfig> = [1e-3, 2e-5, 0.0].map(|skin| MillConfig { neighbor_skin: skin, ..paper.clone() }).to_vec();
+    // 200 balls: many pair contacts, a cell-list search.
+    bases.push(planetmill::packing::scaled_bowl(&MillConfig { settle_seconds: 0.005, ..paper.clone() }, 200, 0.35).expect("fits"));
+    for base in bases {
+        let skin = base.neighbor_skin;
+        let (source, state) = settled(&base);
         for (k, (speed, ramp)) in [(200.0, 0.0), (500.0, 0.003), (0.0, 0.0)].into_iter().enumerate() {
             let cfg = MillConfig { speed_rpm: speed, ramp_seconds: ramp, ..base.clone() };
             let paths = k == 1;
@@ -40,13 +45,13 @@ fn continued_charges_equal_charges_settled_alone() {
             alone.series_mut().record_balls = paths;
             alone.set_keep_impact_log(paths);
             alone.run(0.01, 1e-3).expect("stable");
-            let mut went_on = Mill::continue_settled(cfg, &source, state.clone(), list.clone(), 0.0, |m| {
+            let mut went_on = Mill::continue_settled(cfg, &source, state.clone(), 0.0, |m| {
                 m.series_mut().record_balls = paths;
                 m.set_keep_impact_log(paths);
             })
             .expect("same charge");
             went_on.run(0.01, 1e-3).expect("stable");
-            assert_eq!(bits(&mut went_on), bits(&mut alone), "skin {skin}, run {k}");
+            assert_eq!(bits(&mut went_on), bits(&mut alone), "skin {skin}, {} balls, run {k}", base.n_balls);
         }
     }
 }
@@ -54,22 +59,19 @@ fn continued_charges_equal_charges_settled_alone() {
 #[test]
 fn a_continuation_needs_a_settled_state_of_the_same_charge() {
     let base = MillConfig { settle_seconds: 0.002, ..MillConfig::default() };
-    let (source, state, list) = settled(&base);
+    let (source, state) = settled(&base);
     let other = MillConfig { seed: 7, ..base.clone() };
-    let refused = Mill::continue_settled(other, &source, state.clone(), list.clone(), 0.0, |_| {});
+    let refused = Mill::continue_settled(other, &source, state.clone(), 0.0, |_| {});
     assert!(matches!(refused, Err(Error::State(m)) if m.contains("speed_rpm")));
     let bad = MillConfig { speed_rpm: -1.0, ..base.clone() };
-    let refused = Mill::continue_settled(bad, &source, state.clone(), list.clone(), 0.0, |_| {});
+    let refused = Mill::continue_settled(bad, &source, state.clone(), 0.0, |_| {});
     assert!(matches!(refused, Err(Error::Config { field, .. }) if field == "speed_rpm"));
     let fresh = Mill::new(base.clone()).expect("valid").state();
-    let refused = Mill::continue_settled(base.clone(), &source, fresh, list.clone(), 0.0, |_| {});
+    let refused = Mill::continue_settled(base.clone(), &source, fresh, 0.0, |_| {});
     assert!(matches!(refused, Err(Error::State(m)) if m.contains("not yet milling")));
     let mut milled = Mill::new(base.clone()).expect("valid");
     milled.run(0.001, 0.0).expect("stable");
-    let refused = Mill::continue_settled(base.clone(), &source, milled.state(), list.clone(), 0.0, |_| {});
+    let refused = Mill::continue_settled(base.clone(), &source, milled.state(), 0.0, |_| {});
     assert!(matches!(refused, Err(Error::State(_))));
     assert!(matches!(milled.settle_for_transfer(), Err(Error::State(_))));
-    let unsorted = SettledList { pairs: vec![(3, 1)], ..list };
-    let refused = Mill::continue_settled(base, &source, state, unsorted, 0.0, |_| {});
-    assert!(matches!(refused, Err(Error::State(m)) if m.contains("sorted")));
 }
