@@ -130,3 +130,59 @@ impl ImpactStats {
         *self = Self { keep_log: keep, ..Self::default() };
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn event(kind: ContactKind, impact_energy: f64, approach_speed: f64) -> ImpactEvent {
+        ImpactEvent {
+            kind,
+            t_start: 0.1,
+            duration: 2e-5,
+            approach_speed,
+            impact_energy,
+            peak_force: 50.0,
+            dissipated: 0.25 * impact_energy,
+        }
+    }
+
+    #[test]
+    fn log_bins_are_ten_per_decade_with_clamped_ends() {
+        // 1e-9 J is the lower edge: 1e-8 J is one decade up (bin 10), 3.2e-9 J half a decade (bin 5).
+        assert_eq!(log_bin(1e-9, ENERGY_HIST_MIN), 0);
+        assert_eq!(log_bin(1.001e-8, ENERGY_HIST_MIN), 10);
+        assert_eq!(log_bin(3.2e-9, ENERGY_HIST_MIN), 5);
+        // Below the range and far above it land in the end bins.
+        assert_eq!(log_bin(1e-15, ENERGY_HIST_MIN), 0);
+        assert_eq!(log_bin(0.0, ENERGY_HIST_MIN), 0);
+        assert_eq!(log_bin(1e9, ENERGY_HIST_MIN), HIST_BINS - 1);
+    }
+
+    #[test]
+    fn events_fold_into_their_kind_and_the_log_only_when_kept() {
+        let mut stats = ImpactStats::default();
+        stats.record(event(ContactKind::BallBall, 1e-6, 0.1));
+        stats.record(event(ContactKind::BallWall, 1e-3, 1.0));
+        stats.record(event(ContactKind::BallWall, 3e-3, 2.0));
+        let (bb, bw) = (&stats.kinds[0], &stats.kinds[1]);
+        assert_eq!((bb.count, bw.count), (1, 2));
+        assert_eq!(bw.impact_energy_sum, 1e-3 + 3e-3);
+        assert_eq!(bw.approach_speed_sum, 3.0);
+        assert_eq!(bw.dissipated_sum, 0.25e-3 + 0.75e-3);
+        assert_eq!(bw.duration_sum, 4e-5);
+        // 1e-6 J is 3 decades above 1e-9 J: bin 30 (or 29 if log10 rounds down); 0.1 m/s is 3
+        // decades above 1e-4 m/s likewise.
+        assert_eq!(bb.energy_hist.iter().sum::<u64>(), 1);
+        assert!(bb.energy_hist[29] + bb.energy_hist[30] == 1);
+        assert!(bb.speed_hist[29] + bb.speed_hist[30] == 1);
+        assert!(stats.log.is_empty());
+        stats.keep_log = true;
+        stats.record(event(ContactKind::BallBall, 2e-6, 0.2));
+        assert_eq!(stats.log.len(), 1);
+        // Clearing (the start of milling) forgets the events but keeps the choice to log.
+        stats.clear();
+        assert_eq!(stats.kinds[0].count + stats.kinds[1].count, 0);
+        assert!(stats.keep_log && stats.log.is_empty());
+    }
+}

@@ -972,3 +972,113 @@ fn step_phased(
     }
     Ok(sums)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::DashpotMode;
+
+    const G: f64 = 9.81;
+    const M: f64 = 2.0;
+    const DT: f64 = 1e-3;
+
+    fn params(alpha: f64, charge_rate: f64) -> StepParams {
+        let law = LinearContactLaw::new(1e6, 1e6, 1e6, 1e6, 0.3, 0.0, 0.0, M, DashpotMode::Full);
+        let still = BowlState { centre: Vec3::zeros(), velocity: Vec3::zeros(), spin: 0.0, angle: 0.0, disc_angle: 0.0 };
+        StepParams {
+            dt: DT,
+            t: 0.0,
+            bowl: still,
+            geometry: Bowl { radius: 1.0, height: 1.0 },
+            radius: 0.01,
+            mass: M,
+            inertia: 1e-4,
+            max_overlap: 0.005,
+            rolling_friction: 0.0,
+            law_ball_ball: law,
+            law_ball_wall: law,
+            gravity: G,
+            alpha,
+            drag_rate: 0.0,
+            drag_factor: 0.0,
+            charge_rate,
+        }
+    }
+
+    /// Balls under their weight only, updated by `advance_balls`; returns (x, v, terms).
+    fn update(p: &StepParams, x0: &[Vec3], v0: &[Vec3]) -> (Vec<Vec3>, Vec<Vec3>, Vec<BallTerms>, Result<(), usize>) {
+        let n = x0.len();
+        let (mut x, mut v, mut w) = (x0.to_vec(), v0.to_vec(), vec![Vec3::zeros(); n]);
+        let mut force = vec![Vec3::new(0.0, 0.0, -M * G); n];
+        let mut torque = vec![Vec3::zeros(); n];
+        let (mut v_mid, mut w_mid, mut terms) = (vec![Vec3::zeros(); n], vec![Vec3::zeros(); n], vec![BallTerms::default(); n]);
+        let run = BallRun {
+            force: &mut force,
+            torque: &mut torque,
+            x: &mut x,
+            v: &mut v,
+            w: &mut w,
+            v_mid: &mut v_mid,
+            w_mid: &mut w_mid,
+            terms: &mut terms,
+        };
+        let out = advance_balls(p, run, &mut BodyScratch::default());
+        (x, v, terms, out)
+    }
+
+    #[test]
+    fn a_rising_ball_is_kicked_damped_and_its_energy_booked() {
+        // Weight -m g along z, v_z > 0: local damping adds -alpha m g, so v_z drops by
+        // (1 + alpha) g dt; x and y components carry no force and keep their speed.
+        let alpha = 0.4;
+        let p = params(alpha, 0.0);
+        let (x, v, terms, out) = update(&p, &[Vec3::new(0.1, 0.2, 0.3)], &[Vec3::new(1.0, -2.0, 3.0)]);
+        out.unwrap();
+        let vz = 3.0 - (1.0 + alpha) * G * DT;
+        assert!((v[0] - Vec3::new(1.0, -2.0, vz)).norm() < 1e-15);
+        assert!((x[0] - (Vec3::new(0.1, 0.2, 0.3) + v[0] * DT)).norm() < 1e-15);
+        let vm_z = 0.5 * (3.0 + vz);
+        let mut sums = StepSums::default();
+        add_ball_terms(&p, &terms, &mut sums);
+        // Gravity does -m g v_z dt on a rising ball; damping takes alpha m g v_z dt.
+        assert!((sums.energy[Term::GravityWork] + M * G * vm_z * DT).abs() < 1e-15);
+        assert!((sums.energy[Term::LocalDamping] - alpha * M * G * vm_z * DT).abs() < 1e-15);
+        assert!((sums.max_speed - v[0].norm()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn charge_damping_in_a_still_bowl_is_a_linear_drag() {
+        // F = -rate v on top of the weight; it dissipates rate v_mid . v_mid dt.
+        let rate = 0.5;
+        let p = params(0.0, rate);
+        let v0 = Vec3::new(2.0, 0.0, -1.0);
+        let (_, v, terms, out) = update(&p, &[Vec3::new(0.0, 0.0, 0.5)], &[v0]);
+        out.unwrap();
+        let expected = v0 + (Vec3::new(0.0, 0.0, -M * G) - v0 * rate) * (DT / M);
+        assert!((v[0] - expected).norm() < 1e-14);
+        let vm = 0.5 * (v0 + v[0]);
+        let mut sums = StepSums::default();
+        add_ball_terms(&p, &terms, &mut sums);
+        assert!((sums.energy[Term::ChargeDamping] - rate * vm.dot(&v0) * DT).abs() < 1e-15);
+        // The bowl is at rest: the charge's drive does no work.
+        assert_eq!(sums.energy[Term::WallWork], 0.0);
+    }
+
+    #[test]
+    fn blocks_do_not_change_a_ball_and_the_first_bad_ball_is_named() {
+        // 150 balls span three blocks of 64; each ball's update depends on itself only, so the
+        // threaded step's chunks (whose blocks start elsewhere) give the same bits.
+        let p = params(0.7, 0.3);
+        let x: Vec<Vec3> = (0..150).map(|k| Vec3::new(0.001 * k as f64, 0.0, 0.5)).collect();
+        let v: Vec<Vec3> = (0..150).map(|k| Vec3::new((k as f64).sin(), (k as f64).cos(), 0.1 * k as f64 - 7.0)).collect();
+        let (xs, vs, _, out) = update(&p, &x, &v);
+        out.unwrap();
+        for k in [0, 63, 64, 127, 128, 149] {
+            let (xk, vk, _, _) = update(&p, &x[k..k + 1], &v[k..k + 1]);
+            assert_eq!((xk[0], vk[0]), (xs[k], vs[k]), "ball {k}");
+        }
+        let mut bad = v.clone();
+        bad[70].y = f64::NAN;
+        assert_eq!(update(&p, &x, &bad).3, Err(70));
+    }
+}
