@@ -699,3 +699,49 @@ impl Mill {
 pub fn place_balls(cfg: &MillConfig) -> Result<Vec<Vec3>> {
     crate::packing::poured_pile(cfg)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small() -> MillConfig {
+        MillConfig { n_balls: 3, settle_seconds: 0.001, dt: Some(2.5e-7), ..MillConfig::default() }
+    }
+
+    #[test]
+    fn the_clock_counts_steps_from_the_start_of_milling() {
+        // 0.001 s of settle at 2.5e-7 s a step: 4000 steps before t = 0.
+        let mut mill = Mill::new(small()).unwrap();
+        assert_eq!((mill.step_index(), mill.is_milling()), (-4000, false));
+        assert_eq!(mill.time(), -4000.0 * 2.5e-7);
+        mill.run(1e-4, 0.0).unwrap();
+        assert_eq!((mill.step_index(), mill.is_milling()), (400, true));
+        // An unset dt runs the recommended step, fixed when the mill is built.
+        let auto = Mill::new(MillConfig { dt: None, ..small() }).unwrap();
+        assert_eq!(auto.config().dt, Some(small().recommended_dt()));
+    }
+
+    #[test]
+    fn run_refuses_bad_durations_naming_them() {
+        let mut mill = Mill::new(small()).unwrap();
+        for (seconds, interval, field) in [(-1.0, 0.0, "seconds"), (f64::NAN, 0.0, "seconds"), (1e-4, f64::INFINITY, "sample_interval")] {
+            match mill.run(seconds, interval) {
+                Err(Error::Config { field: f, .. }) => assert_eq!(f, field),
+                other => panic!("{field}: expected a config error, got {other:?}"),
+            }
+        }
+        // Nothing ran: the mill has not even settled.
+        assert_eq!(mill.step_index(), -4000);
+    }
+
+    #[test]
+    fn a_settled_copy_may_change_the_speed_only() {
+        let mut mill = Mill::new(small()).unwrap();
+        assert!(matches!(mill.settled_copy_for(small()), Err(Error::State(_))), "not settled yet");
+        mill.settle().unwrap();
+        let faster = mill.settled_copy_for(MillConfig { speed_rpm: 600.0, ..small() }).unwrap();
+        assert_eq!(faster.config().speed_rpm, 600.0);
+        assert_eq!(faster.state().positions, mill.state().positions);
+        assert!(matches!(mill.settled_copy_for(MillConfig { seed: 2, ..small() }), Err(Error::State(_))));
+    }
+}

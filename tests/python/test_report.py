@@ -5,6 +5,7 @@ import json
 import pytest
 
 from planetmill import cli
+from planetmill import report as report_mod
 from planetmill.report import PRESETS, SECTIONS, markdown_to_html
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -93,9 +94,17 @@ def test_bad_options_exit_2(tmp_path, capsys, argv, msg):
     assert msg in capsys.readouterr().err
 
 
-def test_sections_are_extensible():
-    assert all(callable(f) for f in SECTIONS)
-    assert SECTIONS[0].__name__ == "section_overview"
+def test_sections_are_extensible(tiny_report, tmp_path, monkeypatch):
+    """A function appended to SECTIONS becomes a section of report.md and report.html (the
+    stored runs are reused, so only the report is written again)."""
+    _, store = tiny_report
+    marker = "Extra section 4f2a"
+    monkeypatch.setattr(report_mod, "SECTIONS", [*SECTIONS, lambda study: f"## {marker}\n\n{len(study.runs)} runs."])
+    rc = cli.main(["reproduce", "--tiny", "--out", str(tmp_path), "--no-progress", "--store", str(store)])
+    assert rc == 0
+    md = (tmp_path / "report.md").read_text()
+    assert md.rstrip().endswith(" runs.") and f"## {marker}" in md
+    assert f"<h2>{marker}</h2>" in (tmp_path / "report.html").read_text()
 
 
 def test_markdown_to_html_renders_the_reports_constructs():
