@@ -21,7 +21,7 @@
 use crate::contact::{ContactForces, LinearContactLaw, rolling_torque};
 use crate::energy::{Term, Terms};
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
-use crate::integrator::{kick, local_damping, local_damping_component};
+use crate::integrator::local_damping_component;
 use crate::kinematics::BowlState;
 use crate::math::Vec3;
 use crate::neighbors::{NeighborList, PairSlot};
@@ -47,6 +47,14 @@ pub(crate) struct StepParams {
     pub drag_rate: f64,
     pub drag_factor: f64,
     pub charge_rate: f64,
+}
+
+impl StepParams {
+    /// Whether air drag or charge damping act on the balls (the one place this is decided).
+    #[inline(always)]
+    pub fn has_body_forces(&self) -> bool {
+        self.drag_factor > 0.0 || self.charge_rate > 0.0
+    }
 }
 
 /// What a step added to the energy sums (ledger increments, and the strain energy now).
@@ -162,8 +170,9 @@ pub(crate) struct Workspace {
     serial: Chunk<PairContact>,
     /// Serial path: the impact events of the wall contacts that ended.
     wall_events: Vec<ImpactEvent>,
-    /// Serial path: per-ball local damping force and torque, and the body-force terms.
+    /// Serial path: the ball update's scratch; threaded path: one per chunk of balls.
     body: BodyScratch,
+    body_chunks: Vec<BodyScratch>,
     /// Serial path: the wall contacts of the step ((ball, wall), geometry), their shear springs,
     /// their contact-law results and the extras of [`wall_finish`].
     touches: Vec<((u32, u32), WallTouch)>,
@@ -192,6 +201,7 @@ impl Workspace {
             + self.wall_events.capacity() * std::mem::size_of::<ImpactEvent>()
             + (self.v_mid.capacity() + self.w_mid.capacity()) * std::mem::size_of::<Vec3>()
             + self.body.heap_bytes()
+            + self.body_chunks.iter().map(BodyScratch::heap_bytes).sum::<usize>()
             + self.touches.capacity() * std::mem::size_of::<((u32, u32), WallTouch)>()
             + self.shears.capacity() * std::mem::size_of::<Vec3>()
             + self.laws.capacity() * std::mem::size_of::<ContactForces>()
@@ -435,53 +445,7 @@ fn wall_contact(
     Ok(Some(WallContactOut { ball: i as u32, wall: wi as u32, touch, law, extras, dissipation: [0.0; 3] }))
 }
 
-/// Body forces, local damping and the leapfrog update of one ball under the contact force `f`
-/// and torque `q` (weight included). Returns the mid-step velocity and spin and the energy
-/// terms, or `Err` when the new velocity is not finite.
-#[inline(always)]
-fn advance_ball(p: &StepParams, mut f: Vec3, mut q: Vec3, x: &mut Vec3, v: &mut Vec3, w: &mut Vec3) -> Result<(Vec3, Vec3, BallTerms), ()> {
-    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
-    let mut drag_force = Vec3::zeros();
-    let mut charge_force = Vec3::zeros();
-    let mut medium_velocity = Vec3::zeros();
-    if body_forces {
-        medium_velocity = p.bowl.point_velocity(x);
-        let u = *v - medium_velocity;
-        drag_force = u * (-p.drag_factor * u.norm());
-        charge_force = u * (-p.charge_rate);
-        f += drag_force + charge_force;
-    }
-    if p.drag_rate > 0.0 {
-        q -= *w * (p.drag_rate * p.inertia);
-    }
-    let f_local = local_damping(&f, v, p.alpha);
-    let q_local = local_damping(&q, w, p.alpha);
-    let v_new = kick(v, &(f + f_local), 1.0 / p.mass, p.dt);
-    let w_new = kick(w, &(q + q_local), 1.0 / p.inertia, p.dt);
-    let speed2 = v_new.norm_squared();
-    if !(speed2 + w_new.norm_squared()).is_finite() {
-        return Err(());
-    }
-    let vm = (*v + v_new) * 0.5;
-    let wm = (*w + w_new) * 0.5;
-    let mut term = BallTerms {
-        gravity: p.mass * p.gravity * vm.z * p.dt,
-        local: (f_local.dot(&vm) + q_local.dot(&wm)) * p.dt,
-        speed2,
-        ..BallTerms::default()
-    };
-    if body_forces {
-        term.drag = drag_force.dot(&(vm - medium_velocity)) * p.dt;
-        term.charge = charge_force.dot(&(vm - medium_velocity)) * p.dt;
-        term.body_work = (drag_force + charge_force).dot(&medium_velocity) * p.dt;
-    }
-    *v = v_new;
-    *w = w_new;
-    *x += v_new * p.dt;
-    Ok((vm, wm, term))
-}
-
-/// Scratch of the serial ball update (one block of balls), reused from step to step.
+/// Scratch of the ball update (one block of balls), reused from step to step.
 #[derive(Clone, Debug, Default)]
 struct BodyScratch {
     /// Local damping force and torque of each ball this step.
@@ -510,8 +474,9 @@ fn components_mut(v: &mut [Vec3]) -> &mut [f64] {
     bytemuck::cast_slice_mut(v)
 }
 
-/// Local damping and the leapfrog kick of one component: the operations of [`advance_ball`]
-/// in the same order, over flat components, which the compiler vectorises.
+/// Local damping and the leapfrog kick of one component, over flat components, which the
+/// compiler vectorises: v_{n+1/2} = v_{n-1/2} + (f + f_local) dt / m ([`local_damping_component`],
+/// the operations of [`crate::integrator::kick`] in its order).
 #[inline(always)]
 fn kick_components(f: &[f64], v: &mut [f64], v_mid: &mut [f64], f_local: &mut [f64], scale: f64, alpha: f64) {
     // Equal lengths made plain to the compiler: no bounds checks, one vectorised loop.
@@ -526,59 +491,14 @@ fn kick_components(f: &[f64], v: &mut [f64], v_mid: &mut [f64], f_local: &mut [f
     }
 }
 
-/// Balls per block of the serial update: a block's vectors stay in the L1 cache through all
-/// of its passes (with the whole charge in one block, large charges would stream every array
-/// from memory once per pass).
+/// Balls per block of the update: a block's vectors stay in the L1 cache through all of its
+/// passes (with the whole charge in one block, large charges would stream every array from
+/// memory once per pass).
 const BLOCK: usize = 64;
 
-/// [`advance_ball`] for every ball, bit for bit, arranged for speed: blocks of [`BLOCK`] balls
-/// in ball order, each through [`advance_block`]. Returns the first ball whose velocity is not
-/// finite.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn advance_balls(
-    p: &StepParams,
-    force: &mut [Vec3],
-    torque: &mut [Vec3],
-    scratch: &mut BodyScratch,
-    x: &mut [Vec3],
-    v: &mut [Vec3],
-    w: &mut [Vec3],
-    v_mid: &mut [Vec3],
-    w_mid: &mut [Vec3],
-    sums: &mut StepSums,
-) -> Result<(), usize> {
-    let n = x.len();
-    let block_len = n.min(BLOCK);
-    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
-    for buffer in [&mut scratch.f_local, &mut scratch.q_local] {
-        buffer.resize(block_len, Vec3::zeros());
-    }
-    if body_forces {
-        for buffer in [&mut scratch.drag, &mut scratch.charge, &mut scratch.medium] {
-            buffer.resize(block_len, Vec3::zeros());
-        }
-    }
-    let mut max_speed2 = 0.0f64;
-    for start in (0..n).step_by(BLOCK) {
-        let r = start..(start + BLOCK).min(n);
-        let block = BallBlock {
-            force: &mut force[r.clone()],
-            torque: &mut torque[r.clone()],
-            x: &mut x[r.clone()],
-            v: &mut v[r.clone()],
-            w: &mut w[r.clone()],
-            v_mid: &mut v_mid[r.clone()],
-            w_mid: &mut w_mid[r.clone()],
-        };
-        advance_block(p, block, scratch, sums, &mut max_speed2).map_err(|k| start + k)?;
-    }
-    sums.max_speed = max_speed2.sqrt();
-    Ok(())
-}
-
-/// The per-ball slices of one block of balls.
-struct BallBlock<'a> {
+/// The per-ball slices of a run of balls: contact force and torque sums (weight included; the
+/// update adds the body forces), state, mid-step velocities and the energy terms it writes.
+struct BallRun<'a> {
     force: &'a mut [Vec3],
     torque: &'a mut [Vec3],
     x: &'a mut [Vec3],
@@ -586,21 +506,50 @@ struct BallBlock<'a> {
     w: &'a mut [Vec3],
     v_mid: &'a mut [Vec3],
     w_mid: &'a mut [Vec3],
+    terms: &'a mut [BallTerms],
+}
+
+/// The ball update, the one both steps call (serially over all balls, on the pool over chunks
+/// of balls): body forces, local damping, kick and drift, in blocks of [`BLOCK`] balls in ball
+/// order, each ball's energy terms written to `terms` (summed by [`add_ball_terms`]). Returns
+/// the first ball (index in the run) whose velocity or spin is not finite.
+#[inline(always)]
+fn advance_balls(p: &StepParams, run: BallRun<'_>, scratch: &mut BodyScratch) -> Result<(), usize> {
+    let BallRun { force, torque, x, v, w, v_mid, w_mid, terms } = run;
+    let n = x.len();
+    let block_len = n.min(BLOCK);
+    for buffer in [&mut scratch.f_local, &mut scratch.q_local] {
+        buffer.resize(block_len, Vec3::zeros());
+    }
+    if p.has_body_forces() {
+        for buffer in [&mut scratch.drag, &mut scratch.charge, &mut scratch.medium] {
+            buffer.resize(block_len, Vec3::zeros());
+        }
+    }
+    for start in (0..n).step_by(BLOCK) {
+        let r = start..(start + BLOCK).min(n);
+        let block = BallRun {
+            force: &mut force[r.clone()],
+            torque: &mut torque[r.clone()],
+            x: &mut x[r.clone()],
+            v: &mut v[r.clone()],
+            w: &mut w[r.clone()],
+            v_mid: &mut v_mid[r.clone()],
+            w_mid: &mut w_mid[r.clone()],
+            terms: &mut terms[r.clone()],
+        };
+        advance_block(p, block, scratch).map_err(|k| start + k)?;
+    }
+    Ok(())
 }
 
 /// One block: body forces per ball, then local damping, kick and drift over the flat
-/// components of the block, then the per-ball energy terms summed in ball order.
+/// components of the block, then the per-ball energy terms.
 #[inline(always)]
-fn advance_block(
-    p: &StepParams,
-    b: BallBlock<'_>,
-    scratch: &mut BodyScratch,
-    sums: &mut StepSums,
-    max_speed2: &mut f64,
-) -> Result<(), usize> {
-    let BallBlock { force, torque, x, v, w, v_mid, w_mid } = b;
+fn advance_block(p: &StepParams, b: BallRun<'_>, scratch: &mut BodyScratch) -> Result<(), usize> {
+    let BallRun { force, torque, x, v, w, v_mid, w_mid, terms } = b;
     let n = x.len();
-    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
+    let body_forces = p.has_body_forces();
     let f_local = &mut scratch.f_local[..n];
     let q_local = &mut scratch.q_local[..n];
     if body_forces {
@@ -638,18 +587,37 @@ fn advance_block(
         if !(speed2 + w[i].norm_squared()).is_finite() {
             return Err(i);
         }
-        *max_speed2 = max_speed2.max(speed2);
         let (vm, wm) = (v_mid[i], w_mid[i]);
-        sums.energy[Term::GravityWork] -= p.mass * p.gravity * vm.z * p.dt;
-        sums.energy[Term::LocalDamping] -= (f_local[i].dot(&vm) + q_local[i].dot(&wm)) * p.dt;
+        let mut term = BallTerms {
+            gravity: p.mass * p.gravity * vm.z * p.dt,
+            local: (f_local[i].dot(&vm) + q_local[i].dot(&wm)) * p.dt,
+            speed2,
+            ..BallTerms::default()
+        };
         if body_forces {
             let relative = vm - scratch.medium[i];
-            sums.energy[Term::AirDrag] -= scratch.drag[i].dot(&relative) * p.dt;
-            sums.energy[Term::ChargeDamping] -= scratch.charge[i].dot(&relative) * p.dt;
-            sums.energy[Term::WallWork] += (scratch.drag[i] + scratch.charge[i]).dot(&scratch.medium[i]) * p.dt;
+            term.drag = scratch.drag[i].dot(&relative) * p.dt;
+            term.charge = scratch.charge[i].dot(&relative) * p.dt;
+            term.body_work = (scratch.drag[i] + scratch.charge[i]).dot(&scratch.medium[i]) * p.dt;
         }
+        terms[i] = term;
     }
     Ok(())
+}
+
+/// The balls' energy terms into the step's sums, in ball order, and the largest speed.
+fn add_ball_terms(p: &StepParams, terms: &[BallTerms], sums: &mut StepSums) {
+    sums.max_speed = terms.iter().fold(0.0f64, |m, t| m.max(t.speed2)).sqrt();
+    let body_forces = p.has_body_forces();
+    for term in terms {
+        sums.energy[Term::GravityWork] -= term.gravity;
+        sums.energy[Term::LocalDamping] -= term.local;
+        if body_forces {
+            sums.energy[Term::AirDrag] -= term.drag;
+            sums.energy[Term::ChargeDamping] -= term.charge;
+            sums.energy[Term::WallWork] += term.body_work;
+        }
+    }
 }
 
 /// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain
@@ -789,7 +757,7 @@ fn step_fused_avx2(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<S
 #[inline(always)]
 fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     let n = s.x.len();
-    let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, laws, extras, .. } = ws;
+    let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, laws, extras, terms, .. } = ws;
     touches.clear();
     shears.clear();
     serial.clear();
@@ -838,8 +806,10 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
             extras.push(e);
         }
     }
-    let (x, v, w) = (&mut s.x[..n], &mut s.v[..n], &mut s.w[..n]);
-    advance_balls(p, force, torque, body, x, v, w, v_mid, w_mid, &mut sums).map_err(|i| (i, NOT_FINITE.to_string()))?;
+    terms.resize(n, BallTerms::default());
+    let run = BallRun { force, torque, x: &mut s.x[..n], v: &mut s.v[..n], w: &mut s.w[..n], v_mid, w_mid, terms };
+    advance_balls(p, run, body).map_err(|i| (i, NOT_FINITE.to_string()))?;
+    add_ball_terms(p, terms, &mut sums);
     let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
     for pc in &serial.contacts {
         let [e_n, e_s, e_r] = pair_dissipation(pc, v_mid, w_mid, p.dt);
@@ -873,7 +843,7 @@ fn step_phased(
     let n_pairs = s.neighbors.pairs.len();
     let pair_len = n_pairs.div_ceil(chunks).max(1);
     let ball_len = n.div_ceil(chunks).max(1);
-    let Workspace { pair_chunks, wall_chunks, terms, force, torque, v_mid, w_mid, .. } = ws;
+    let Workspace { pair_chunks, wall_chunks, terms, force, torque, v_mid, w_mid, body_chunks, .. } = ws;
     pair_chunks.resize_with(chunks, Default::default);
     wall_chunks.resize_with(chunks, Default::default);
     pair_chunks.iter_mut().for_each(Chunk::clear);
@@ -932,34 +902,26 @@ fn step_phased(
         scatter_wall(wc.ball as usize, &wc.touch, &wc.law, &wc.extras, force, torque, mu_r, &mut sums);
     }
 
-    // 4. Body forces, local damping, leapfrog, per ball.
-    let body_forces = p.drag_factor > 0.0 || p.charge_rate > 0.0;
-    let (force, torque): (&[Vec3], &[Vec3]) = (force, torque);
-    let views =
-        s.x.chunks_mut(ball_len)
-            .zip(s.v.chunks_mut(ball_len))
-            .zip(s.w.chunks_mut(ball_len))
-            .zip(v_mid.chunks_mut(ball_len))
-            .zip(w_mid.chunks_mut(ball_len))
-            .zip(terms.chunks_mut(ball_len));
+    // 4. The ball update over chunks of balls.
+    body_chunks.resize_with(chunks, Default::default);
+    let views = force
+        .chunks_mut(ball_len)
+        .zip(torque.chunks_mut(ball_len))
+        .zip(s.x.chunks_mut(ball_len))
+        .zip(s.v.chunks_mut(ball_len))
+        .zip(s.w.chunks_mut(ball_len))
+        .zip(v_mid.chunks_mut(ball_len))
+        .zip(w_mid.chunks_mut(ball_len))
+        .zip(terms.chunks_mut(ball_len))
+        .zip(body_chunks.iter_mut());
     let first_failure = std::sync::Mutex::new(None::<usize>);
-    drive(pool, views, |c, (((((xs, vs), ws_), vms), wms), ts)| {
-        let base = c * ball_len;
-        for k in 0..xs.len() {
-            let i = base + k;
-            match advance_ball(p, force[i], torque[i], &mut xs[k], &mut vs[k], &mut ws_[k]) {
-                Ok((vm, wm, term)) => {
-                    vms[k] = vm;
-                    wms[k] = wm;
-                    ts[k] = term;
-                }
-                Err(()) => {
-                    let mut first = first_failure.lock().unwrap_or_else(|e| e.into_inner());
-                    if first.is_none_or(|b| i < b) {
-                        *first = Some(i);
-                    }
-                    return;
-                }
+    drive(pool, views, |c, ((((((((force, torque), x), v), w), v_mid), w_mid), terms), scratch)| {
+        let run = BallRun { force, torque, x, v, w, v_mid, w_mid, terms };
+        if let Err(k) = advance_balls(p, run, scratch) {
+            let i = c * ball_len + k;
+            let mut first = first_failure.lock().unwrap_or_else(|e| e.into_inner());
+            if first.is_none_or(|b| i < b) {
+                *first = Some(i);
             }
         }
     });
@@ -990,16 +952,7 @@ fn step_phased(
     });
 
     // 6. The remaining sums, in the plain loop's order: balls, then pairs and walls; events likewise.
-    sums.max_speed = terms.iter().fold(0.0f64, |m, t| m.max(t.speed2)).sqrt();
-    for term in terms.iter() {
-        sums.energy[Term::GravityWork] -= term.gravity;
-        sums.energy[Term::LocalDamping] -= term.local;
-        if body_forces {
-            sums.energy[Term::AirDrag] -= term.drag;
-            sums.energy[Term::ChargeDamping] -= term.charge;
-            sums.energy[Term::WallWork] += term.body_work;
-        }
-    }
+    add_ball_terms(p, terms, &mut sums);
     let mut add_dissipation = |[e_n, e_s, e_r]: [f64; 3]| {
         sums.energy[Term::ViscousNormal] += e_n;
         sums.energy[Term::ViscousShear] += e_s;
@@ -1018,4 +971,114 @@ fn step_phased(
         chunk.events.iter().for_each(|e| s.impacts.record(*e));
     }
     Ok(sums)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::DashpotMode;
+
+    const G: f64 = 9.81;
+    const M: f64 = 2.0;
+    const DT: f64 = 1e-3;
+
+    fn params(alpha: f64, charge_rate: f64) -> StepParams {
+        let law = LinearContactLaw::new(1e6, 1e6, 1e6, 1e6, 0.3, 0.0, 0.0, M, DashpotMode::Full);
+        let still = BowlState { centre: Vec3::zeros(), velocity: Vec3::zeros(), spin: 0.0, angle: 0.0, disc_angle: 0.0 };
+        StepParams {
+            dt: DT,
+            t: 0.0,
+            bowl: still,
+            geometry: Bowl { radius: 1.0, height: 1.0 },
+            radius: 0.01,
+            mass: M,
+            inertia: 1e-4,
+            max_overlap: 0.005,
+            rolling_friction: 0.0,
+            law_ball_ball: law,
+            law_ball_wall: law,
+            gravity: G,
+            alpha,
+            drag_rate: 0.0,
+            drag_factor: 0.0,
+            charge_rate,
+        }
+    }
+
+    /// Balls under their weight only, updated by `advance_balls`; returns (x, v, terms).
+    fn update(p: &StepParams, x0: &[Vec3], v0: &[Vec3]) -> (Vec<Vec3>, Vec<Vec3>, Vec<BallTerms>, Result<(), usize>) {
+        let n = x0.len();
+        let (mut x, mut v, mut w) = (x0.to_vec(), v0.to_vec(), vec![Vec3::zeros(); n]);
+        let mut force = vec![Vec3::new(0.0, 0.0, -M * G); n];
+        let mut torque = vec![Vec3::zeros(); n];
+        let (mut v_mid, mut w_mid, mut terms) = (vec![Vec3::zeros(); n], vec![Vec3::zeros(); n], vec![BallTerms::default(); n]);
+        let run = BallRun {
+            force: &mut force,
+            torque: &mut torque,
+            x: &mut x,
+            v: &mut v,
+            w: &mut w,
+            v_mid: &mut v_mid,
+            w_mid: &mut w_mid,
+            terms: &mut terms,
+        };
+        let out = advance_balls(p, run, &mut BodyScratch::default());
+        (x, v, terms, out)
+    }
+
+    #[test]
+    fn a_rising_ball_is_kicked_damped_and_its_energy_booked() {
+        // Weight -m g along z, v_z > 0: local damping adds -alpha m g, so v_z drops by
+        // (1 + alpha) g dt; x and y components carry no force and keep their speed.
+        let alpha = 0.4;
+        let p = params(alpha, 0.0);
+        let (x, v, terms, out) = update(&p, &[Vec3::new(0.1, 0.2, 0.3)], &[Vec3::new(1.0, -2.0, 3.0)]);
+        out.unwrap();
+        let vz = 3.0 - (1.0 + alpha) * G * DT;
+        assert!((v[0] - Vec3::new(1.0, -2.0, vz)).norm() < 1e-15);
+        assert!((x[0] - (Vec3::new(0.1, 0.2, 0.3) + v[0] * DT)).norm() < 1e-15);
+        let vm_z = 0.5 * (3.0 + vz);
+        let mut sums = StepSums::default();
+        add_ball_terms(&p, &terms, &mut sums);
+        // Gravity does -m g v_z dt on a rising ball; damping takes alpha m g v_z dt.
+        assert!((sums.energy[Term::GravityWork] + M * G * vm_z * DT).abs() < 1e-15);
+        assert!((sums.energy[Term::LocalDamping] - alpha * M * G * vm_z * DT).abs() < 1e-15);
+        assert!((sums.max_speed - v[0].norm()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn charge_damping_in_a_still_bowl_is_a_linear_drag() {
+        // F = -rate v on top of the weight; it dissipates rate v_mid . v_mid dt.
+        let rate = 0.5;
+        let p = params(0.0, rate);
+        let v0 = Vec3::new(2.0, 0.0, -1.0);
+        let (_, v, terms, out) = update(&p, &[Vec3::new(0.0, 0.0, 0.5)], &[v0]);
+        out.unwrap();
+        let expected = v0 + (Vec3::new(0.0, 0.0, -M * G) - v0 * rate) * (DT / M);
+        assert!((v[0] - expected).norm() < 1e-14);
+        let vm = 0.5 * (v0 + v[0]);
+        let mut sums = StepSums::default();
+        add_ball_terms(&p, &terms, &mut sums);
+        assert!((sums.energy[Term::ChargeDamping] - rate * vm.dot(&v0) * DT).abs() < 1e-15);
+        // The bowl is at rest: the charge's drive does no work.
+        assert_eq!(sums.energy[Term::WallWork], 0.0);
+    }
+
+    #[test]
+    fn blocks_do_not_change_a_ball_and_the_first_bad_ball_is_named() {
+        // 150 balls span three blocks of 64; each ball's update depends on itself only, so the
+        // threaded step's chunks (whose blocks start elsewhere) give the same bits.
+        let p = params(0.7, 0.3);
+        let x: Vec<Vec3> = (0..150).map(|k| Vec3::new(0.001 * k as f64, 0.0, 0.5)).collect();
+        let v: Vec<Vec3> = (0..150).map(|k| Vec3::new((k as f64).sin(), (k as f64).cos(), 0.1 * k as f64 - 7.0)).collect();
+        let (xs, vs, _, out) = update(&p, &x, &v);
+        out.unwrap();
+        for k in [0, 63, 64, 127, 128, 149] {
+            let (xk, vk, _, _) = update(&p, &x[k..k + 1], &v[k..k + 1]);
+            assert_eq!((xk[0], vk[0]), (xs[k], vs[k]), "ball {k}");
+        }
+        let mut bad = v.clone();
+        bad[70].y = f64::NAN;
+        assert_eq!(update(&p, &x, &bad).3, Err(70));
+    }
 }

@@ -44,7 +44,18 @@ pub fn value_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny
 /// A config from a dict of settings; missing keys take the defaults, keys of [`RUN_FLAGS`] are
 /// ignored. Names and types are checked here, ranges where the config is used
 /// ([`MillConfig::validate`], called once by every constructor of a mill).
-pub fn config_from_dict(d: &Bound<'_, PyDict>) -> PyResult<MillConfig> {
+/// A config may also be given as a `planetmill.MillConfig` (anything with a `core_dict()`).
+pub fn config_from_dict(config: &Bound<'_, PyAny>) -> PyResult<MillConfig> {
+    let owned;
+    let d = match config.cast::<PyDict>() {
+        Ok(d) => d,
+        Err(_) => {
+            let shown = || config.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into());
+            let not_a_config = || Error::config("config", shown(), "a dict of settings or a planetmill.MillConfig");
+            owned = config.call_method0("core_dict").map_err(|_| not_a_config())?;
+            owned.cast::<PyDict>().map_err(|_| not_a_config())?
+        }
+    };
     let mut c = MillConfig::default();
     for (k, value) in d.iter() {
         let key: String = k
@@ -84,7 +95,7 @@ pub fn vec3_array<'py>(py: Python<'py>, v: &[Vec3]) -> Bound<'py, PyAny> {
     numpy::ndarray::Array2::from_shape_vec((n, 3), flat).expect("n x 3 elements").into_pyarray(py).into_any()
 }
 
-pub fn vec3_from(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<Vec3>> {
+fn vec3_from(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<Vec3>> {
     let item = d.get_item(key)?.ok_or_else(|| PyErr::from(Error::State(format!("missing '{key}'"))))?;
     let arr: PyReadonlyArray2<'_, f64> =
         item.extract().map_err(|_| PyErr::from(Error::State(format!("'{key}' must be a float64 array of shape (N, 3)"))))?;
