@@ -1001,6 +1001,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rolling-friction", type=float, default=0.0,
                    help="rolling resistance mu_r: LIGGGHTS rolling_friction cdt, planetmill rolling_friction (default 0: off)")
     p.add_argument("--sample", type=float, default=1e-3, help="sampling interval of power and energy [s] (default 1e-3)")
+    p.add_argument("--seed", type=int, default=1, help="planetmill's placement seed of the shared charge (default 1)")
     p.add_argument("--settle", type=float, default=0.3, help="planetmill settle time before milling [s] (default 0.3)")
     p.add_argument("--start-seconds", type=float, default=0.0,
                    help="start both codes from planetmill's charge after this many seconds of milling, rounded up to whole disc turns (default 0: at rest after settling)")
@@ -1068,6 +1069,7 @@ def main(argv: list[str] | None = None) -> int:
                 rolling_friction=args.rolling_friction,
                 dt=args.dt,
                 settle_seconds=args.settle,
+                seed=args.seed,
                 **extra,
             ).resolved()
         except (PlanetmillError, TypeError) as e:
