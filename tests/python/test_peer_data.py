@@ -11,7 +11,7 @@ import pytest
 from planetmill.measured import load_measured
 
 DATA = Path(__file__).resolve().parents[1] / "data"
-FILES = {"liggghts_no_effect.csv": False}
+FILES = {"liggghts_no_effect.csv": False, "liggghts_rolling_cdt.csv": True}
 
 
 @pytest.mark.parametrize("name, rolling", FILES.items())
