@@ -532,8 +532,7 @@ def blocking_standard_error(values: np.ndarray, confidence: float = 0.99) -> tup
     stat = np.array([n * (g / v) ** 2 if v > 0 else 0.0 for n, g, v in zip(sizes, gamma, s2)])
     tail = np.cumsum(stat[::-1])[::-1]
     k = next((j for j in range(levels) if tail[j] < chi2.ppf(confidence, levels - j)), levels - 1)
-    block = len(values) // sizes[k] if sizes[k] else 1
-    return math.sqrt(s2[k] / sizes[k]), int(2**k if block < 1 else 2**k)
+    return math.sqrt(s2[k] / sizes[k]), 2**k
 
 
 @dataclass(frozen=True)
@@ -927,12 +926,16 @@ def csv_comments(rows: list[dict[str, Any]], cfg: dict[str, Any], args: argparse
         + (f"planetmill's charge (seed {cfg.get('seed')}) after whole disc turns of milling (positions and velocities; spins and contact"
            " history zero: LIGGGHTS 3.8 cannot set spins), past the start-up: " + ", ".join(f"{r['speed_rpm']:g} r/min {r['start_turns']} turns = {r['start_time_s']:.3f} s" for r in rows)
            if rows[0].get("start_turns") else f"planetmill's settled charge at rest (seed {cfg.get('seed')})"),
-        "power: wall work rate from fix mesh/surface/stress, averaged over every step of each 1 ms; kinetic energy per ball (lab,"
-        " and relative to the bowl) from 1 ms dumps, planetmill's definitions",
-        "steady values: start-up dropped at the later of the MSER-5 truncations (White 1997) of the 1 ms power and lab kinetic"
-        " series; power_sd_w = standard error of the steady mean, the larger of automated blocking (Flyvbjerg-Petersen levels,"
-        " Jonsson 2018 choice) and sd * sqrt(tau / n) with tau the integrated autocorrelation time (Sokal window, c = 5); it is the"
-        " error of this window's mean, not the spread between charges (see tests/data/README.md)",
+        (
+            "power: wall work rate from fix mesh/surface/stress, averaged over every step of each 1 ms; kinetic energy per ball (lab,"
+            " and relative to the bowl) from 1 ms dumps, planetmill's definitions"
+        ),
+        (
+            "steady values: start-up dropped at the later of the MSER-5 truncations (White 1997) of the 1 ms power and lab kinetic"
+            " series; power_sd_w = standard error of the steady mean, the larger of automated blocking (Flyvbjerg-Petersen levels,"
+            " Jonsson 2018 choice) and sd * sqrt(tau / n) with tau the integrated autocorrelation time (Sokal window, c = 5); it is the"
+            " error of this window's mean, not the spread between charges (see tests/data/README.md)"
+        ),
     ]
     for r in rows:
         lg = r["liggghts"]

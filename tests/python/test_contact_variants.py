@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from planetmill import MillConfig, _core
 from planetmill.exceptions import ConfigError
 

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from planetmill import MillConfig, _core
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from planetmill.measured import load_measured
 
 DATA = Path(__file__).resolve().parents[1] / "data"
