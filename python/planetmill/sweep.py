@@ -154,31 +154,69 @@ def _usable(out: Any) -> dict[str, Any] | None:
     return charge if version == CODE_VERSION else None
 
 
-def _run_serial(todo: Todo, groups: Groups, seconds: float, sample_interval: float, finish: Finish) -> None:
-    config_of = dict(todo)
-    group_of = {k: g for g, keys in enumerate(groups) for k in keys}
-    left = [len(keys) for keys in groups]
-    charges: dict[int, Any] = {}  # group -> its charge, None, or the settle's error
-    for key, cfg in todo:
-        g = group_of.get(key)
+#: What a worker makes: ("run", key, settled charge or None) or ("settle", group index).
+Job = tuple[Any, ...]
+
+
+class _Plan:
+    """What a sweep makes, the same on every executor: one settle job per settle group, after
+    which each run of the group continues from its charge, and a run job for every other run.
+    The executors only decide where and when a job runs."""
+
+    def __init__(self, todo: Todo, seconds: float, sample_interval: float):
+        self.todo, self.seconds, self.sample_interval = todo, seconds, sample_interval
+        self.groups = _settle_groups(todo)
+        self.config_of = dict(todo)
+        grouped = {k for keys in self.groups for k in keys}
+        self.lone = [k for k, _ in todo if k not in grouped]
+
+    def first_jobs(self) -> list[Job]:
+        """The jobs that wait for nothing: the settles (their groups' runs wait for them), then
+        the runs that settle themselves."""
+        return [("settle", g) for g in range(len(self.groups))] + [("run", k, None) for k in self.lone]
+
+    def call(self, job: Job) -> tuple[Callable[..., Any], tuple[Any, ...]]:
+        """The function a job runs and its arguments (picklable, for a worker process)."""
+        if job[0] == "settle":
+            return _settle_record, (self.config_of[self.groups[job[1]][0]],)
+        key, charge = job[1], job[2]
+        args: tuple[Any, ...] = (key, self.config_of[key], self.seconds, self.sample_interval)
+        return _simulate_record, (args + (charge,) if charge is not None else args)
+
+    def settled(self, group: int, out: Any) -> tuple[list[Job], list[tuple[str, Any]]]:
+        """After a group's settle gave ``out`` ((code version, charge), or its error): the runs
+        to make from the charge, or, when the settle failed, each run of the group with that
+        error (the settle every run of the group would make fails for each)."""
+        if isinstance(out, BaseException):
+            return [], [(k, out) for k in self.groups[group]]
+        charge = _usable(out)
+        return [("run", k, charge) for k in self.groups[group]], []
+
+    def describe(self, job: Job) -> str:
+        if job[0] == "settle":
+            speeds = ", ".join(f"{self.config_of[k].speed_rpm:g}" for k in self.groups[job[1]])
+            return f"settling the charge of the sweep entries with speed_rpm={speeds}"
+        return f"making sweep entry with speed_rpm={self.config_of[job[1]].speed_rpm:g}"
+
+
+def _run_serial(plan: _Plan, finish: Finish) -> None:
+    """In this process, one job after the other; a group's runs right after its settle, so one
+    charge is held at a time."""
+    queue: deque[Job] = deque(plan.first_jobs())
+    while queue:
+        job = queue.popleft()
+        func, args = plan.call(job)
         try:
-            if g is None:
-                out: Any = _simulate_record(key, cfg, seconds, sample_interval)
-            else:
-                if g not in charges:
-                    try:
-                        charges[g] = _usable(_settle_record(config_of[groups[g][0]]))
-                    except PlanetmillError as e:
-                        charges[g] = e  # the settle every run of the group would make fails for each
-                left[g] -= 1
-                charge = charges[g] if left[g] else charges.pop(g)
-                if isinstance(charge, BaseException):
-                    raise charge
-                args = (key, cfg, seconds, sample_interval)
-                out = _simulate_record(*args, charge) if charge is not None else _simulate_record(*args)
+            out: Any = func(*args)
         except PlanetmillError as e:
             out = e
-        finish(key, out)
+        if job[0] == "run":
+            finish(job[1], out)
+            continue
+        runs, failed = plan.settled(job[1], out)
+        queue.extendleft(reversed(runs))
+        for key, err in failed:
+            finish(key, err)
 
 
 @contextmanager
@@ -226,10 +264,6 @@ def _worker_main(conn: Any, main_pid: int) -> None:
             conn.send(("err", PlanetmillError(f"{type(reply[1]).__name__}: {reply[1]}")))
 
 
-#: What a worker makes: ("run", key, settled charge or None) or ("settle", group index).
-Job = tuple[Any, ...]
-
-
 class _Worker:
     """One worker process, its end of the pipe, and the job it is doing (if any)."""
 
@@ -258,7 +292,7 @@ class _Worker:
         self.conn.close()
 
 
-def _run_processes(todo: Todo, groups: Groups, seconds: float, sample_interval: float, workers: int, finish: Finish) -> None:
+def _run_processes(plan: _Plan, workers: int, finish: Finish) -> None:
     """Local worker processes, one job each at a time: first one settle per settle group (and
     the runs of no group), then each run of a group once its group's charge has settled,
     continuing from it. A worker that dies (SIGKILL, crash) is replaced and its job given to
@@ -269,36 +303,20 @@ def _run_processes(todo: Todo, groups: Groups, seconds: float, sample_interval: 
     3.11 the executor can hang for good when a worker is killed while another one starts,
     which the kill-and-resume tests hit.)"""
     ctx = _mp_context()
-    config_of = dict(todo)
-    grouped = {k for keys in groups for k in keys}
-    # Settles first (the runs of a group wait for them), then the runs that settle themselves.
-    queue: deque[Job] = deque([("settle", g) for g in range(len(groups))] + [("run", k, None) for k, _ in todo if k not in grouped])
-    unfinished = len(todo)
+    queue: deque[Job] = deque(plan.first_jobs())
+    unfinished = len(plan.todo)
     pool: list[_Worker] = []
     deaths = 0
 
-    def message(job: Job) -> tuple[Any, tuple[Any, ...]]:
-        if job[0] == "settle":
-            return _settle_record, (config_of[groups[job[1]][0]],)
-        key, charge = job[1], job[2]
-        args: tuple[Any, ...] = (key, config_of[key], seconds, sample_interval)
-        return _simulate_record, (args + (charge,) if charge is not None else args)
-
-    def describe(job: Job) -> str:
-        if job[0] == "settle":
-            speeds = ", ".join(f"{config_of[k].speed_rpm:g}" for k in groups[job[1]])
-            return f"settling the charge of the sweep entries with speed_rpm={speeds}"
-        return f"making sweep entry with speed_rpm={config_of[job[1]].speed_rpm:g}"
-
     try:
         with _sigint_deferred():  # a worker interrupted half-way through its start cannot be stopped cleanly
-            pool = [_Worker(ctx) for _ in range(min(workers, len(todo)))]
+            pool = [_Worker(ctx) for _ in range(min(workers, len(plan.todo)))]
         while queue or any(w.task is not None for w in pool):
             for w in pool:
                 if w.task is None and queue:
                     w.task = queue.popleft()
                     try:
-                        w.conn.send(message(w.task))
+                        w.conn.send(plan.call(w.task))
                     except (OSError, ValueError):
                         pass  # it died: seen below through its sentinel
             busy = [w for w in pool if w.task is not None]
@@ -320,14 +338,12 @@ def _run_processes(todo: Todo, groups: Groups, seconds: float, sample_interval: 
                     if job[0] == "run":
                         unfinished -= 1
                         finish(job[1], reply[1])
-                    elif reply[0] == "err":
-                        # The settle that each run of the group would make fails: each run fails so.
-                        for k in groups[job[1]]:
-                            unfinished -= 1
-                            finish(k, reply[1])
-                    else:
-                        charge = _usable(reply[1])
-                        queue.extend(("run", k, charge) for k in groups[job[1]])
+                        continue
+                    runs, failed = plan.settled(job[1], reply[1])
+                    queue.extend(runs)
+                    for k, err in failed:
+                        unfinished -= 1
+                        finish(k, err)
                     continue
                 # The worker died before answering: its job goes back to the front of the queue.
                 w.kill()
@@ -337,7 +353,7 @@ def _run_processes(todo: Todo, groups: Groups, seconds: float, sample_interval: 
                 if deaths > MAX_POOL_RESTARTS:
                     raise PlanetmillError(
                         f"sweep: worker processes died {deaths} times in a row (last exit code "
-                        f"{w.proc.exitcode}, {describe(job)}); "
+                        f"{w.proc.exitcode}, {plan.describe(job)}); "
                         f"{unfinished} runs not made (finished runs are in the store; rerun to resume)"
                     )
                 what = "its run is made again" if job[0] == "run" else "its settle is made again"
@@ -377,27 +393,30 @@ def _dask_client(scheduler: Any) -> tuple[Any, bool]:
         raise PlanetmillError(f"cannot reach the Dask scheduler at {scheduler} (--scheduler): {e}") from None
 
 
-def _run_dask(todo: Todo, groups: Groups, seconds: float, sample_interval: float, scheduler: Any, finish: Finish) -> None:
+def _run_dask(plan: _Plan, scheduler: Any, finish: Finish) -> None:
     """One Dask task per settle group and per run; a run of a group depends on its group's
     settle task (Dask hands it the charge, or the settle's error)."""
     from dask.distributed import as_completed
 
     client, own = _dask_client(scheduler)
-    config_of = dict(todo)
     futures: list[Any] = []
     settles: list[Any] = []
     try:
         settle_of = {}
-        for group in groups:
-            fut = client.submit(_settle_record, config_of[group[0]], pure=False)
-            settles.append(fut)
-            settle_of.update(dict.fromkeys(group, fut))
         keys: dict[str, str] = {}
-        for k, c in todo:
-            if k in settle_of:
-                fut = client.submit(_simulate_after_settle, k, c, seconds, sample_interval, settle_of[k], pure=False)
+        for job in plan.first_jobs():
+            func, args = plan.call(job)
+            fut = client.submit(func, *args, pure=False)
+            if job[0] == "settle":
+                settles.append(fut)
+                settle_of.update(dict.fromkeys(plan.groups[job[1]], fut))
             else:
-                fut = client.submit(_simulate_record, k, c, seconds, sample_interval, pure=False)
+                keys[fut.key] = job[1]
+                futures.append(fut)
+        for k, settle in settle_of.items():
+            # Dask hands the run its group's settle output (or the settle's error) as a dependency.
+            c = plan.config_of[k]
+            fut = client.submit(_simulate_after_settle, k, c, plan.seconds, plan.sample_interval, settle, pure=False)
             keys[fut.key] = k
             futures.append(fut)
         del settle_of
@@ -513,15 +532,15 @@ def run_sweep(
                 results[key] = rec
             bar.update(1)
 
-        groups = _settle_groups(todo)
+        plan = _Plan(todo, seconds, sample_interval)
         if not todo:
             pass
         elif scheduler is not None:
-            _run_dask(todo, groups, seconds, sample_interval, scheduler, finish)
+            _run_dask(plan, scheduler, finish)
         elif workers == 1:
-            _run_serial(todo, groups, seconds, sample_interval, finish)
+            _run_serial(plan, finish)
         else:
-            _run_processes(todo, groups, seconds, sample_interval, workers or os.cpu_count() or 1, finish)
+            _run_processes(plan, workers or os.cpu_count() or 1, finish)
     finally:
         if bar is not None:
             bar.close()
