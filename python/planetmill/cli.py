@@ -121,7 +121,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[MillConfig, float]:
 def check_step_count(cfg: MillConfig, seconds: float, default: MillConfig | None = None) -> None:
     """Refuse a run of more than MAX_STEPS time steps, naming the setting that makes it so
     long: of settle time, milled time and dt, the one whose default value shortens the run most."""
-    dt = float(cfg.dt)  # resolved
+    dt = cfg.step_s  # resolved
     steps = (cfg.settle_seconds + seconds) / dt
     if steps <= MAX_STEPS:
         return
@@ -129,7 +129,7 @@ def check_step_count(cfg: MillConfig, seconds: float, default: MillConfig | None
     options = {
         "--settle": (cfg.settle_seconds, (d.settle_seconds + seconds) / dt),
         "--seconds": (seconds, (cfg.settle_seconds + DEFAULT_SECONDS) / dt),
-        "--dt": (dt, (cfg.settle_seconds + seconds) / float(d.dt)),
+        "--dt": (dt, (cfg.settle_seconds + seconds) / d.step_s),
     }
     name = min(options, key=lambda k: options[k][1])
     raise ConfigError(
@@ -311,7 +311,7 @@ def run_simulation(
     cfg = cfg.resolved()
     mill = _core.Mill(cfg.core_dict())
     mill.record_balls = record_balls
-    dt = float(cfg.dt)
+    dt = cfg.step_s
     total = round(seconds / dt)
     every = max(1, round(sample_interval / dt))
     if total > 0:
