@@ -15,8 +15,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from .simulate import DEFAULT_SAMPLE_INTERVAL, DEFAULT_SECONDS
 

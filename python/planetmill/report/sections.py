@@ -4,7 +4,8 @@ markdown``, in order; append to it to add a section."""
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from .. import analysis, paper
 from .study import Study
@@ -123,9 +124,9 @@ def section_bowl_motion(study: Study) -> str:
     return "\n".join([
         "## Bowl motion (Fig. 5)",
         "",
-        f"The bowl centre moves on a circle of R = {study.base.disc_radius * 1e3:g} mm; at 200 r/min its speed is "
+        (f"The bowl centre moves on a circle of R = {study.base.disc_radius * 1e3:g} mm; at 200 r/min its speed is "
         f"R w = {study.base.disc_radius * w:.3f} m/s (paper Fig. 5: the same sine and cosine components). "
-        f"Kinematics reading: `{study.base.kinematics}`.",
+        f"Kinematics reading: `{study.base.kinematics}`."),
         "",
         _img(study, "5", "Fig. 5"),
     ])
@@ -173,13 +174,13 @@ def section_calibration(study: Study) -> str:
     return "\n".join([
         "## Power calibration (Table 2, Fig. 6)",
         "",
-        "V = V_dn = V_ds fitted per speed with L_d = 0.4, as the paper did, to the measured power. Every power here is "
+        ("V = V_dn = V_ds fitted per speed with L_d = 0.4, as the paper did, to the measured power. Every power here is "
         "a **steady power** (see Definitions) ± its standard error; a smooth curve of it against V (weighted by 1/SEM^2, "
         "docs/reproduce.md) is fitted per speed and solved for the target by Brent's method; the "
         "uncertainty of V is the curve's error over its slope. Where no V in the range gives the target, the table says "
         "so and gives the closest V (bounded minimiser) and the error left. 'planetmill steady power' is a separate run at the "
         "calibrated V (rounded to 4 decimals). Relative errors: (planetmill steady - measured) / measured; the paper's column "
-        "is unsigned. No mechanical loss in this table (the paper's relative errors match the raw measurements).",
+        "is unsigned. No mechanical loss in this table (the paper's relative errors match the raw measurements)."),
         "",
         _table(["speed r/min", "paper V", "planetmill V", "paper power W", "planetmill steady power W", "difference W",
                 "measured W", "paper error %", "planetmill error %"], rows),
@@ -190,8 +191,8 @@ def section_calibration(study: Study) -> str:
         "",
         "### One V for all speeds",
         "",
-        "The paper found no single V that works (over 40 % error at 300 r/min). planetmill's global V minimises the sum of "
-        "squared relative errors over the speeds:",
+        ("The paper found no single V that works (over 40 % error at 300 r/min). planetmill's global V minimises the sum of "
+        "squared relative errors over the speeds:"),
         "",
         _table(["loss", "global V", "speed", "target W", "steady curve W", "error %"], g_rows),
         "",
@@ -207,9 +208,9 @@ def section_calibration(study: Study) -> str:
         "",
         _img(study, "6", "Fig. 6"),
         "",
-        f"Linear fit of planetmill's calibrated power vs speed: R^2 = {sm['power_linear']['r2']:.3f} "
+        (f"Linear fit of planetmill's calibrated power vs speed: R^2 = {sm['power_linear']['r2']:.3f} "
         f"(paper's measured power: R^2 {paper.POWER_LINEAR_R2}; the shipped measured values give "
-        f"{sm['measured_power_linear']['r2']:.3f}).",
+        f"{sm['measured_power_linear']['r2']:.3f})."),
     ])
 
 
@@ -225,8 +226,8 @@ def section_sensitivity(study: Study) -> str:
     return "\n".join([
         "## Sensitivity to the viscous damping (Fig. 7)",
         "",
-        "Power at 400 r/min, L_d = 0.4. The paper gives the power only at its calibrated V = 0.6 (147 W, Table 2); its "
-        "text says that more damping lowers the power, which planetmill reproduces in direction, not in size.",
+        ("Power at 400 r/min, L_d = 0.4. The paper gives the power only at its calibrated V = 0.6 (147 W, Table 2); its "
+        "text says that more damping lowers the power, which planetmill reproduces in direction, not in size."),
         "",
         _table(["V", "paper W", "planetmill steady W", "planetmill mean W", "difference (steady) W"], rows),
         "",
@@ -244,8 +245,8 @@ def section_kinetic(study: Study) -> str:
     return "\n".join([
         "## Kinetic energy (Figs. 10, 11)",
         "",
-        "Time mean of the total kinetic energy (translation + rotation, Eq. 7) over the run, per ball, at the calibrated V. "
-        "The paper gives no table, only the range 0.01-0.07 J and a power law with R^2 = 0.98.",
+        ("Time mean of the total kinetic energy (translation + rotation, Eq. 7) over the run, per ball, at the calibrated V. "
+        "The paper gives no table, only the range 0.01-0.07 J and a power law with R^2 = 0.98."),
         "",
         _table(["speed r/min", "lab J", "relative to bowl J", "1/2 m (R w)^2 J"], rows),
         "",
@@ -279,13 +280,13 @@ def section_friction(study: Study) -> str:
     return "\n".join([
         "## Friction and the split of the input power (Figs. 12, 13)",
         "",
-        "Friction power is the friction work (Eq. 8) over the milled time, at the calibrated V; the paper's friction power "
-        "is its fraction times its model power.",
+        ("Friction power is the friction work (Eq. 8) over the milled time, at the calibrated V; the paper's friction power "
+        "is its fraction times its model power."),
         "",
         _table(["speed r/min", "paper friction %", "planetmill friction %", "difference (points)", "paper friction W", "planetmill friction W"], rows),
         "",
-        "Where the wall power goes (W, mean over the run; 'stored' is the growth of kinetic + strain energy, the "
-        "start-up transient; input + gravity = sinks + stored + residual):",
+        ("Where the wall power goes (W, mean over the run; 'stored' is the growth of kinetic + strain energy, the "
+        "start-up transient; input + gravity = sinks + stored + residual):"),
         "",
         _table(["speed", "input", "friction", "viscous normal", "viscous shear", "local damping", "other sinks", "gravity",
                 "stored", "residual"], split_rows),
@@ -300,8 +301,8 @@ def section_picture(study: Study) -> str:
     return "\n".join([
         "## The balls in the bowl (Figs. 2, 8)",
         "",
-        f"Positions in the bowl frame over {study.settings.picture_revolutions:g} disc revolution(s) at "
-        f"{study.picture.config.speed_rpm:g} r/min (top and side views).",
+        (f"Positions in the bowl frame over {study.settings.picture_revolutions:g} disc revolution(s) at "
+        f"{study.picture.config.speed_rpm:g} r/min (top and side views)."),
         "",
         _img(study, "8", "Figs. 2/8"),
     ])
@@ -326,8 +327,8 @@ def section_runs(study: Study) -> str:
     return "\n".join([
         "## Every run",
         "",
-        f"All {study.n_runs} runs of this report, also in [{RUNS_CSV}]({RUNS_CSV}) (one line each, every setting that "
-        "differs between them). Energy-balance residual: |E_w + W_g - (dE_k + dE_s + E_f + E_v + E_l)| / E_w at the end of the run.",
+        (f"All {study.n_runs} runs of this report, also in [{RUNS_CSV}]({RUNS_CSV}) (one line each, every setting that "
+        "differs between them). Energy-balance residual: |E_w + W_g - (dE_k + dE_s + E_f + E_v + E_l)| / E_w at the end of the run."),
         "",
         _table(["purpose", "speed r/min", "kinematics", "balls", "V", "dt s", "milled s", "mean power W", "steady power W",
                 "residual", "reused"], rows),
@@ -370,15 +371,15 @@ def section_definitions(study: Study) -> str:
     return "\n".join([
         "## Definitions and runs",
         "",
-        "- **Mean power** (`power_w` = `power_mean_w` in summary.json and every planetmill output): wall work over the "
-        "whole milled time, start-up included: the paper's definition.",
-        "- **Steady power** (`power_steady_w`): the power after the start-up, cut off where the series is found to "
+        ("- **Mean power** (`power_w` = `power_mean_w` in summary.json and every planetmill output): wall work over the "
+        "whole milled time, start-up included: the paper's definition."),
+        ("- **Steady power** (`power_steady_w`): the power after the start-up, cut off where the series is found to "
         "become stationary (`steady_start_s`), ± its standard error from the statistical inefficiency (docs/model.md). "
-        "Every comparison with a measured power uses the steady power.",
-        "- A run of a few tenths of a second is mostly start-up, so its mean power can be several times its steady "
+        "Every comparison with a measured power uses the steady power."),
+        ("- A run of a few tenths of a second is mostly start-up, so its mean power can be several times its steady "
         "power; powers of the same setting from groups with different milled times or definitions differ for that "
         "reason (the loop's and the Burgio comparison's runs are shorter than the calibration's, to keep the report's "
-        "cost down).",
+        "cost down)."),
         "",
         _table(["purpose", "runs", "milled s", "dt s", "largest residual", "power shown"], rows),
     ])
@@ -404,17 +405,17 @@ def section_loop(study: Study) -> str:
     return "\n".join([
         "## Closing the loop: the effect the model lacks",
         "",
-        "The paper needed a different viscous damping at every speed and still missed 500 r/min by 28 %. "
+        ("The paper needed a different viscous damping at every speed and still missed 500 r/min by 28 %. "
         "`planetmill loop` fits the paper's model with ONE V for all speeds (L_d = 0.4), reads the residual, "
         "then refits with each candidate missing effect and scores it by AICc and leave-one-speed-out error "
-        f"(design runs of {j['settings']['seconds']:g} s; see docs/loop.md).",
+        f"(design runs of {j['settings']['seconds']:g} s; see docs/loop.md)."),
         "",
         _table(["candidate", "error %", "leave-one-out %", "AICc", "fitted parameters"], rows),
         "",
         _table(["speed r/min", "measured W", "before W", "before error %", f"after ({j['effect']}) W", "after error %"], by_speed),
         "",
-        f"**Effect chosen: {j['effect']}.** Mean error {j['error_before_pct']:.1f} % before, {j['error_after_pct']:.1f} % after; "
-        f"leave-one-speed-out {j['loo_error_before_pct']:.1f} % before, {j['loo_error_after_pct']:.1f} % after.",
+        (f"**Effect chosen: {j['effect']}.** Mean error {j['error_before_pct']:.1f} % before, {j['error_after_pct']:.1f} % after; "
+        f"leave-one-speed-out {j['loo_error_before_pct']:.1f} % before, {j['loo_error_after_pct']:.1f} % after."),
         "",
         *_loop_extras(j),
         "```",

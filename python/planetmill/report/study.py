@@ -119,7 +119,7 @@ def run_study(
     if len(measured) < 2:
         raise ConfigError(f"invalid option: speeds {list(settings.speeds)}: at least two of the measured speeds "
                           f"{[m.speed_rpm for m in measured_all]}")
-    kw: dict[str, Any] = dict(store=store, workers=workers, scheduler=scheduler, progress=progress)
+    kw: dict[str, Any] = {"store": store, "workers": workers, "scheduler": scheduler, "progress": progress}
     si = settings.sample_interval
     cal = calibrate(
         measured, base, seconds=settings.seconds, viscous_grid=settings.viscous_grid, mechanical_losses=LOSSES,
@@ -161,7 +161,6 @@ def run_study(
     # global V), every candidate effect tried. Runs go through the same store.
     from .. import burgio
     from ..loop import run_loop
-
     from ..sweep import collect_runs
 
     loop_seconds = LOOP_SECONDS.get(settings.name, settings.seconds)

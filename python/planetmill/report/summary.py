@@ -61,7 +61,7 @@ def build_summary(study: Study) -> dict[str, Any]:
     for m in study.measured:
         n = m.speed_rpm
         rec = study.calibrated[n]
-        p, sem = run_power(rec)
+        p, _sem = run_power(rec)
         row = study.model_row(n)
         c0, c10 = cal0[n], cal10[n]
         split = analysis.power_split(rec.summary)
