@@ -135,7 +135,7 @@ OBSERVED_SERIES = {
 }
 
 
-def _samples(series: Mapping[str, np.ndarray], name: str, kind: str, n_balls: int) -> tuple[np.ndarray, float]:
+def samples(series: Mapping[str, np.ndarray], name: str, kind: str, n_balls: int) -> tuple[np.ndarray, float]:
     t = np.asarray(series["time"], dtype=float)
     y = np.asarray(series[name], dtype=float)
     if len(t) < 3:
@@ -154,17 +154,17 @@ def _samples(series: Mapping[str, np.ndarray], name: str, kind: str, n_balls: in
 def steady_observables(series: Mapping[str, np.ndarray], n_balls: int) -> dict[str, SteadyEstimate]:
     """Steady estimates of ``OBSERVED_SERIES`` from one run's series, all from one start: the
     latest of the starts detected on each (every observable steady)."""
-    samples = {k: _samples(series, name, kind, n_balls) for k, (name, kind) in OBSERVED_SERIES.items()}
-    if any(len(x) < MIN_SAMPLES or not np.all(np.isfinite(x)) for x, _ in samples.values()):
-        return {k: SteadyEstimate.nan() for k in samples}
-    start = max(detect_start(x) for x, _ in samples.values())
-    return {k: steady_mean(x, dt, start) for k, (x, dt) in samples.items()}
+    per = {k: samples(series, name, kind, n_balls) for k, (name, kind) in OBSERVED_SERIES.items()}
+    if any(len(x) < MIN_SAMPLES or not np.all(np.isfinite(x)) for x, _ in per.values()):
+        return {k: SteadyEstimate.nan() for k in per}
+    start = max(detect_start(x) for x, _ in per.values())
+    return {k: steady_mean(x, dt, start) for k, (x, dt) in per.items()}
 
 
 def summary_fields(series: Mapping[str, np.ndarray], n_balls: int) -> dict[str, Any]:
     """The steady keys of a run's summary (``simulate.summarize``), see docs/model.md."""
     est = steady_observables(series, n_balls)
-    power_samples, _ = _samples(series, "wall_work", "rate", n_balls)
+    power_samples, _ = samples(series, "wall_work", "rate", n_balls)
     p = est["power"]
     return {
         "power_mean_sem_w": whole_mean_sem(power_samples),
@@ -186,6 +186,7 @@ __all__ = [
     "statistical_inefficiency",
     "detect_start",
     "steady_mean",
+    "samples",
     "whole_mean_sem",
     "steady_observables",
     "summary_fields",

@@ -1,23 +1,33 @@
-"""The loop on data that carries an effect nobody declared to it (issue 4).
+"""The loop on data that carries an effect nobody declared to it (issues 4, 12, 16).
 
 'Measured' data are made by planetmill itself with one effect switched on and its parameter
 hidden, plus 2 % Gaussian noise (power, friction power and kinetic energy relative to the bowl,
-as a lab with high-speed video or another simulator would give them). The loop, told nothing,
-must name the effect, recover its parameter within its 95 % interval and cut the
-leave-one-speed-out error at least in half; data without a hidden effect must give 'none'.
-All runs share one results store, so the model's design runs are made once.
+as a lab with high-speed video or another simulator would give them), all steady values. The
+loop, told nothing, must name the effect, recover its parameter within its 95 % interval and
+cut the leave-one-speed-out error at least in half; data without a hidden effect, or made by the
+kernel under another model form, must give 'none'. All runs share one results store (a session
+fixture), so the model's design runs are made once.
 """
 
+import math
+import os
+import subprocess
+import sys
+
 import pytest
+from scipy import stats
 
 from planetmill import MillConfig
-from planetmill.loop import run_loop, synthetic_data
+from planetmill.loop import BASE_PARAMS, KERNEL_EFFECTS, chi_bar_square_sf, run_loop, synthetic_data
 
-SPEEDS = (200.0, 300.0, 400.0, 500.0)
-SECONDS = 0.1
+SPEEDS = (200.0, 350.0, 500.0)
+SECONDS = 0.15
 COLUMNS = ("power_w", "friction_power_w", "kinetic_rel_per_ball_j")
 BASE = MillConfig(settle_seconds=0.05)
 TRUTH = BASE.with_(viscous_normal=0.3, viscous_shear=0.3)
+#: CI settings: one run per design point (short runs cannot reach SEM < sd / 3 anyway; the
+#: surfaces carry the points' real errors), truth runs replicated up to 3 seeds.
+LOOP_KW = dict(max_replicas=1, progress=False)
 
 CASES = {
     "drive_train": (dict(drive_train={"c0_w": 35.0}), "c0_w", 35.0),
@@ -25,41 +35,126 @@ CASES = {
     "air_drag": (dict(hidden={"air_drag_cd": 800.0}), "air_drag_cd", 800.0),
 }
 
+PHYSICAL = {p.name: p.physical for ps in KERNEL_EFFECTS.values() for p in ps} | {p.name: p.physical for p in BASE_PARAMS.values()}
 
-@pytest.fixture(scope="module")
+
+@pytest.fixture(scope="session")
 def store(tmp_path_factory):
-    return tmp_path_factory.mktemp("loop") / "runs.db"
+    # PLANETMILL_TEST_STORE keeps the design runs between local sessions (CI: a fresh one).
+    return os.environ.get("PLANETMILL_TEST_STORE") or tmp_path_factory.mktemp("loop") / "runs.db"
 
 
-def loop_on(store, **hidden):
-    data = synthetic_data(TRUTH, SPEEDS, SECONDS, columns=COLUMNS, noise=0.02, seed=1, store=store, **hidden)
-    return run_loop(data, BASE, seconds=SECONDS, store=store, progress=False)
+def data_for(store, truth=TRUTH, **hidden):
+    return synthetic_data(truth, SPEEDS, SECONDS, columns=COLUMNS, noise=0.02, seed=1, store=store, max_replicas=3, **hidden)
+
+
+def loop_on(store, truth=TRUTH, **hidden):
+    return run_loop(data_for(store, truth, **hidden), BASE, seconds=SECONDS, store=store, **LOOP_KW)
+
+
+def assert_intervals_physical(j):
+    for row in j["candidates"]:
+        for name, p in row["params"].items():
+            lo, hi = PHYSICAL.get(name, (0.0, math.inf))
+            assert lo <= p["ci95"][0] <= p["value"] + 1e-9 and p["value"] - 1e-9 <= p["ci95"][1] <= hi, (row["effect"], name, p)
 
 
 @pytest.mark.parametrize("effect", list(CASES))
 def test_the_loop_names_a_hidden_effect_and_recovers_it(store, effect):
     hidden, param, truth = CASES[effect]
-    result = loop_on(store, **hidden)
-    j = result.to_json()
+    j = loop_on(store, **hidden).to_json()
     assert j["effect"] == effect, j["candidates"]
+    row = next(c for c in j["candidates"] if c["effect"] == effect)
+    assert row["supported"] and row["lr_p_value"] < 0.05
     lo, hi = j["effect_params"][param]["ci95"]
     assert lo <= truth <= hi, (param, j["effect_params"][param])
     assert j["loo_error_after_pct"] <= 0.5 * j["loo_error_before_pct"], (j["loo_error_before_pct"], j["loo_error_after_pct"])
+    assert_intervals_physical(j)
+    if effect == "air_drag":
+        # C_d = 800 is 1600 times a sphere's in air: named, but flagged as a catch-all.
+        assert j["effect_plausible"] is False and any("catch-all" in n for n in j["effect_notes"])
+    else:
+        assert j["effect_plausible"] is True
+    # One effect hidden: forward selection adds no second one.
+    assert [e["effect"] for e in j["effects"]] == [effect], j["steps"]
 
 
 def test_no_hidden_effect_gives_none(store):
-    result = loop_on(store)
-    j = result.to_json()
+    j = loop_on(store).to_json()
     assert j["effect"] == "none", j["candidates"]
     assert j["error_after_pct"] == j["error_before_pct"]
     assert j["indistinguishable"] == []
+    assert j["best_unsupported"] is not None and j["best_unsupported"]["why"]
+    assert j["effects"] == [] and len(j["steps"]) == 1
+    assert_intervals_physical(j)
+
+
+def test_another_model_form_without_an_effect_gives_none(store):
+    """Null data made by the kernel under another dashpot law (mode 2) and no physical effect:
+    the difference of model forms is model error, not a missing effect."""
+    j = loop_on(store, truth=TRUTH.with_(dashpot_mode=2)).to_json()
+    assert j["effect"] == "none", [(c["effect"], c["lr_p_value"], c["not_supported_because"]) for c in j["candidates"]]
+
+
+def test_a_hidden_effect_beyond_the_design_is_found_by_extending_the_range(store):
+    """Rolling friction 0.2, twice the design's top level 0.1: the fit sits on 0.1, the loop adds
+    levels beyond it and finds it."""
+    j = loop_on(store, hidden={"rolling_friction": 0.2}).to_json()
+    hits = [h for h in j["bounds_hit"] if h["effect"] == "rolling_resistance" and h["param"] == "rolling_friction"]
+    extended = [e for h in j["bounds_hit"] for e in h["extended"] if e["param"] == "rolling_friction"]
+    row = next(c for c in j["candidates"] if c["effect"] == "rolling_resistance")
+    assert extended or hits, j["bounds_hit"]
+    assert j["effect"] == "rolling_resistance", [(c["effect"], c["aicc"], c["not_supported_because"]) for c in j["candidates"]]
+    lo, hi = row["params"]["rolling_friction"]["ci95"]
+    assert lo <= 0.2 <= hi, row["params"]
 
 
 def test_json_contract(store):
     j = loop_on(store).to_json()
     for key in ("error_before_pct", "error_after_pct", "loo_error_before_pct", "loo_error_after_pct", "effect",
-                "effect_params", "candidates", "indistinguishable"):
+                "effect_params", "candidates", "indistinguishable", "model_error_pct", "bounds_hit", "next_measurement",
+                "effects", "steps"):
         assert key in j
+    assert isinstance(j["bounds_hit"], list)
     assert {c["effect"] for c in j["candidates"]} == {"none", "drive_train", "rolling_resistance", "liner", "air_drag", "charge_damping"}
     for c in j["candidates"]:
-        assert {"effect", "error_pct", "loo_error_pct", "aicc"} <= set(c)
+        assert {"effect", "error_pct", "loo_error_pct", "aicc", "supported", "lr_p_value"} <= set(c)
+    for s in j["steps"]:
+        assert {"added", "error_pct", "loo_error_pct", "aicc"} <= set(s)
+    nm = j["next_measurement"]
+    if nm is not None:
+        assert {"quantity", "condition", "predicted", "separation_sigma"} <= set(nm)
+    for pt in j["design_points"]:
+        assert pt["replicas"] >= 1 and len(pt["steady_start_s"]) == pt["replicas"] and all(e > 0 for e in pt["ess"])
+
+
+def test_chi_bar_square_reference_on_a_boundary():
+    """Self & Liang (1987): one parameter on its bound: 50:50 mixture of chi^2_0 and chi^2_1, so
+    the 5 % critical value is 2.706 (chi^2_1's 10 % point), not 3.84."""
+    crit = stats.chi2.ppf(0.90, 1)
+    assert crit == pytest.approx(2.7055, abs=1e-4)
+    assert chi_bar_square_sf(crit, 1) == pytest.approx(0.05, rel=1e-9)
+    assert chi_bar_square_sf(3.84, 0, 1) == pytest.approx(stats.chi2.sf(3.84, 1))
+    # Two boundary parameters: 1/4 chi^2_0 + 1/2 chi^2_1 + 1/4 chi^2_2.
+    assert chi_bar_square_sf(4.0, 2) == pytest.approx(0.5 * stats.chi2.sf(4.0, 1) + 0.25 * stats.chi2.sf(4.0, 2))
+    assert chi_bar_square_sf(0.0, 1) == 1.0
+
+
+@pytest.mark.parametrize("option, value", [("--model-error-pct", "-1"), ("--precision", "0"), ("--max-replicas", "0"),
+                                           ("--max-effects", "0"), ("--model-error-pct", "nan")])
+def test_loop_cli_refuses_bad_settings_before_running(option, value):
+    r = subprocess.run([sys.executable, "-m", "planetmill.cli", "loop", option, value], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and option in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_two_hidden_effects_are_both_found(store):
+    """Issue 16: a charge damping of 70 1/s and a drive-train loss of 35 W at once. Forward
+    selection must add both (in either order), each parameter inside its 95 % interval."""
+    j = loop_on(store, hidden={"charge_damping": 70.0}, drive_train={"c0_w": 35.0}).to_json()
+    assert sorted(e["effect"] for e in j["effects"]) == ["charge_damping", "drive_train"], j["steps"]
+    params = {k: v for e in j["effects"] for k, v in e["params"].items()}
+    for name, truth in (("charge_damping", 70.0), ("c0_w", 35.0)):
+        lo, hi = params[name]["ci95"]
+        assert lo <= truth <= hi, (name, params[name])
+    assert [s["added"] for s in j["steps"]] == ["none"] + [e["effect"] for e in j["effects"]]
+    assert j["steps"][-1]["loo_error_pct"] == pytest.approx(j["loo_error_after_pct"])
