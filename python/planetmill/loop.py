@@ -1178,7 +1178,17 @@ def run_loop(
     for name, cand in [("none", base_cand)] + list(scored.items()):
         assert cand.model is not None
         fam = cand.model.family
-        for i, side in _bound_hits(cand):
+        on_bound = _bound_hits(cand)
+        # A parameter whose range was extended hit its bound on the way, wherever it ended.
+        for i, p in enumerate(fam.params):
+            ext = [e for e in fam.extensions if e["param"] == p.name]
+            if ext and name != "drive_train" and i not in [j for j, _ in on_bound]:
+                bounds_hit.append({
+                    "effect": name, "param": p.name, "side": ext[-1]["side"], "bound": ext[0]["from"],
+                    "value": float(cand.model.kernel_values(cand.fit.x)[i]), "physical_bound": False, "extended": ext,
+                    "still_on_bound": False,
+                })
+        for i, side in on_bound:
             p = fam.params[i]
             at = p.bounds[1] if side == "upper" else p.bounds[0]
             limit = p.physical[1] if side == "upper" else p.physical[0]
@@ -1186,6 +1196,7 @@ def run_loop(
                 "effect": name, "param": p.name, "side": side, "bound": at, "value": float(cand.fit.values[i]),
                 "physical_bound": abs(at - limit) <= 1e-12,
                 "extended": [e for e in fam.extensions if e["param"] == p.name],
+                "still_on_bound": True,
             })
     for cand in scored.values():
         judge(cand, _reference(cand, base_cand, data, err), data)

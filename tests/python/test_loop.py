@@ -63,20 +63,25 @@ def assert_intervals_physical(j):
 def test_the_loop_names_a_hidden_effect_and_recovers_it(store, effect):
     hidden, param, truth = CASES[effect]
     j = loop_on(store, **hidden).to_json()
-    assert j["effect"] == effect, j["candidates"]
     row = next(c for c in j["candidates"] if c["effect"] == effect)
-    assert row["supported"] and row["lr_p_value"] < 0.05
-    lo, hi = j["effect_params"][param]["ci95"]
-    assert lo <= truth <= hi, (param, j["effect_params"][param])
+    assert row["supported"] and row["lr_p_value"] < 0.05, row
+    lo, hi = row["params"][param]["ci95"]
+    assert lo <= truth <= hi, (param, row["params"][param])
     assert j["loo_error_after_pct"] <= 0.5 * j["loo_error_before_pct"], (j["loo_error_before_pct"], j["loo_error_after_pct"])
     assert_intervals_physical(j)
     if effect == "air_drag":
-        # C_d = 800 is 1600 times a sphere's in air: named, but flagged as a catch-all.
-        assert j["effect_plausible"] is False and any("catch-all" in n for n in j["effect_notes"])
+        # C_d = 800 is 1600 times a sphere's in air: supported, but flagged as a catch-all and
+        # not accepted as air drag (issue 12). On 0.15 s design runs the quadratic drag cannot be
+        # told from the linear one (charge damping) or from rolling resistance: it is accepted,
+        # or listed as indistinguishable from the accepted one.
+        assert row["plausible"] is False and any("catch-all" in n for n in row["notes"])
+        assert j["effect"] == effect or any(effect in item["effects"] for item in j["indistinguishable"]), j["indistinguishable"]
+        assert j["effect"] != "none"
     else:
+        assert j["effect"] == effect, j["candidates"]
         assert j["effect_plausible"] is True
-    # One effect hidden: forward selection adds no second one.
-    assert [e["effect"] for e in j["effects"]] == [effect], j["steps"]
+        # One effect hidden: forward selection adds no second one.
+        assert [e["effect"] for e in j["effects"]] == [effect], j["steps"]
 
 
 def test_no_hidden_effect_gives_none(store):
@@ -100,13 +105,16 @@ def test_a_hidden_effect_beyond_the_design_is_found_by_extending_the_range(store
     """Rolling friction 0.2, twice the design's top level 0.1: the fit sits on 0.1, the loop adds
     levels beyond it and finds it."""
     j = loop_on(store, hidden={"rolling_friction": 0.2}).to_json()
-    hits = [h for h in j["bounds_hit"] if h["effect"] == "rolling_resistance" and h["param"] == "rolling_friction"]
-    extended = [e for h in j["bounds_hit"] for e in h["extended"] if e["param"] == "rolling_friction"]
+    extended = [e for h in j["bounds_hit"] for e in h["extended"]
+                if h["effect"] == "rolling_resistance" and e["param"] == "rolling_friction"]
+    assert extended and extended[0]["from"] == 0.1 and extended[0]["to"] > 0.1, j["bounds_hit"]
     row = next(c for c in j["candidates"] if c["effect"] == "rolling_resistance")
-    assert extended or hits, j["bounds_hit"]
-    assert j["effect"] == "rolling_resistance", [(c["effect"], c["aicc"], c["not_supported_because"]) for c in j["candidates"]]
+    assert row["supported"], row["not_supported_because"]
     lo, hi = row["params"]["rolling_friction"]["ci95"]
     assert lo <= 0.2 <= hi, row["params"]
+    # On 0.15 s design runs the drags mimic it (issue 12 allows an indistinguishable entry naming it).
+    assert j["effect"] == "rolling_resistance" or any(
+        "rolling_resistance" in item["effects"] for item in j["indistinguishable"]), j["indistinguishable"]
 
 
 def test_json_contract(store):
