@@ -13,6 +13,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from scipy import stats
@@ -166,3 +167,19 @@ def test_two_hidden_effects_are_both_found(store):
         assert lo <= truth <= hi, (name, params[name])
     assert [s["added"] for s in j["steps"]] == ["none"] + [e["effect"] for e in j["effects"]]
     assert j["steps"][-1]["loo_error_pct"] == pytest.approx(j["loo_error_after_pct"])
+
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def test_independent_code_without_an_effect_gives_none(store):
+    """Data from LIGGGHTS (tests/data/liggghts_no_effect.csv, branch peer: its mill is L_d = 0,
+    dashpot mode 2, V = 0.3, friction 0.3, 15 balls, no effect; steady windows of 0.5 s): the
+    few-percent differences between two codes are model error, not a missing effect."""
+    from planetmill.measured import load_measured
+
+    data = load_measured(DATA / "liggghts_no_effect.csv")
+    base = MillConfig(settle_seconds=0.05, local_damping=0.0, dashpot_mode=2)
+    j = run_loop(data, base, seconds=SECONDS, store=store, **LOOP_KW).to_json()
+    assert j["effect"] == "none", [(c["effect"], c["lr_p_value"], c["not_supported_because"]) for c in j["candidates"]]
+    assert j["best_unsupported"]["why"]
