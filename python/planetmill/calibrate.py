@@ -34,16 +34,17 @@ values; a report gives both (0 and 0.10).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
 from .config import MillConfig
 from .exceptions import ConfigError, DataError
-from .paper import MeasuredPower
 from .fitting import weighted_least_squares
+from .paper import MeasuredPower
 from .steady import steady_observables
 
 #: V grid of a calibration sweep: dense where the power changes fastest. The upper end is the
@@ -131,9 +132,9 @@ class PowerCurve:
     def fit(
         cls,
         speed_rpm: float,
-        viscous: Sequence[float],
-        power_w: Sequence[float],
-        power_sem_w: Sequence[float],
+        viscous: Sequence[float] | np.ndarray,
+        power_w: Sequence[float] | np.ndarray,
+        power_sem_w: Sequence[float] | np.ndarray,
         degree: int | None = None,
         scales: Sequence[float] = CURVE_SCALES,
     ) -> PowerCurve:
@@ -376,8 +377,8 @@ def curves_from_records(records: Sequence[Any]) -> dict[float, PowerCurve]:
     out = {}
     for n, pts in sorted(groups.items()):
         pts.sort()
-        v, p, s = (np.array(x) for x in zip(*pts))
-        out[n] = PowerCurve.fit(n, v, p, s)
+        vs, ps, ss = (np.array(x) for x in zip(*pts))
+        out[n] = PowerCurve.fit(n, vs, ps, ss)
     return out
 
 
@@ -462,17 +463,17 @@ def sensitivity(
 
 
 __all__ = [
-    "SensitivityPoint",
-    "sensitivity",
     "DEFAULT_VISCOUS_GRID",
-    "PowerCurve",
     "Calibration",
-    "GlobalCalibration",
     "CalibrationResult",
-    "steady_power",
-    "calibrate_speed",
-    "calibrate_global",
-    "grid_configs",
-    "curves_from_records",
+    "GlobalCalibration",
+    "PowerCurve",
+    "SensitivityPoint",
     "calibrate",
+    "calibrate_global",
+    "calibrate_speed",
+    "curves_from_records",
+    "grid_configs",
+    "sensitivity",
+    "steady_power",
 ]

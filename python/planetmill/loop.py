@@ -29,9 +29,10 @@ import argparse
 import dataclasses
 import itertools
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
@@ -306,7 +307,7 @@ class Family:
     def scale(self, values: Sequence[float]) -> np.ndarray:
         return np.array([float(p.to_unit(v)) for v, p in zip(values, self.params)])
 
-    def config(self, base: MillConfig, speed: float, values: Sequence[float]) -> MillConfig:
+    def config(self, base: MillConfig, speed: float, values: Sequence[float] | np.ndarray) -> MillConfig:
         cfg = base.with_(speed_rpm=float(speed))
         for p, v in zip(self.params, values):
             cfg = p.apply(cfg, v)
@@ -560,7 +561,7 @@ class Model:
             return Model(self.family, self.drive_terms, pinned, order=order, tied=tied)
         if not params or any(p.off is None for p in params):
             return None
-        return Model(self.family, self.drive_terms, {p.name: float(p.off) for p in params}, order=order)
+        return Model(self.family, self.drive_terms, {p.name: float(p.off) for p in params if p.off is not None}, order=order)
 
 
 def _sigma(data: Measured, out: str, i: int, assumed_sd: float, model_error: float) -> float:
@@ -775,7 +776,7 @@ def params_dict(fit: Fit) -> dict[str, dict[str, Any]]:
 
 def _drive_subsets(n: int, k_base: int) -> list[tuple[str, ...]]:
     terms = list(DRIVE_TERMS)
-    out = []
+    out: list[tuple[str, ...]] = []
     for size in range(1, len(terms) + 1):
         if n - (k_base + size) - 1 <= 0:
             break
@@ -810,7 +811,11 @@ def judge(cand: Candidate, ref: Candidate, data: Measured) -> None:
     by_name = {p.name: p for p in model.family.params}
     new = [(i, name) for i, name in enumerate(cand.fit.names) if name not in ref.fit.names]
     # Drive-train terms and kernel effects whose 'off' is the bottom of their range sit on a bound.
-    boundary = sum(1 for _, name in new if name not in by_name or (by_name[name].off is not None and by_name[name].off <= by_name[name].physical[0]))
+    def on_bound(name: str) -> bool:
+        param = by_name.get(name)
+        return param is None or (param.off is not None and param.off <= param.physical[0])
+
+    boundary = sum(1 for _, name in new if on_bound(name))
     interior = len(new) - boundary
     cand.lr = max(0.0, ref.fit.chi2 - cand.fit.chi2)
     cand.lr_p_value = chi_bar_square_sf(cand.lr, boundary, interior)

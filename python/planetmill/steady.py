@@ -27,15 +27,16 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 for _name in ("pymbar", "pymbar.timeseries", "pymbar.mbar_solvers"):
     logging.getLogger(_name).setLevel(logging.ERROR)
 
-from pymbar import timeseries as _ts  # noqa: E402
+from pymbar import timeseries as _ts
 
 #: At most this many candidate starts are tried (every N // MAX_ORIGINS-th sample).
 MAX_ORIGINS = 100
@@ -183,11 +184,11 @@ def summary_fields(series: Mapping[str, np.ndarray], n_balls: int) -> dict[str, 
 
 __all__ = [
     "SteadyEstimate",
-    "statistical_inefficiency",
     "detect_start",
-    "steady_mean",
     "samples",
-    "whole_mean_sem",
+    "statistical_inefficiency",
+    "steady_mean",
     "steady_observables",
     "summary_fields",
+    "whole_mean_sem",
 ]
