@@ -77,9 +77,11 @@ def _finite(name: str, value: float | None) -> None:
         raise ConfigError(f"invalid option: {name} = {value}: a finite number")
 
 
-def config_from_args(args: argparse.Namespace) -> tuple[MillConfig, float]:
+def config_from_args(args: argparse.Namespace, resolve: bool = True) -> tuple[MillConfig, float]:
     """The config and milled time the model options describe: defaults, then the config file,
-    then each option given."""
+    then each option given, checked by the core. ``resolve`` False keeps ``dt`` unset where
+    neither the file nor ``--dt`` set it (the loop: each design run takes its own recommended
+    step)."""
     cfg = MillConfig.from_toml(args.config) if args.config else MillConfig()
     run = run_settings(args.config) if args.config else {}
     changes: dict[str, Any] = {}
@@ -104,9 +106,9 @@ def config_from_args(args: argparse.Namespace) -> tuple[MillConfig, float]:
         if isinstance(value, float):
             _finite(flag, value)
         changes[key] = value
-    cfg = cfg.with_(**changes)
+    given = cfg.with_(**changes)
     try:
-        cfg = cfg.resolved()
+        cfg = given.resolved()
     except ConfigError as e:
         raise ConfigError(f"{e} (check the matching option or config setting)") from None
     seconds = getattr(args, "seconds", None)
@@ -115,7 +117,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[MillConfig, float]:
     else:
         seconds = check_run_time(seconds, "--seconds")
     check_step_count(cfg, float(seconds))
-    return cfg, float(seconds)
+    return (cfg if resolve else given), float(seconds)
 
 
 def check_step_count(cfg: MillConfig, seconds: float, default: MillConfig | None = None) -> None:

@@ -1474,11 +1474,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
         args.config = args.base
     if args.seconds is None:
         args.seconds = 1.0
-    base, seconds = config_from_args(args)
     # Each design run takes the time step its own damping needs, unless one was asked for.
-    file_dt = MillConfig.from_toml(args.config).dt if args.config else None
-    if args.dt is None and file_dt is None:
-        base = base.with_(dt=None)
+    base, seconds = config_from_args(args, resolve=False)
     if args.assumed_sd_pct is not None and not (args.assumed_sd_pct > 0 and math.isfinite(args.assumed_sd_pct)):
         raise ConfigError(f"invalid option: --assumed-sd-pct = {args.assumed_sd_pct}: a number > 0")
     if args.model_error_pct is not None and not (args.model_error_pct >= 0 and math.isfinite(args.model_error_pct)):

@@ -42,13 +42,13 @@ APPLICATION_ID = 0x504D494C
 BUSY_TIMEOUT_MS = 60_000
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
-_PY_SOURCES = ("config.py", "simulate.py")
+_PY_SOURCES = ("config.py", "simulate.py", "steady.py")
 
 
 def _code_version() -> str:
     """``<version>+<core hash>.<python hash>``: the package version, the first 12 hex digits of
     the SHA-256 of the compiled core, and 8 of the Python files that turn a run into its summary
-    (config.py, simulate.py). Any rebuild or edit of these gives a new version."""
+    (config.py, simulate.py, steady.py). Any rebuild or edit of these gives a new version."""
     core = hashlib.sha256(Path(_core.__file__).read_bytes()).hexdigest()[:12]
     py = hashlib.sha256()
     here = Path(__file__).parent

@@ -251,3 +251,24 @@ def test_the_example_config_loads_and_runs(capsys):
     assert main(["simulate", "--config", str(path), "--seconds", "0.01", "--settle", "0.01", "--json", "--no-progress"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["n_balls"] == 20 and out["speed_rpm"] == 300.0 and out["energy_residual"] < 0.01
+
+
+def test_the_loop_keeps_dt_unset_unless_a_file_or_option_sets_it(tmp_path):
+    # The loop's design runs (other V, other effects) each take their own recommended step, so
+    # its base config keeps dt unset; a dt from the file or --dt is kept as given.
+    import argparse
+
+    from planetmill import _core
+    from planetmill.cli import config_from_args
+
+    def args(**kw):
+        return argparse.Namespace(**{"config": None, "seconds": None, "dt": None, **kw})
+
+    cfg, _ = config_from_args(args(viscous=0.6), resolve=False)
+    assert cfg.dt is None
+    resolved, _ = config_from_args(args(viscous=0.6))
+    assert resolved.dt == _core.recommended_dt(resolved.core_dict())
+    f = tmp_path / "m.toml"
+    f.write_text("dt = 1e-7\n")
+    assert config_from_args(args(config=str(f)), resolve=False)[0].dt == 1e-7
+    assert config_from_args(args(dt=2e-7), resolve=False)[0].dt == 2e-7

@@ -183,3 +183,25 @@ def test_independent_code_without_an_effect_gives_none(store):
     j = run_loop(data, base, seconds=SECONDS, store=store, **LOOP_KW).to_json()
     assert j["effect"] == "none", [(c["effect"], c["lr_p_value"], c["not_supported_because"]) for c in j["candidates"]]
     assert j["best_unsupported"]["why"]
+
+
+def test_independent_code_with_its_own_rolling_friction_names_it(store):
+    """Data from LIGGGHTS with its own rolling resistance (tests/data/liggghts_rolling_cdt.csv:
+    `rolling_friction cdt`, coefficient 0.05, the same mill as the no-effect set): the loop must
+    name `rolling_resistance`, or list it as indistinguishable from the chosen effect with a
+    next measurement that tells them apart by at least 3 sigma (issue 12). LIGGGHTS' cdt is not
+    planetmill's (docs/peer.md), so the coefficient itself is not asserted."""
+    from planetmill.measured import load_measured
+
+    data = load_measured(DATA / "liggghts_rolling_cdt.csv")
+    base = MillConfig(settle_seconds=0.05, local_damping=0.0, dashpot_mode=2)
+    j = run_loop(data, base, seconds=SECONDS, store=store, **LOOP_KW).to_json()
+    named = [e["effect"] for e in j.get("effects", [])]
+    if j["effect"] == "rolling_resistance" or "rolling_resistance" in named:
+        return
+    rivals = [i for i in j["indistinguishable"] if "rolling_resistance" in i["effects"]]
+    nm = j["next_measurement"]
+    assert rivals and nm is not None and nm["separation_sigma"] >= 3, (
+        j["effect"], named, j["indistinguishable"], nm,
+        [(c["effect"], c["supported"], c["lr_p_value"], c["not_supported_because"]) for c in j["candidates"]],
+    )
