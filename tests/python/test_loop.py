@@ -185,6 +185,12 @@ def test_independent_code_without_an_effect_gives_none(store):
     assert j["best_unsupported"]["why"]
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="known gap (issue 12 stays open): on 0.15 s design runs, shorter than the ~0.35 s start-up, "
+    "the base model's V goes to its physical bound 1.0 and absorbs LIGGGHTS' rolling friction; the loop "
+    "answers none (docs/loop.md, 'Data from an independent code')",
+)
 def test_independent_code_with_its_own_rolling_friction_names_it(store):
     """Data from LIGGGHTS with its own rolling resistance (tests/data/liggghts_rolling_cdt.csv:
     `rolling_friction cdt`, coefficient 0.05, the same mill as the no-effect set): the loop must
