@@ -547,7 +547,8 @@ def run_sweep(
         if own_store and db is not None:
             db.close()
     if errors:
-        key, err = errors[0]
+        # The first failure in sweep order (runs finish in any order on workers).
+        key, err = min(errors, key=lambda e: keys.index(e[0]))
         i = keys.index(key)
         cfg = configs[i]
         more = f" ({len(errors) - 1} more runs failed)" if len(errors) > 1 else ""

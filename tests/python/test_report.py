@@ -126,11 +126,16 @@ def test_sections_are_extensible(tiny_report, tmp_path, monkeypatch):
     stored runs are reused, so only the report is written again)."""
     _, store = tiny_report
     marker = "Extra section 4f2a"
-    monkeypatch.setattr(report_mod, "SECTIONS", [*SECTIONS, lambda study: f"## {marker}\n\n{len(study.runs)} runs."])
-    rc = cli.main(["reproduce", "--tiny", "--out", str(tmp_path), "--no-progress", "--store", str(store)])
+    # As the docs say: append to planetmill.report.SECTIONS (the list every module shares).
+    extra = lambda study: f"## {marker}\n\n{len(study.runs)} runs."  # noqa: E731
+    report_mod.SECTIONS.append(extra)
+    try:
+        rc = cli.main(["reproduce", "--tiny", "--out", str(tmp_path), "--no-progress", "--store", str(store)])
+    finally:
+        report_mod.SECTIONS.remove(extra)
     assert rc == 0
     md = (tmp_path / "report.md").read_text()
-    assert md.rstrip().endswith(" runs.") and f"## {marker}" in md
+    assert re.search(rf"## {marker}\n\n\d+ runs\.", md)  # the section as its function wrote it
     assert f"<h2>{marker}</h2>" in (tmp_path / "report.html").read_text()
 
 
