@@ -163,7 +163,7 @@ def ball_mass(cfg: dict[str, Any]) -> float:
 
 def contact_coefficients(cfg: dict[str, Any]) -> ContactCoefficients:
     """LIGGGHTS coefficients for a planetmill config dict (``MillConfig.core_dict()``)."""
-    series = lambda a, b: a * b / (a + b)  # noqa: E731
+    series = lambda a, b: a * b / (a + b)
     m = ball_mass(cfg)
     kn_bb = series(cfg["ball_kn"], cfg["ball_kn"])
     kn_bw = series(cfg["ball_kn"], cfg["wall_kn"])
@@ -177,7 +177,7 @@ def contact_coefficients(cfg: dict[str, Any]) -> ContactCoefficients:
     bs_w = cfg["viscous_shear"] if bs_w is None else bs_w
     mu_w = cfg.get("liner_friction")
     mu_w = cfg["wall_friction"] if mu_w is None else mu_w
-    dash = lambda beta, mc, k: 2.0 * beta * math.sqrt(mc * k)  # noqa: E731
+    dash = lambda beta, mc, k: 2.0 * beta * math.sqrt(mc * k)
     return ContactCoefficients(
         kn_bb=kn_bb,
         kn_bw=kn_bw,
@@ -632,9 +632,8 @@ def _children_cpu() -> float:
 def check_path(binary: str, cfg: dict[str, Any], run_dir: Path, dt: float, seconds: float, dumps: int = 8) -> dict[str, Any]:
     """Run the bowl alone for ``seconds`` at ``dt``, dumping its mesh ``dumps`` times, and
     compare with planetmill's bowl_motion. Returns the errors and the tolerance."""
-    from planetmill import _core
 
-    steps = max(int(round(seconds / dt)), dumps)
+    steps = max(round(seconds / dt), dumps)
     every = max(steps // dumps, 1)
     steps = every * dumps
     inp = write_inputs(run_dir, cfg, dt, "path", every=every, steps=steps)
@@ -680,7 +679,7 @@ def start_turns(cfg: dict[str, Any], start_seconds: float) -> int:
     if start_seconds <= 0:
         return 0
     turn = 2 * math.pi / kinematics(cfg).w
-    return int(math.ceil(start_seconds / turn - 1e-9))
+    return math.ceil(start_seconds / turn - 1e-9)
 
 
 def milled_state(cfg: dict[str, Any], turns: int, sample_interval: float) -> tuple[Any, np.ndarray, np.ndarray | None, np.ndarray | None, float]:
@@ -761,7 +760,7 @@ def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, ru
     mill, positions, velocities, spins, t0 = milled_state(cfg, turns, args.sample)
     if turns:
         print(f"[{cfg['speed_rpm']:g} r/min] shared start: planetmill's charge after {turns} disc turns ({t0:.3f} s)", flush=True)
-    steps = int(round(args.seconds / args.dt))
+    steps = round(args.seconds / args.dt)
     steps -= steps % every
     seconds = steps * args.dt
     mesh_every = every * max(1, (steps // every) // 4)
@@ -1035,7 +1034,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--rolling-friction = {args.rolling_friction}: a finite number >= 0")
     if args.reduce and args.workdir is None:
         p.error("--reduce needs --workdir (the directory of the saved runs)")
-    every = int(round(args.sample / args.dt))
+    every = round(args.sample / args.dt)
     if every < 1 or abs(every * args.dt - args.sample) > 1e-9 * args.sample:
         p.error(f"--sample = {args.sample} must be a whole number of steps of --dt = {args.dt}")
     try:

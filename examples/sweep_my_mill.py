@@ -16,10 +16,9 @@ import argparse
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from planetmill import MillConfig  # noqa: E402
-from planetmill.sweep import speed_sweep  # noqa: E402
+import matplotlib.pyplot as plt
+from planetmill import MillConfig
+from planetmill.sweep import speed_sweep
 
 # Your mill, SI units: here a smaller steel-ball charge in the paper's bowl (edit freely; the
 # field names are those of planetmill.MillConfig).
@@ -57,7 +56,7 @@ def main() -> None:
         print(
             f"{s['speed_rpm']:>12.0f} {s['power_mean_w']:>9.2f} {s['power_mean_sem_w']:>7.2f} "
             f"{s['power_steady_w']:>9.2f} {s['power_steady_sem_w']:>7.2f} "
-            f"{s['kinetic_per_ball_j']:>10.4g} {100 * s['friction_fraction']:>10.1f} {str(r.reused):>7}"
+            f"{s['kinetic_per_ball_j']:>10.4g} {100 * s['friction_fraction']:>10.1f} {r.reused!s:>7}"
         )
 
     speeds = [r.summary["speed_rpm"] for r in runs]

@@ -1,7 +1,6 @@
 """Shared fixtures: tiny mills that run in a fraction of a second."""
 
 import pytest
-
 from planetmill import MillConfig
 
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from planetmill import MillConfig, simulate
 from planetmill.analysis import block_powers, linear_fit, power_law_fit, power_split, running_power
 

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from planetmill import burgio
 from planetmill.config import MillConfig
 

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from planetmill import DataError, MillConfig, paper
 from planetmill.calibrate import (
     PowerCurve,
@@ -117,7 +116,7 @@ def test_root_and_its_uncertainty_on_a_curve_in_the_basis():
 
 def test_noisy_curve_outside_the_basis_recovers_v_within_its_uncertainty():
     rng = np.random.default_rng(3)
-    truth = lambda v: 40.0 + 60.0 * np.exp(-np.asarray(v) / 0.12)  # noqa: E731
+    truth = lambda v: 40.0 + 60.0 * np.exp(-np.asarray(v) / 0.12)
     sem = np.full(GRID.size, 1.0)
     c = PowerCurve.fit(400, GRID, truth(GRID) + rng.normal(0.0, 1.0, GRID.size), sem)
     for v_true in (0.05, 0.15, 0.25):

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from planetmill import MillConfig, StateError, simulate
 from planetmill.checkpoint import load, read, run_with_checkpoints, save
 

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from planetmill import MillConfig
 from planetmill.cli import main
 
@@ -111,7 +110,7 @@ def test_a_run_of_absurdly_many_steps_is_refused_naming_the_setting(args, option
 def test_output_paths_are_checked_before_the_run(option, value, needle, tmp_path, capsys, monkeypatch):
     (tmp_path / "f").write_text("x")
     value = value.format(tmp=tmp_path, file=tmp_path / "f")
-    import planetmill.cli as cli
+    from planetmill import cli
 
     def no_run(*a, **k):  # the check must come before any stepping
         raise AssertionError("the run started")
@@ -165,10 +164,9 @@ def test_chunked_run_with_progress_equals_one_simulate_call():
 
 
 def _stderr_on_a_terminal(*args):
+    import fcntl
     import os
     import pty
-
-    import fcntl
     import struct
     import termios
 
@@ -218,7 +216,7 @@ def test_simulate_vtk_writes_a_paraview_series(tmp_path, capsys):
 
 def test_loop_base_is_an_alias_of_config(tmp_path, monkeypatch, capsys):
     # Issue 13 item 5: one meaning for the two spellings.
-    import planetmill.loop as loop
+    from planetmill import loop
 
     path = tmp_path / "m.toml"
     path.write_text("viscous_normal = 0.2\nviscous_shear = 0.2\n")

@@ -2,11 +2,10 @@
 
 import math
 
+import planetmill
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-import planetmill
 from planetmill import ConfigError, MillConfig, _core
 
 

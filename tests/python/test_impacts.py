@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-
 from planetmill import _core, impacts
 from planetmill.config import MillConfig
 
@@ -17,10 +16,10 @@ DT = 2e-8
 
 def free_space(**kw):
     """Balls in a bowl far larger than they are, no gravity, no motion, no local damping."""
-    base = dict(
-        speed_rpm=0.0, gravity=0.0, settle_seconds=0.0, local_damping=0.0, bowl_radius=0.5, bowl_height=1.0,
-        disc_radius=0.0, n_balls=2, viscous_normal=BETA, viscous_shear=BETA, dt=DT,
-    )
+    base = {
+        "speed_rpm": 0.0, "gravity": 0.0, "settle_seconds": 0.0, "local_damping": 0.0, "bowl_radius": 0.5, "bowl_height": 1.0,
+        "disc_radius": 0.0, "n_balls": 2, "viscous_normal": BETA, "viscous_shear": BETA, "dt": DT,
+    }
     base.update(kw)
     return MillConfig(**base).resolved()
 
@@ -118,10 +117,10 @@ def test_summary_of_synthetic_statistics():
     cfg = MillConfig(n_balls=2)
     hist = np.zeros(60, dtype=np.int64)
     stats = {
-        "ball_ball": dict(count=2, impact_energy_sum=0.02, dissipated_sum=0.01, approach_speed_sum=2.0, duration_sum=2e-5,
-                          energy_hist=hist, speed_hist=hist),
-        "ball_wall": dict(count=6, impact_energy_sum=0.06, dissipated_sum=0.03, approach_speed_sum=3.0, duration_sum=6e-5,
-                          energy_hist=hist, speed_hist=hist),
+        "ball_ball": {"count": 2, "impact_energy_sum": 0.02, "dissipated_sum": 0.01, "approach_speed_sum": 2.0, "duration_sum": 2e-5,
+                          "energy_hist": hist, "speed_hist": hist},
+        "ball_wall": {"count": 6, "impact_energy_sum": 0.06, "dissipated_sum": 0.03, "approach_speed_sum": 3.0, "duration_sum": 6e-5,
+                          "energy_hist": hist, "speed_hist": hist},
         "energy_hist_min": 1e-9, "speed_hist_min": 1e-4, "bins_per_decade": 10,
     }
     s = impacts.impact_summary(stats, 0.5, cfg, power_w=10.0)

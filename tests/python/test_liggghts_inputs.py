@@ -23,7 +23,7 @@ R_BOWL, H_BOWL = 0.03725, 0.0867
 
 
 def paper_cfg(**kw):
-    base = dict(speed_rpm=400.0, local_damping=0.0, viscous_normal=0.3, viscous_shear=0.3, dashpot_mode=2, dt=2.5e-7)
+    base = {"speed_rpm": 400.0, "local_damping": 0.0, "viscous_normal": 0.3, "viscous_shear": 0.3, "dashpot_mode": 2, "dt": 2.5e-7}
     base.update(kw)
     return MillConfig(**base).core_dict()
 

@@ -16,10 +16,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from scipy import stats
-
 from planetmill import MillConfig
 from planetmill.loop import BASE_PARAMS, KERNEL_EFFECTS, chi_bar_square_sf, run_loop, synthetic_data
+from scipy import stats
 
 SPEEDS = (200.0, 350.0, 500.0)
 SECONDS = 0.15
@@ -28,12 +27,12 @@ BASE = MillConfig(settle_seconds=0.05)
 TRUTH = BASE.with_(viscous_normal=0.3, viscous_shear=0.3)
 #: CI settings: one run per design point (short runs cannot reach SEM < sd / 3 anyway; the
 #: surfaces carry the points' real errors), truth runs replicated up to 3 seeds.
-LOOP_KW = dict(max_replicas=1, progress=False)
+LOOP_KW = {"max_replicas": 1, "progress": False}
 
 CASES = {
-    "drive_train": (dict(drive_train={"c0_w": 35.0}), "c0_w", 35.0),
-    "charge_damping": (dict(hidden={"charge_damping": 70.0}), "charge_damping", 70.0),
-    "air_drag": (dict(hidden={"air_drag_cd": 800.0}), "air_drag_cd", 800.0),
+    "drive_train": ({"drive_train": {"c0_w": 35.0}}, "c0_w", 35.0),
+    "charge_damping": ({"hidden": {"charge_damping": 70.0}}, "charge_damping", 70.0),
+    "air_drag": ({"hidden": {"air_drag_cd": 800.0}}, "air_drag_cd", 800.0),
 }
 
 PHYSICAL = {p.name: p.physical for ps in KERNEL_EFFECTS.values() for p in ps} | {p.name: p.physical for p in BASE_PARAMS.values()}

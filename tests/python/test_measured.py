@@ -5,7 +5,6 @@ import sys
 
 import numpy as np
 import pytest
-
 from planetmill import DataError
 from planetmill.measured import load_measured, parse_measured
 
@@ -69,8 +68,8 @@ def test_loop_cli_exits_2_on_bad_data(tmp_path):
     assert r.returncode == 2 and "--free" in r.stderr
 
 
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 CELLS = st.one_of(st.sampled_from(["200", "-1", "nan", "1e400", "", "abc", "0", "3.5", " 7 "]), st.text(max_size=6))
 HEADERS = st.lists(st.sampled_from(["speed_rpm", "power_w", "power_sd_w", "friction_power_w", "power_kw", "x"]), max_size=4)

@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-
 from planetmill import _core, motion
 from planetmill.config import MillConfig
 from planetmill.simulate import SimulationResult, simulate

@@ -7,10 +7,9 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from planetmill import cli
 from planetmill import report as report_mod
-from planetmill.report import PRESETS, SECTIONS, markdown_to_html
+from planetmill.report import PRESETS, markdown_to_html
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("5", "6", "7", "8", "10", "11", "12", "13")
@@ -127,7 +126,7 @@ def test_sections_are_extensible(tiny_report, tmp_path, monkeypatch):
     _, store = tiny_report
     marker = "Extra section 4f2a"
     # As the docs say: append to planetmill.report.SECTIONS (the list every module shares).
-    extra = lambda study: f"## {marker}\n\n{len(study.runs)} runs."  # noqa: E731
+    extra = lambda study: f"## {marker}\n\n{len(study.runs)} runs."
     report_mod.SECTIONS.append(extra)
     try:
         rc = cli.main(["reproduce", "--tiny", "--out", str(tmp_path), "--no-progress", "--store", str(store)])
@@ -185,7 +184,7 @@ def test_report_html_in_a_headless_browser_every_image_loads_and_tables_render(t
     check.write_text(page.replace("</body>", CHECK_SCRIPT + "</body>"))
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000"]
     p = subprocess.run([_chromium(), *flags, "--dump-dom", check.as_uri()], capture_output=True, text=True, timeout=120)
-    found = re.search(r'<pre id="planetmill-check">(.*?)</pre>', p.stdout, re.S)
+    found = re.search(r'<pre id="planetmill-check">(.*?)</pre>', p.stdout, re.DOTALL)
     assert found, p.stderr[-2000:]
     import html as htmllib
 

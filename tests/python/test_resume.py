@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from planetmill import MillConfig
 from planetmill.store import ResultStore
 from planetmill.sweep import comparable, speed_sweep
@@ -151,10 +150,10 @@ def kill_trial(cmd: list[str], store: Path, kind: str, rng: random.Random, n_run
         if victims:
             victims[0].kill()
     try:
-        out, err = p.communicate(timeout=60)
+        _out, err = p.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         os.killpg(p.pid, signal.SIGABRT)  # faulthandler prints where each thread waits
-        out, err = p.communicate(timeout=10)
+        _out, err = p.communicate(timeout=10)
         os.killpg(p.pid, signal.SIGKILL)
         pytest.fail(f"{kind} after {delay:.2f} s: the sweep hung\n{err.decode()[-6000:]}")
     rc = p.returncode

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from planetmill import MillConfig, _core, simulate, simulate_many
 from planetmill.exceptions import ConfigError
 from planetmill.simulate import RESIDUAL_WARNING, EnergyResidualWarning, block_power
@@ -52,7 +51,7 @@ def test_batch_equals_single_runs(tiny):
 
 
 def test_batch_keeps_ball_paths_and_impact_log_like_single_runs(tiny):
-    kw = dict(seconds=0.01, sample_interval=2e-3, record_balls=True, keep_impact_log=True)
+    kw = {"seconds": 0.01, "sample_interval": 2e-3, "record_balls": True, "keep_impact_log": True}
     (batch,) = simulate_many([tiny], threads=1, **kw)
     single = simulate(tiny, **kw)
     np.testing.assert_array_equal(batch.series["positions_bowl"], single.series["positions_bowl"])

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from planetmill import MillConfig, simulate
 from planetmill.steady import detect_start, statistical_inefficiency, steady_mean, steady_observables
 

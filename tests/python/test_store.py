@@ -12,9 +12,8 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-import pytest
-
 import planetmill
+import pytest
 from planetmill import MillConfig, _core
 from planetmill import store as store_mod
 from planetmill.exceptions import DataError

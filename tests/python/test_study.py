@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-
 from planetmill import cli, study
 from planetmill.config import MillConfig
 

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from planetmill import MillConfig, cli
 from planetmill import sweep as sweep_mod
 from planetmill.exceptions import ConfigError, InstabilityError
@@ -137,11 +136,11 @@ def test_failed_run_is_raised_after_the_others_are_stored(tmp_path):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(workers=0), "--workers"),
-        (dict(workers=2.5), "--workers"),
-        (dict(scheduler="localhost"), "--scheduler"),
-        (dict(scheduler="tcp://127.0.0.1:8786", workers=2), "--workers"),
-        (dict(sample_interval=-1.0), "sample_interval"),
+        ({"workers": 0}, "--workers"),
+        ({"workers": 2.5}, "--workers"),
+        ({"scheduler": "localhost"}, "--scheduler"),
+        ({"scheduler": "tcp://127.0.0.1:8786", "workers": 2}, "--workers"),
+        ({"sample_interval": -1.0}, "sample_interval"),
     ],
 )
 def test_bad_sweep_arguments_are_named(kwargs, match):
@@ -229,14 +228,14 @@ def test_cli_bad_options_exit_2_naming_the_option(extra, name, capsys):
 def test_cli_bad_store_file_exits_2_and_is_untouched(tmp_path, capsys):
     path = tmp_path / "measured.csv"
     path.write_text("speed_rpm,power_w\n200,60\n")
-    code, out, err = run_cli(["sweep", "--speeds", "200", "--seconds", str(SECONDS), "--store", str(path)], capsys)
+    code, _out, err = run_cli(["sweep", "--speeds", "200", "--seconds", str(SECONDS), "--store", str(path)], capsys)
     assert code == 2 and "measured.csv" in err and "not an SQLite database" in err
     assert path.read_text() == "speed_rpm,power_w\n200,60\n"
 
 
 def test_cli_unreachable_scheduler_exits_2(capsys, monkeypatch):
     monkeypatch.setattr(sweep_mod, "DASK_CONNECT_TIMEOUT", "1s")
-    code, out, err = run_cli(
+    code, _out, err = run_cli(
         ["sweep", "--speeds", "200", "--seconds", str(SECONDS), "--scheduler", "tcp://127.0.0.1:9", "--no-progress"], capsys
     )
     assert code == 2 and "--scheduler" in err and "127.0.0.1:9" in err
@@ -269,9 +268,9 @@ SHARED_RUNS = [
 
 @pytest.mark.parametrize("executor", ["serial", "processes", "dask"])
 def test_runs_that_share_a_settle_equal_runs_settled_alone(executor, request):
-    kw = {"serial": dict(workers=1), "processes": dict(workers=2)}.get(executor)
+    kw = {"serial": {"workers": 1}, "processes": {"workers": 2}}.get(executor)
     if kw is None:
-        kw = dict(scheduler=request.getfixturevalue("dask_address"))
+        kw = {"scheduler": request.getfixturevalue("dask_address")}
     recs = run_sweep(SHARED_RUNS, 0.02, progress=False, **kw)
     for cfg, rec in zip(SHARED_RUNS, recs):
         alone = simulate(cfg, seconds=0.02)
@@ -331,7 +330,7 @@ def test_sweep_table_prints_mean_and_steady_power_each_with_its_own_error():
 
     (rec,) = speed_sweep(MillConfig(settle_seconds=0.02), [300.0], seconds=0.05, workers=1, progress=False)
     s = rec.summary
-    head, units, row = format_table([rec]).splitlines()
+    head, _units, row = format_table([rec]).splitlines()
     assert "mean power" in head and "steady power" in head
     cells = row.split()
     assert [float(c) for c in cells[1:5]] == pytest.approx(

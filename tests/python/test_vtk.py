@@ -9,11 +9,11 @@ import pytest
 
 meshio = pytest.importorskip("meshio")
 
-from planetmill import _core, vtk  # noqa: E402
-from planetmill.config import MillConfig  # noqa: E402
+from planetmill import _core, vtk
+from planetmill.config import MillConfig
 
 CFG = MillConfig(settle_seconds=0.02).resolved()
-STEPS = int(round(0.005 / CFG.dt))
+STEPS = round(0.005 / CFG.dt)
 
 
 @pytest.fixture(scope="module")
