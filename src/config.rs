@@ -253,55 +253,32 @@ impl Setting for u64 {
     }
 }
 
-impl Setting for KinematicsReading {
-    const TYPE: &'static str = "str";
-    const EXPECTED: &'static str = "'paper' or 'disc-relative'";
-    fn to_value(&self) -> Value {
-        Value::Text(self.name().to_string())
-    }
-    fn from_value(field: &str, v: &Value) -> Result<Self> {
-        match v {
-            Value::Text(name) => Self::parse(name),
-            _ => Err(wrong_type::<Self>(field, v)),
+/// A setting named by a word (`name()` / `parse()`), written as a TOML or Python string.
+macro_rules! named_setting {
+    ($($ty:ty => $expected:literal),* $(,)?) => {$(
+        impl Setting for $ty {
+            const TYPE: &'static str = "str";
+            const EXPECTED: &'static str = $expected;
+            fn to_value(&self) -> Value {
+                Value::Text(self.name().to_string())
+            }
+            fn from_value(field: &str, v: &Value) -> Result<Self> {
+                match v {
+                    Value::Text(name) => Self::parse(name),
+                    _ => Err(wrong_type::<Self>(field, v)),
+                }
+            }
+            fn number(&self) -> Option<f64> {
+                None
+            }
         }
-    }
-    fn number(&self) -> Option<f64> {
-        None
-    }
+    )*};
 }
 
-impl Setting for CoulombNormal {
-    const TYPE: &'static str = "str";
-    const EXPECTED: &'static str = "'spring' or 'total'";
-    fn to_value(&self) -> Value {
-        Value::Text(self.name().to_string())
-    }
-    fn from_value(field: &str, v: &Value) -> Result<Self> {
-        match v {
-            Value::Text(name) => Self::parse(name),
-            _ => Err(wrong_type::<Self>(field, v)),
-        }
-    }
-    fn number(&self) -> Option<f64> {
-        None
-    }
-}
-
-impl Setting for ShearHistory {
-    const TYPE: &'static str = "str";
-    const EXPECTED: &'static str = "'rotate' or 'project'";
-    fn to_value(&self) -> Value {
-        Value::Text(self.name().to_string())
-    }
-    fn from_value(field: &str, v: &Value) -> Result<Self> {
-        match v {
-            Value::Text(name) => Self::parse(name),
-            _ => Err(wrong_type::<Self>(field, v)),
-        }
-    }
-    fn number(&self) -> Option<f64> {
-        None
-    }
+named_setting! {
+    KinematicsReading => "'paper' or 'disc-relative'",
+    CoulombNormal => "'spring' or 'total'",
+    ShearHistory => "'rotate' or 'project'",
 }
 
 impl Setting for DashpotMode {
