@@ -24,10 +24,10 @@ import numpy as np
 from .config import ACCURATE_DT, MillConfig, check_run_time, default, run_settings
 from .exceptions import ConfigError, InstabilityError, PlanetmillError
 from .simulate import (
-    DEFAULT_SAMPLE_INTERVAL,
     DEFAULT_SECONDS,
     SimulationResult,
     result_of,
+    simulate,
 )
 
 #: The most time steps (settle + milling) one run may take: ~1 day at 1e6 steps/s. Anything
@@ -297,37 +297,6 @@ class Progress:
         self.bar.close()
 
 
-def run_simulation(
-    cfg: MillConfig,
-    seconds: float,
-    *,
-    sample_interval: float = DEFAULT_SAMPLE_INTERVAL,
-    record_balls: bool = False,
-    on_progress: Callable[[float], None] | None = None,
-) -> SimulationResult:
-    """``simulate.simulate`` stepped in chunks of whole sampling intervals, calling
-    ``on_progress(milled_seconds)`` after each: the same steps and samples as one ``Mill.run``
-    (the kernel ends its own chunks on sampling instants too), so the same result."""
-    from . import _core
-
-    cfg = cfg.resolved()
-    mill = _core.Mill(cfg.core_dict())
-    mill.record_balls = record_balls
-    dt = cfg.step_s
-    total = round(seconds / dt)
-    every = max(1, round(sample_interval / dt))
-    if total > 0:
-        mill.settle()
-    chunk = every * max(1, round(2e5 / every))  # ~0.1 s of wall time per chunk for 15 balls
-    if on_progress is not None:
-        on_progress(0.0)
-    while mill.step_index < total:
-        mill.run_steps(min(chunk, total - mill.step_index), every)
-        if on_progress is not None:
-            on_progress(mill.step_index * dt)
-    return result_of(cfg, mill)
-
-
 def cmd_simulate(args: argparse.Namespace) -> int:
     cfg, seconds = config_from_args(args)
     _finite("--checkpoint-every", args.checkpoint_every)
@@ -356,7 +325,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             result = result_of(cfg.resolved(), mill, series=series)
             result.summary["resumed"] = resumed
         else:
-            result = run_simulation(cfg, seconds, record_balls=args.vtk is not None, on_progress=progress)
+            result = simulate(cfg, seconds, record_balls=args.vtk is not None, on_progress=progress)
     finally:
         progress.close()
     # The result goes to stdout before anything else is written, so a failed write loses nothing.

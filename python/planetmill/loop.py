@@ -41,6 +41,7 @@ from .config import MillConfig
 from .exceptions import ConfigError
 from .fitting import weighted_least_squares
 from .measured import Measured, load_measured
+from .simulate import MAY_DIFFER_FROM_MILLED, MilledStart
 from .steady import samples, steady_observables
 
 # Model observables compared with each measured column (steady values of the runs).
@@ -72,6 +73,11 @@ MODEL_ERROR = 0.03
 PRECISION = 1.0 / 3.0
 #: At most this many runs (placement seeds) per design point.
 MAX_REPLICAS = 2
+#: Milled time [s] of the charge every design run continues (``MilledStart``): the base model at
+#: the run's speed, seed and ball count, past its start-up (docs/loop.md, 'Design runs').
+PREMILL_SECONDS = 0.5
+#: Default milled time of one design run [s], after its premilled start.
+DESIGN_SECONDS = 1.0
 #: Floor of a response surface's relative uncertainty [-].
 SURFACE_FLOOR = 0.01
 #: AICc must drop by more than this for an effect to be accepted; candidates within it of the
@@ -339,14 +345,30 @@ def _targets(data: Measured, assumed_sd: float, precision: float) -> dict[float,
     return out
 
 
+def milled_start(cfg: MillConfig, premill: tuple[MillConfig, float] | None) -> MilledStart | None:
+    """Where the design run of ``cfg`` starts: the charge of the same mill (speed, balls, seed)
+    under the base model's dissipation ``premill[0]``, milled for ``premill[1]`` seconds, so that
+    every design point at one speed and seed shares one start-up and compares steady values.
+    None (settle and start from rest) without a premill."""
+    if premill is None or premill[1] <= 0:
+        return None
+    base, seconds = premill
+    source = cfg.with_(**{k: getattr(base, k) for k in MAY_DIFFER_FROM_MILLED if k != "seed"})
+    return MilledStart(source, seconds)
+
+
 def _run_points(points: Sequence[DesignPoint], seconds: float, sweep_kw: dict[str, Any], desc: str) -> None:
-    """Run every config of ``points`` that has no observation yet (one stored sweep)."""
+    """Run every config of ``points`` that has no observation yet (one stored sweep), each from
+    its premilled start (``sweep_kw['premill']``: (base config, seconds), see ``milled_start``)."""
     from .sweep import run_sweep
 
     todo = [(pt, cfg) for pt in points for cfg in pt.configs[len(pt.observed):]]
     if not todo:
         return
-    records = run_sweep([cfg for _, cfg in todo], seconds, desc=desc, **sweep_kw)
+    kw = dict(sweep_kw)
+    premill = kw.pop("premill", None)
+    configs = [cfg for _, cfg in todo]
+    records = run_sweep(configs, seconds, desc=desc, starts=[milled_start(c, premill) for c in configs], **kw)
     for (pt, _), rec in zip(todo, records):
         pt.records.append(rec)
         pt.observed.append(run_observables(rec))
@@ -392,6 +414,7 @@ def build_families(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = True,
+    premill_seconds: float = 0.0,
 ) -> dict[str, Family]:
     """Run every design point of every family (stored sweeps, replicated to precision) and fit
     the surfaces. The drive-train family reuses the base family's surfaces."""
@@ -403,7 +426,7 @@ def build_families(
     targets = targets or {float(s): {} for s in speeds}
     for fam in families.values():
         fam.points = [DesignPoint(float(s), values, [fam.config(base, s, values)]) for values in fam.design() for s in speeds]
-    sweep_kw = {"store": store, "workers": workers, "scheduler": scheduler, "progress": progress}
+    sweep_kw = {"store": store, "workers": workers, "scheduler": scheduler, "progress": progress, "premill": (base, premill_seconds)}
     bring_to_precision([pt for f in families.values() for pt in f.points], targets, seconds, max_replicas, sweep_kw)
     for fam in families.values():
         fam.fit_surfaces(speeds)
@@ -1102,8 +1125,9 @@ def run_loop(
     base: MillConfig | None = None,
     free: Sequence[str] = ("viscous",),
     candidates: Sequence[str] = EFFECT_NAMES[1:],
-    seconds: float = 1.0,
+    seconds: float = DESIGN_SECONDS,
     *,
+    premill_seconds: float = PREMILL_SECONDS,
     assumed_sd: float = ASSUMED_SD,
     model_error: float = MODEL_ERROR,
     precision: float = PRECISION,
@@ -1136,6 +1160,8 @@ def run_loop(
         raise ConfigError(f"invalid option: --precision = {precision:g}: a number > 0")
     if isinstance(max_replicas, bool) or not isinstance(max_replicas, int) or max_replicas < 1:
         raise ConfigError(f"invalid option: --max-replicas = {max_replicas!r}: a whole number >= 1")
+    if not (math.isfinite(premill_seconds) and premill_seconds >= 0):
+        raise ConfigError(f"invalid option: --premill = {premill_seconds:g}: a number of seconds >= 0")
     n_data = len(data.speeds) * len(data.observables)
     if n_data - len(free) - 1 <= 0:
         raise ConfigError(
@@ -1145,7 +1171,9 @@ def run_loop(
     speeds = [float(s) for s in data.speeds]
     targets = _targets(data, assumed_sd, precision)
     sweep_kw = {"store": store, "workers": workers, "scheduler": scheduler, "progress": progress}
-    families = build_families(base, free, speeds, candidates, seconds, targets=targets, max_replicas=max_replicas, **sweep_kw)
+    families = build_families(base, free, speeds, candidates, seconds, targets=targets, max_replicas=max_replicas,
+                              premill_seconds=premill_seconds, **sweep_kw)
+    sweep_kw["premill"] = (base, premill_seconds)
     k_base = len(free)
 
     def score_all() -> tuple[Candidate, dict[str, Candidate]]:
@@ -1253,6 +1281,7 @@ def run_loop(
     design_rows = [pt.row(f, targets[pt.speed]) for f in all_families for pt in f.points]
     settings = {
         "seconds": seconds,
+        "premill_seconds": premill_seconds,
         "free": free,
         "candidates": list(candidates),
         "assumed_sd_pct": 100 * assumed_sd,
@@ -1328,17 +1357,19 @@ def synthetic_data(
     store: Any = None,
     workers: int | None = None,
     progress: bool = False,
+    premill_seconds: float = PREMILL_SECONDS,
 ) -> Measured:
     """'Measured' data made by planetmill itself with a hidden effect switched on (kernel settings
     in ``hidden``, drive-train terms in ``drive_train``): the steady values of runs replicated
     until their error is below ``precision`` x ``noise`` (at most ``max_replicas`` seeds), plus
     Gaussian noise of relative size ``noise``. power_sd_w is the noise and the runs' own error
-    in quadrature, so the stated error is the true one."""
+    in quadrature, so the stated error is the true one. Each run continues its own charge
+    milled for ``premill_seconds`` (a lab measures past the start-up too)."""
     cfg = base.with_(**(hidden or {}))
     points = [DesignPoint(float(s), (), [cfg.with_(speed_rpm=float(s))]) for s in speeds]
     targets = {float(s): {SUMMARY_OF[c]: precision * noise for c in columns} for s in speeds}
-    bring_to_precision(points, targets, seconds, max_replicas, {"store": store, "workers": workers, "progress": progress},
-                       desc="synthetic data")
+    kw = {"store": store, "workers": workers, "progress": progress, "premill": (cfg, premill_seconds)}
+    bring_to_precision(points, targets, seconds, max_replicas, kw, desc="synthetic data")
     rng = np.random.default_rng(seed)
     cols: dict[str, np.ndarray] = {}
     sems: dict[str, np.ndarray] = {}
@@ -1415,7 +1446,8 @@ def format_report(result: LoopResult) -> str:
         f"leave-one-speed-out before {j['loo_error_before_pct']:.2f} %, after {j['loo_error_after_pct']:.2f} %"
     )
     st = result.settings
-    lines.append(f"({st['design_runs']} design runs of {st['seconds']:g} s, up to {st['max_replicas']} seeds a point, "
+    start = f"each after the base model's charge milled {st['premill_seconds']:g} s" if st.get("premill_seconds") else "each from rest"
+    lines.append(f"({st['design_runs']} design runs of {st['seconds']:g} s ({start}), up to {st['max_replicas']} seeds a point, "
                  f"{st['design_points_short_of_precision']} of {len(j['design_points'])} points short of SEM < {st['precision']:.2g} x sd; "
                  f"dt {', '.join(f'{d:.3g}' for d in st['dt'])} s; largest energy residual {st['max_energy_residual']:.2e})")
     return "\n".join(lines)
@@ -1473,7 +1505,9 @@ def cmd_loop(args: argparse.Namespace) -> int:
     if args.base:
         args.config = args.base
     if args.seconds is None:
-        args.seconds = 1.0
+        args.seconds = DESIGN_SECONDS
+    if args.premill is not None and not (math.isfinite(args.premill) and args.premill >= 0):
+        raise ConfigError(f"invalid option: --premill = {args.premill}: a number of seconds >= 0")
     # Each design run takes the time step its own damping needs, unless one was asked for.
     base, seconds = config_from_args(args, resolve=False)
     if args.assumed_sd_pct is not None and not (args.assumed_sd_pct > 0 and math.isfinite(args.assumed_sd_pct)):
@@ -1493,6 +1527,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         free=args.free or ["viscous"],
         candidates=args.candidates or EFFECT_NAMES[1:],
         seconds=seconds,
+        premill_seconds=PREMILL_SECONDS if args.premill is None else args.premill,
         assumed_sd=(args.assumed_sd_pct or 100 * ASSUMED_SD) / 100,
         model_error=(100 * MODEL_ERROR if args.model_error_pct is None else args.model_error_pct) / 100,
         precision=PRECISION if args.precision is None else args.precision,
@@ -1528,5 +1563,11 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address")
     p.add_argument("--out", metavar="DIR", help="write the figures here")
-    add_model_options(p, speed=False)
+    p.add_argument("--premill", type=float, metavar="S",
+                   help=f"each design run continues the base model's charge milled this long at its speed [s] "
+                        f"(default {PREMILL_SECONDS:g}; 0: start from rest)")
+    add_model_options(p, speed=False, seconds=False)
+    model = next(g for g in p._action_groups if g.title == "model options")
+    model.add_argument("--seconds", type=float, metavar="S",
+                       help=f"milled time of each design run [s], after its premilled start (default {DESIGN_SECONDS:g})")
     p.set_defaults(func=cmd_loop)

@@ -7,7 +7,7 @@ Stepping happens in the Rust core with the GIL released; a Python call runs mill
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from . import _core
 from .config import MillConfig
-from .exceptions import PlanetmillError
+from .exceptions import ConfigError, PlanetmillError
 from .steady import summary_fields
 
 #: Default milled time of one run [s].
@@ -67,11 +67,18 @@ def block_power(time_s: np.ndarray, wall_work: np.ndarray, blocks: int = POWER_B
 
 
 def summarize(
-    config: MillConfig, series: dict[str, np.ndarray], wall_seconds: float, ledger: dict[str, float]
+    config: MillConfig,
+    series: dict[str, np.ndarray],
+    wall_seconds: float,
+    ledger: dict[str, float],
+    premilled_seconds: float = 0.0,
 ) -> dict[str, Any]:
-    """The summary figures of a run (the keys of ``planetmill simulate --json``)."""
+    """The summary figures of a run (the keys of ``planetmill simulate --json``).
+    ``premilled_seconds``: the milled time [s] of the charge the run continued from (``start``
+    of :func:`simulate`); its series then starts at that time, and its settle steps were made
+    by the charge, counted in ``steps_per_second`` as its wall time is in ``wall_seconds``."""
     t = series["time"]
-    seconds = float(t[-1]) if len(t) else 0.0
+    seconds = float(t[-1] - t[0]) if len(t) else 0.0
     dt = float(config.dt) if config.dt is not None else float("nan")
     steps = round(seconds / dt) if seconds > 0 else 0
     per_second = (lambda x: x / seconds) if seconds > 0 else (lambda x: float("nan"))
@@ -93,6 +100,7 @@ def summarize(
         "dt": dt,
         "steps": steps,
         "settle_seconds": config.settle_seconds,
+        "premilled_seconds": premilled_seconds,
         "local_damping": config.local_damping,
         "viscous_normal": config.viscous_normal,
         "viscous_shear": config.viscous_shear,
@@ -110,19 +118,30 @@ def summarize(
         "energy_residual_j": ledger["residual"],
         "energy_residual": abs(ledger["residual"]) / abs(wall_work) if wall_work != 0 else float("nan"),
         "wall_seconds": wall_seconds,
-        # Wall time covers the settle phase too, so count its steps.
-        "steps_per_second": (steps + round(config.settle_seconds / dt)) / wall_seconds if wall_seconds > 0 else float("nan"),
+        # Wall time covers the settle phase (and a premilled start) too, so count their steps.
+        "steps_per_second": (steps + round((config.settle_seconds + premilled_seconds) / dt)) / wall_seconds
+        if wall_seconds > 0
+        else float("nan"),
     }
     summary["friction_fraction"] = summary["friction_power_w"] / summary["power_w"] if wall_work else float("nan")
     return summary
 
 
-def result_of(config: MillConfig, mill: Any, keep_log: bool = False, series: dict[str, np.ndarray] | None = None) -> SimulationResult:
+def result_of(
+    config: MillConfig,
+    mill: Any,
+    keep_log: bool = False,
+    series: dict[str, np.ndarray] | None = None,
+    start: MilledCharge | None = None,
+) -> SimulationResult:
     """The result of a finished ``_core.Mill`` (``series`` overrides the mill's own, e.g. the
-    series of a resumed run)."""
+    series of a resumed run; ``start`` the milled charge it continued from)."""
     series = dict(mill.series()) if series is None else series
     ledger = dict(mill.ledger())
-    summary = summarize(config, series, mill.wall_seconds, ledger)
+    if start is None:
+        summary = summarize(config, series, mill.wall_seconds, ledger)
+    else:
+        summary = summarize(config, series, mill.wall_seconds + start.wall_seconds, ledger, start.start.seconds)
     summary["neighbor_rebuilds"] = mill.neighbor_rebuilds
     if summary["energy_residual"] > RESIDUAL_WARNING:
         warnings.warn(
@@ -136,6 +155,103 @@ def result_of(config: MillConfig, mill: Any, keep_log: bool = False, series: dic
     return SimulationResult(config=config, series=series, summary=summary, impacts=impacts, impact_log=log)
 
 
+#: Settings in which a run may differ from the milled charge it continues (``MilledStart``):
+#: what the balls dissipate and resist with, and what only the placement, the settle or the
+#: bookkeeping read. Everything else (the bowl, its speed and clock, the balls, the stiffnesses,
+#: gravity) must be equal, or the restored balls, springs and bowl phase would not be this mill's.
+MAY_DIFFER_FROM_MILLED: tuple[str, ...] = (
+    "local_damping", "viscous_normal", "viscous_shear", "dashpot_mode", "coulomb_normal", "shear_history",
+    "ball_friction", "wall_friction", "liner_friction", "liner_viscous",
+    "rolling_friction", "air_drag_cd", "air_density", "charge_damping",
+    "seed", "settle_seconds", "neighbor_skin", "max_overlap_fraction", "dt",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class MilledStart:
+    """Where a run starts when it continues a charge in motion: the charge of ``config``,
+    settled and then milled for ``seconds`` [s], which carries the start-up behind it. A run of
+    another config (differing only in ``MAY_DIFFER_FROM_MILLED``) continues from its state at
+    that time: the bowl's clock goes on from ``seconds`` (to within half of the run's own step,
+    if its ``dt`` differs), the energy sums and impact statistics start afresh, and the run's
+    series starts at ``seconds``. What then remains of a transient is the short relaxation to
+    the run's own settings, which the steady estimates (``planetmill.steady``) cut off.
+
+    This is the restart-file workflow of DEM codes: many runs that share a speed share one
+    start-up (docs/loop.md, 'Design runs')."""
+
+    config: MillConfig
+    seconds: float
+
+    def check(self, config: MillConfig) -> None:
+        """Raise ConfigError naming the first setting in which ``config`` may not differ."""
+        mine, theirs = config.resolved().core_dict(), self.config.resolved().core_dict()
+        for name, value in mine.items():
+            if name not in MAY_DIFFER_FROM_MILLED and value != theirs[name]:
+                raise ConfigError(
+                    f"invalid start: the milled charge has {name} = {theirs[name]!r}, this run {value!r}; a run "
+                    f"continuing a milled charge may differ from it only in {', '.join(MAY_DIFFER_FROM_MILLED)}"
+                )
+
+
+@dataclass(frozen=True)
+class MilledCharge:
+    """The charge of a ``MilledStart``, made (``milled_charge``): the mill's full state at the
+    end (``_core.Mill.state``, a dict of arrays, picklable) and the wall time it took [s]."""
+
+    start: MilledStart
+    state: dict[str, Any]
+    wall_seconds: float
+
+
+def milled_charge(start: MilledStart) -> MilledCharge:
+    """Settle the charge of ``start.config`` and mill it for ``start.seconds`` (the energy
+    balance checked at every millisecond, as in any run)."""
+    cfg = start.config.resolved()
+    mill = _core.Mill(cfg.core_dict())
+    mill.run(start.seconds, DEFAULT_SAMPLE_INTERVAL)
+    return MilledCharge(start, dict(mill.state()), float(mill.wall_seconds))
+
+
+def _continue_milled(cfg: MillConfig, charge: MilledCharge, record_balls: bool, keep_impact_log: bool) -> Any:
+    """The mill of ``cfg`` at the state of ``charge``, milling with its own settings from here."""
+    charge.start.check(cfg)
+    mill = _core.Mill(cfg.core_dict())
+    mill.record_balls = record_balls
+    mill.keep_impact_log = keep_impact_log
+    state = dict(charge.state)
+    # The bowl's clock is step_index * dt: the same time under this run's step.
+    state["step_index"] = round(charge.start.seconds / cfg.step_s)
+    mill.restore(state)
+    mill.reset_ledger()
+    mill.sample()
+    return mill
+
+
+#: Steps between two progress calls of ``simulate(on_progress=)`` (~0.1 s of wall time, 15 balls).
+PROGRESS_STEPS = 200_000
+
+
+def _mill_for(mill: Any, seconds: float, sample_interval: float, dt: float, on_progress: Callable[[float], None] | None) -> None:
+    """``mill.run(seconds, sample_interval)``, or, with ``on_progress``, the same steps and
+    samples in chunks that end on sampling instants (as the kernel's own chunks do), calling
+    ``on_progress(milled_seconds)`` before the first and after each."""
+    if on_progress is None:
+        mill.run(seconds, sample_interval)
+        return
+    total = round(seconds / dt)
+    every = max(1, round(sample_interval / dt))
+    if total > 0:
+        mill.settle()  # nothing to do for a mill that mills already
+    begin = mill.step_index if mill.is_milling else 0
+    on_progress(0.0)
+    while mill.step_index - begin < total:
+        # Sampling instants are multiples of `every` in the step index, counted from the start of milling.
+        chunk = every * max(1, PROGRESS_STEPS // every) - mill.step_index % every
+        mill.run_steps(min(chunk, total - (mill.step_index - begin)), every)
+        on_progress((mill.step_index - begin) * dt)
+
+
 def simulate(
     config: MillConfig | None = None,
     seconds: float = DEFAULT_SECONDS,
@@ -143,6 +259,8 @@ def simulate(
     record_balls: bool = False,
     keep_impact_log: bool = False,
     settled: dict[str, Any] | None = None,
+    start: MilledStart | MilledCharge | None = None,
+    on_progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
     """Settle the charge, mill for ``seconds`` and return the series and the summary.
 
@@ -150,18 +268,32 @@ def simulate(
     one in ``speed_rpm`` and ``ramp_seconds`` at most): the run continues from it instead of
     settling, bit-identical to a run that settles itself (``wall_seconds`` counts that settle).
 
+    ``start``: continue a charge in motion instead (a ``MilledStart``, made here, or its
+    ``MilledCharge`` made already), past the start-up; ``summary['premilled_seconds']`` says
+    how long it had milled. ConfigError if this config may not continue it.
+
+    ``on_progress(milled_seconds)``: called as the run goes (every ~0.1 s of wall time for the
+    paper's mill); the same steps and samples as without it.
+
     >>> r = simulate(MillConfig(speed_rpm=200, settle_seconds=0.02), seconds=0.01)
     >>> sorted(r.summary)[:3]
     ['dashpot_mode', 'dt', 'energy_residual']
     """
     cfg = (config or MillConfig()).resolved()
+    if start is not None:
+        if settled is not None:
+            raise ConfigError("invalid run: give a settled charge or a milled start, not both")
+        charge = start if isinstance(start, MilledCharge) else milled_charge(start)
+        mill = _continue_milled(cfg, charge, record_balls, keep_impact_log)
+        _mill_for(mill, seconds, sample_interval, cfg.step_s, on_progress)
+        return result_of(cfg, mill, keep_impact_log, start=charge)
     if settled is None:
         mill = _core.Mill(cfg.core_dict())
         mill.record_balls = record_balls
         mill.keep_impact_log = keep_impact_log
     else:
         mill = _core.Mill.from_settled(cfg.core_dict(), settled, record_balls, keep_impact_log)
-    mill.run(seconds, sample_interval)
+    _mill_for(mill, seconds, sample_interval, cfg.step_s, on_progress)
     return result_of(cfg, mill, keep_impact_log)
 
 
@@ -205,4 +337,17 @@ def simulate_many(
     return out
 
 
-__all__ = ["PlanetmillError", "SimulationResult", "block_power", "settle_charge", "settle_key", "simulate", "simulate_many", "summarize"]
+__all__ = [
+    "MAY_DIFFER_FROM_MILLED",
+    "MilledCharge",
+    "MilledStart",
+    "PlanetmillError",
+    "SimulationResult",
+    "block_power",
+    "milled_charge",
+    "settle_charge",
+    "settle_key",
+    "simulate",
+    "simulate_many",
+    "summarize",
+]

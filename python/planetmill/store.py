@@ -30,12 +30,14 @@ import numpy as np
 if TYPE_CHECKING:  # typing.Self is Python 3.11+; annotations are not evaluated at run time
     from typing_extensions import Self
 
+    from .simulate import MilledStart
+
 from . import _core
 from .config import MillConfig, check_run_time
 from .exceptions import DataError
 
 #: Version of the store's tables; a file with another version is refused, never migrated blindly.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 #: SQLite ``PRAGMA application_id`` of a planetmill store ("PMIL").
 APPLICATION_ID = 0x504D494C
 #: How long a writer waits for another process's transaction [ms].
@@ -79,21 +81,38 @@ def _canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
-def run_key(config: MillConfig, seconds: float, sample_interval: float) -> str:
+def run_key(config: MillConfig, seconds: float, sample_interval: float, start: MilledStart | None = None) -> str:
     """The store key of a run: SHA-256 (hex) of the canonical JSON of the resolved core settings,
-    the milled time [s], the sampling interval [s] and ``CODE_VERSION``.
+    the milled time [s], the sampling interval [s], the milled charge it starts from (``start``:
+    its config and milled time, when given) and ``CODE_VERSION``.
 
-    Raises ConfigError (naming the setting) for a config the core refuses.
+    Raises ConfigError (naming the setting) for a config the core refuses, or for a config that
+    may not continue ``start``.
     """
     seconds = check_run_time(seconds, "seconds", "invalid run setting")
     sample_interval = check_run_time(sample_interval, "sample_interval", "invalid run setting")
-    payload = {
+    payload: dict[str, Any] = {
         "config": _canonical_config(config),
         "seconds": seconds,
         "sample_interval": sample_interval,
         "code_version": CODE_VERSION,
     }
+    if start is not None:
+        start.check(config)
+        check_run_time(start.seconds, "start seconds", "invalid run setting")
+        payload["start"] = _start_dict(start)
     return hashlib.sha256(_canonical_json(payload).encode()).hexdigest()
+
+
+def _start_dict(start: MilledStart) -> dict[str, Any]:
+    """A milled start as the store writes it (and its key hashes it)."""
+    return {"config": _canonical_config(start.config), "seconds": float(start.seconds)}
+
+
+def _start_of(d: dict[str, Any]) -> MilledStart:
+    from .simulate import MilledStart
+
+    return MilledStart(MillConfig(**d["config"]), float(d["seconds"]))
 
 
 @dataclass
@@ -113,6 +132,8 @@ class RunRecord:
     summary: dict
     series: dict[str, np.ndarray] = field(repr=False)
     reused: bool = False
+    #: The milled charge the run continued (None: it started from rest).
+    start: MilledStart | None = None
 
 
 def encode_series(series: dict[str, np.ndarray]) -> bytes:
@@ -144,7 +165,8 @@ CREATE TABLE IF NOT EXISTS runs (
     summary_json TEXT NOT NULL,
     series BLOB NOT NULL,
     series_sha256 TEXT NOT NULL,
-    created_at REAL NOT NULL
+    created_at REAL NOT NULL,
+    start_json TEXT
 );
 INSERT OR IGNORE INTO planetmill_meta (name, value) VALUES ('schema_version', '{SCHEMA_VERSION}');
 """
@@ -211,6 +233,9 @@ class ResultStore:
                     f"(tables: {shown}); not written, give a new file name"
                 )
             row = conn.execute("SELECT value FROM planetmill_meta WHERE name = 'schema_version'").fetchone()
+            if row is not None and row[0] == "1":
+                self._migrate_from_1(conn)
+                row = (str(SCHEMA_VERSION),)
             if row is None or row[0] != str(SCHEMA_VERSION):
                 conn.close()
                 found = row[0] if row else "none"
@@ -221,6 +246,22 @@ class ResultStore:
         self._retry(lambda: conn.execute("PRAGMA journal_mode = WAL"))
         conn.execute("PRAGMA synchronous = NORMAL")
         return conn
+
+    def _migrate_from_1(self, conn: sqlite3.Connection) -> None:
+        """Version 1 had no ``start_json`` column (every run started from rest): add it, empty,
+        keeping every stored run."""
+        try:
+            conn.execute("BEGIN IMMEDIATE")
+            columns = {r[1] for r in conn.execute("PRAGMA table_info(runs)")}
+            if "start_json" not in columns:
+                conn.execute("ALTER TABLE runs ADD COLUMN start_json TEXT")
+            conn.execute("UPDATE planetmill_meta SET value = ? WHERE name = 'schema_version'", (str(SCHEMA_VERSION),))
+            conn.execute("COMMIT")
+        except sqlite3.Error as e:
+            conn.rollback()
+            conn.close()
+            raise DataError(f"results store {self.path}: cannot add the start column of schema version {SCHEMA_VERSION} ({e}); "
+                            "nothing was changed") from None
 
     def _init_schema(self) -> None:
         def create() -> None:
@@ -279,12 +320,17 @@ class ResultStore:
             sqlite3.Binary(blob),
             digest,
             time.time(),
+            None if record.start is None else _canonical_json(_start_dict(record.start)),
         )
         with self._transaction() as c:
             old = c.execute(f"SELECT {self._COLUMNS} FROM runs WHERE key = ?", (record.key,)).fetchone()
             if old is not None and self._parse(old)[0] is not None:
                 return
-            c.execute("INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", row)
+            c.execute(
+                "INSERT OR REPLACE INTO runs (key, code_version, config_json, seconds, sample_interval, speed_rpm, "
+                "summary_json, series, series_sha256, created_at, start_json) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                row,
+            )
 
     def get(self, key: str) -> RunRecord | None:
         """The run stored under ``key`` (``reused=True``), or None if absent, made by other code,
@@ -322,7 +368,7 @@ class ResultStore:
     def __repr__(self) -> str:
         return f"ResultStore({str(self.path)!r})"
 
-    _COLUMNS = "key, code_version, config_json, seconds, sample_interval, summary_json, series, series_sha256"
+    _COLUMNS = "key, code_version, config_json, seconds, sample_interval, summary_json, series, series_sha256, start_json"
 
     def _iter_records(self) -> Iterator[RunRecord]:
         rows = self._conn.execute(
@@ -345,7 +391,7 @@ class ResultStore:
 
     def _parse(self, row: tuple) -> tuple[RunRecord | None, str | None]:
         """The record of a row, or None and what is wrong with it (None: made by other code)."""
-        key, code_version, config_json, seconds, sample_interval, summary_json, blob, digest = row
+        key, code_version, config_json, seconds, sample_interval, summary_json, blob, digest, start_json = row
         if code_version != CODE_VERSION:
             return None, None
         try:
@@ -354,9 +400,10 @@ class ResultStore:
             series = decode_series(blob)
             summary = json.loads(summary_json)
             config = MillConfig(**json.loads(config_json))
+            start = None if start_json is None else _start_of(json.loads(start_json))
             if not isinstance(summary, dict):
                 raise ValueError("summary is not an object")  # noqa: TRY004 - reported as a corrupt record below
-            if run_key(config, seconds, sample_interval) != key:
+            if run_key(config, seconds, sample_interval, start) != key:
                 raise ValueError("its settings do not match its key")
         except Exception as e:  # noqa: BLE001 - any damage means: make the run again
             return None, f"{type(e).__name__}: {e}"
@@ -368,6 +415,7 @@ class ResultStore:
             summary=summary,
             series=series,
             reused=True,
+            start=start,
         )
         return record, None
 

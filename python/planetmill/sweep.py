@@ -37,7 +37,7 @@ from tqdm import tqdm
 
 from .config import MillConfig, check_run_time, run_settings
 from .exceptions import ConfigError, PlanetmillError
-from .simulate import DEFAULT_SAMPLE_INTERVAL, settle_charge, settle_key, simulate
+from .simulate import DEFAULT_SAMPLE_INTERVAL, MilledCharge, MilledStart, milled_charge, settle_charge, settle_key, simulate
 from .store import CODE_VERSION, ResultStore, RunRecord, run_key
 
 #: The paper's speeds [r/min].
@@ -56,12 +56,18 @@ MAX_POOL_RESTARTS = 3
 
 
 def _simulate_record(
-    key: str, config: MillConfig, seconds: float, sample_interval: float, settled: dict[str, Any] | None = None
+    key: str,
+    config: MillConfig,
+    seconds: float,
+    sample_interval: float,
+    settled: dict[str, Any] | None = None,
+    start: MilledStart | MilledCharge | None = None,
 ) -> tuple[str, RunRecord]:
     """One run, in whatever process or Dask worker executes it, continuing from the ``settled``
-    charge of its settle group if given (else it settles itself). Returns the code version that
-    made it too, so that a worker running other code is caught before its result is stored."""
-    result = simulate(config, seconds=seconds, sample_interval=sample_interval, settled=settled)
+    charge of its settle group if given (else it settles itself), or from its milled ``start``
+    (made already by its group, or made here). Returns the code version that made it too, so
+    that a worker running other code is caught before its result is stored."""
+    result = simulate(config, seconds=seconds, sample_interval=sample_interval, settled=settled, start=start)
     series = {k: np.asarray(v) for k, v in result.series.items()}
     record = RunRecord(
         key=key,
@@ -70,6 +76,7 @@ def _simulate_record(
         sample_interval=float(sample_interval),
         summary=dict(result.summary),
         series=series,
+        start=start.start if isinstance(start, MilledCharge) else start,
     )
     return CODE_VERSION, record
 
@@ -80,13 +87,21 @@ def _settle_record(config: MillConfig) -> tuple[str, dict[str, Any]]:
     return CODE_VERSION, settle_charge(config)
 
 
-def _simulate_after_settle(
-    key: str, config: MillConfig, seconds: float, sample_interval: float, settle: tuple[str, dict[str, Any]]
+def _milled_record(start: MilledStart) -> tuple[str, MilledCharge]:
+    """The milled charge shared by the runs of one start group, with the code version that made
+    it (a charge from other code is not used: the runs then make it themselves)."""
+    return CODE_VERSION, milled_charge(start)
+
+
+def _simulate_after_start(
+    key: str, config: MillConfig, seconds: float, sample_interval: float, made: tuple[str, Any], start: MilledStart | None
 ) -> tuple[str, RunRecord]:
-    """``_simulate_record`` from the output of ``_settle_record`` (the Dask path, where it
-    arrives as a dependency)."""
-    version, charge = settle
-    return _simulate_record(key, config, seconds, sample_interval, charge if version == CODE_VERSION else None)
+    """``_simulate_record`` from the output of its group's ``_settle_record`` (``start`` None)
+    or ``_milled_record`` (the Dask path, where it arrives as a dependency)."""
+    charge = _usable(made)
+    if start is None:
+        return _simulate_record(key, config, seconds, sample_interval, settled=charge)
+    return _simulate_record(key, config, seconds, sample_interval, start=charge or start)
 
 
 def _alive(pid: int) -> bool:
@@ -133,68 +148,88 @@ def _mp_context() -> multiprocessing.context.BaseContext:
 
 Todo = list[tuple[str, MillConfig]]
 Finish = Callable[[str, Any], None]  # (key, (code_version, record) or an exception)
-#: Settle groups: per group, the keys of its runs (two or more, in sweep order).
-Groups = list[list[str]]
+#: Groups of runs that share their start: (the milled start, or None for a shared settle; the
+#: keys of its runs, two or more, in sweep order).
+Groups = list[tuple[MilledStart | None, list[str]]]
 
 
-def _settle_groups(todo: Todo) -> Groups:
-    """The runs to make that can share a settle: those whose configs differ only in speed_rpm
-    and ramp_seconds (``settle_key``), two or more to a group. A run on its own, or with no
-    settle phase, settles (or not) inside its run as always."""
-    by_key: dict[Any, list[str]] = {}
+def _start_groups(todo: Todo, start_of: dict[str, MilledStart]) -> Groups:
+    """The runs to make that can share their start, two or more to a group: those that continue
+    one milled charge (``start_of``), and, of the others, those whose configs differ only in
+    speed_rpm and ramp_seconds (``settle_key``), which share a settle. A run on its own, or with
+    no settle phase, makes its start (or none) inside its run as always."""
+    by_key: dict[Any, tuple[MilledStart | None, list[str]]] = {}
     for key, cfg in todo:
-        if cfg.settle_seconds > 0:
-            by_key.setdefault(settle_key(cfg), []).append(key)
-    return [keys for keys in by_key.values() if len(keys) >= 2]
+        start = start_of.get(key)
+        group: tuple[str, Any]
+        if start is not None:
+            group = ("milled", run_key(start.config, start.seconds, DEFAULT_SAMPLE_INTERVAL))
+        elif cfg.settle_seconds > 0:
+            group = ("settle", settle_key(cfg))
+        else:
+            continue
+        by_key.setdefault(group, (start, []))[1].append(key)
+    return [(start, keys) for start, keys in by_key.values() if len(keys) >= 2]
 
 
-def _usable(out: Any) -> dict[str, Any] | None:
-    """The charge of a settle's (code_version, charge), or None if other code made it."""
+def _usable(out: Any) -> Any:
+    """The charge of a settle's or a milled start's (code_version, charge), or None if other
+    code made it."""
     version, charge = out
     return charge if version == CODE_VERSION else None
 
 
-#: What a worker makes: ("run", key, settled charge or None) or ("settle", group index).
+#: What a worker makes: ("run", key, its group's charge or None) or ("settle", group index),
+#: a group's start (its shared settle or its milled charge).
 Job = tuple[Any, ...]
 
 
 class _Plan:
-    """What a sweep makes, the same on every executor: one settle job per settle group, after
-    which each run of the group continues from its charge, and a run job for every other run.
-    The executors only decide where and when a job runs."""
+    """What a sweep makes, the same on every executor: one start job per group (a shared settle,
+    or a milled charge), after which each run of the group continues from that charge, and a
+    run job for every other run. The executors only decide where and when a job runs."""
 
-    def __init__(self, todo: Todo, seconds: float, sample_interval: float):
+    def __init__(self, todo: Todo, seconds: float, sample_interval: float, start_of: dict[str, MilledStart] | None = None):
         self.todo, self.seconds, self.sample_interval = todo, seconds, sample_interval
-        self.groups = _settle_groups(todo)
+        self.start_of = start_of or {}
+        self.groups = _start_groups(todo, self.start_of)
         self.config_of = dict(todo)
-        grouped = {k for keys in self.groups for k in keys}
+        grouped = {k for _, keys in self.groups for k in keys}
         self.lone = [k for k, _ in todo if k not in grouped]
 
     def first_jobs(self) -> list[Job]:
-        """The jobs that wait for nothing: the settles (their groups' runs wait for them), then
-        the runs that settle themselves."""
+        """The jobs that wait for nothing: the group starts (their runs wait for them), then the
+        runs that make their own start."""
         return [("settle", g) for g in range(len(self.groups))] + [("run", k, None) for k in self.lone]
 
     def call(self, job: Job) -> tuple[Callable[..., Any], tuple[Any, ...]]:
         """The function a job runs and its arguments (picklable, for a worker process)."""
         if job[0] == "settle":
-            return _settle_record, (self.config_of[self.groups[job[1]][0]],)
+            start, keys = self.groups[job[1]]
+            return (_settle_record, (self.config_of[keys[0]],)) if start is None else (_milled_record, (start,))
         key, charge = job[1], job[2]
+        start = self.start_of.get(key)
         args: tuple[Any, ...] = (key, self.config_of[key], self.seconds, self.sample_interval)
+        if start is not None:
+            return _simulate_record, args + (None, charge or start)
         return _simulate_record, (args + (charge,) if charge is not None else args)
 
     def settled(self, group: int, out: Any) -> tuple[list[Job], list[tuple[str, Any]]]:
-        """After a group's settle gave ``out`` ((code version, charge), or its error): the runs
-        to make from the charge, or, when the settle failed, each run of the group with that
-        error (the settle every run of the group would make fails for each)."""
+        """After a group's start gave ``out`` ((code version, charge), or its error): the runs
+        to make from the charge, or, when the start failed, each run of the group with that
+        error (the start every run of the group would make fails for each)."""
+        keys = self.groups[group][1]
         if isinstance(out, BaseException):
-            return [], [(k, out) for k in self.groups[group]]
+            return [], [(k, out) for k in keys]
         charge = _usable(out)
-        return [("run", k, charge) for k in self.groups[group]], []
+        return [("run", k, charge) for k in keys], []
 
     def describe(self, job: Job) -> str:
         if job[0] == "settle":
-            speeds = ", ".join(f"{self.config_of[k].speed_rpm:g}" for k in self.groups[job[1]])
+            start, keys = self.groups[job[1]]
+            if start is not None:
+                return f"milling the charge (speed_rpm={start.config.speed_rpm:g}, {start.seconds:g} s) that {len(keys)} sweep entries continue"
+            speeds = ", ".join(f"{self.config_of[k].speed_rpm:g}" for k in keys)
             return f"settling the charge of the sweep entries with speed_rpm={speeds}"
         return f"making sweep entry with speed_rpm={self.config_of[job[1]].speed_rpm:g}"
 
@@ -356,7 +391,7 @@ def _run_processes(plan: _Plan, workers: int, finish: Finish) -> None:
                         f"{w.proc.exitcode}, {plan.describe(job)}); "
                         f"{unfinished} runs not made (finished runs are in the store; rerun to resume)"
                     )
-                what = "its run is made again" if job[0] == "run" else "its settle is made again"
+                what = "its run is made again" if job[0] == "run" else "its start (settle or milled charge) is made again"
                 warnings.warn(
                     f"sweep: a worker process died (exit code {w.proc.exitcode}); {what}",
                     RuntimeWarning,
@@ -409,14 +444,16 @@ def _run_dask(plan: _Plan, scheduler: Any, finish: Finish) -> None:
             fut = client.submit(func, *args, pure=False)
             if job[0] == "settle":
                 settles.append(fut)
-                settle_of.update(dict.fromkeys(plan.groups[job[1]], fut))
+                settle_of.update(dict.fromkeys(plan.groups[job[1]][1], fut))
             else:
                 keys[fut.key] = job[1]
                 futures.append(fut)
         for k, settle in settle_of.items():
             # Dask hands the run its group's settle output (or the settle's error) as a dependency.
             c = plan.config_of[k]
-            fut = client.submit(_simulate_after_settle, k, c, plan.seconds, plan.sample_interval, settle, pure=False)
+            fut = client.submit(
+                _simulate_after_start, k, c, plan.seconds, plan.sample_interval, settle, plan.start_of.get(k), pure=False
+            )
             keys[fut.key] = k
             futures.append(fut)
         del settle_of
@@ -453,6 +490,7 @@ def run_sweep(
     workers: int | None = None,
     progress: bool = True,
     desc: str = "sweep",
+    starts: Sequence[MilledStart | None] | None = None,
 ) -> list[RunRecord]:
     """Run one simulation per config for ``seconds`` of milling [s], sampling the series every
     ``sample_interval`` [s], and return one RunRecord per config, in the order of ``configs``.
@@ -465,6 +503,9 @@ def run_sweep(
       process; else local worker processes, ``workers`` of them (default ``os.cpu_count()``).
       A worker process that dies is replaced and its run made again.
     - ``progress``: a tqdm bar (stderr) with runs done / total and the time left.
+    - ``starts``: per config, a ``MilledStart`` to continue (or None: settle as usual). Runs that
+      continue one milled charge have it made once, on every executor; it is part of each
+      run's store key.
 
     Equal configs are run once. Runs still to make whose configs differ only in ``speed_rpm`` and
     ``ramp_seconds`` settle their charge once, on every executor, and each continues from it
@@ -487,9 +528,19 @@ def run_sweep(
             resolved.append(c.resolved())
         except ConfigError as e:
             raise ConfigError(f"{e} (sweep entry {i})") from None
-    keys = [run_key(c, seconds, sample_interval) for c in resolved]
+    if starts is None:
+        starts = [None] * len(resolved)
+    elif len(starts) != len(resolved):
+        raise ConfigError(f"invalid sweep: {len(starts)} starts for {len(resolved)} configs")
+    keys = []
+    for i, (c, start) in enumerate(zip(resolved, starts)):
+        try:
+            keys.append(run_key(c, seconds, sample_interval, start))
+        except ConfigError as e:
+            raise ConfigError(f"{e} (sweep entry {i})") from None
     unique = list(dict.fromkeys(keys))
     config_of = dict(zip(keys, resolved))
+    start_of = {k: s for k, s in zip(keys, starts) if s is not None}
 
     own_store = isinstance(store, (str, Path))
     db: ResultStore | None = ResultStore(store) if isinstance(store, (str, Path)) else store
@@ -532,7 +583,7 @@ def run_sweep(
                 results[key] = rec
             bar.update(1)
 
-        plan = _Plan(todo, seconds, sample_interval)
+        plan = _Plan(todo, seconds, sample_interval, start_of)
         if not todo:
             pass
         elif scheduler is not None:

@@ -115,7 +115,7 @@ def test_output_paths_are_checked_before_the_run(option, value, needle, tmp_path
     def no_run(*a, **k):  # the check must come before any stepping
         raise AssertionError("the run started")
 
-    monkeypatch.setattr(cli, "run_simulation", no_run)
+    monkeypatch.setattr(cli, "simulate", no_run)
     assert main(["simulate", option, value, *SHORT]) == 2
     err = capsys.readouterr().err
     assert f"invalid option: {option} {value}" in err and needle in err
@@ -149,18 +149,21 @@ def test_a_failed_checkpoint_write_keeps_the_finished_run(tmp_path, capsys, monk
     assert json.loads(saved.read_text())["power_w"] == summary["power_w"]
 
 
-def test_chunked_run_with_progress_equals_one_simulate_call():
-    from planetmill import simulate
-    from planetmill.cli import run_simulation
+def test_chunked_run_with_progress_equals_one_simulate_call(monkeypatch):
+    from planetmill.simulate import simulate
+
+    simulate_mod = sys.modules["planetmill.simulate"]  # the package's `simulate` is the function
     from planetmill.sweep import comparable
 
+    monkeypatch.setattr(simulate_mod, "PROGRESS_STEPS", 30_000)  # several chunks
     cfg = MillConfig(speed_rpm=300, settle_seconds=0.01)
     seen = []
-    a = run_simulation(cfg, 0.0523, on_progress=seen.append)  # not a whole number of samples
+    a = simulate(cfg, 0.0523, on_progress=seen.append)  # not a whole number of samples
     b = simulate(cfg, seconds=0.0523)
     assert comparable(a.summary) == comparable(b.summary)
     assert np.array_equal(a.series["wall_work"], b.series["wall_work"])
     assert seen[0] == 0.0 and seen[-1] == pytest.approx(0.0523, abs=a.summary["dt"]) and seen == sorted(seen)
+    assert len(seen) > 3
 
 
 def _stderr_on_a_terminal(*args):

@@ -102,7 +102,7 @@ def test_wal_mode_and_schema(tmp_path, real_run):
     ResultStore(path).close()
     con = sqlite3.connect(path)
     assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    assert con.execute("SELECT value FROM planetmill_meta WHERE name='schema_version'").fetchone()[0] == "1"
+    assert con.execute("SELECT value FROM planetmill_meta WHERE name='schema_version'").fetchone()[0] == "2"
     con.close()
 
 
@@ -225,8 +225,26 @@ def test_other_schema_version_is_refused(tmp_path):
     con.execute("UPDATE planetmill_meta SET value = '99' WHERE name = 'schema_version'")
     con.commit()
     con.close()
-    with pytest.raises(DataError, match=r"s\.sqlite has schema version 99.*reads version 1"):
+    with pytest.raises(DataError, match=r"s\.sqlite has schema version 99.*reads version 2"):
         ResultStore(path)
+
+
+def test_a_version_1_store_gains_the_start_column_and_keeps_its_runs(tmp_path, real_run):
+    # Version 1 (before runs could continue a milled charge) had no start_json column.
+    path = tmp_path / "v1.sqlite"
+    with ResultStore(path) as st:
+        st.put(real_run)
+    con = sqlite3.connect(path)
+    con.execute("ALTER TABLE runs DROP COLUMN start_json")
+    con.execute("UPDATE planetmill_meta SET value = '1' WHERE name = 'schema_version'")
+    con.commit()
+    con.close()
+    with ResultStore(path) as st:
+        assert st.keys() == [real_run.key] and same_summary(st.get(real_run.key).summary, real_run.summary)
+    con = sqlite3.connect(path)
+    assert con.execute("SELECT value FROM planetmill_meta WHERE name = 'schema_version'").fetchone() == ("2",)
+    assert "start_json" in {r[1] for r in con.execute("PRAGMA table_info(runs)")}
+    con.close()
 
 
 def test_directory_and_missing_directory_are_refused(tmp_path):

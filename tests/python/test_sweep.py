@@ -291,9 +291,9 @@ def test_each_settle_group_of_runs_still_to_make_settles_once(tmp_path, monkeypa
     # Entries 1 and 3 are still to make and share a settle; 0 is stored, 2 is a group of one.
     assert [r.reused for r in recs] == [True, False, False, False]
     assert len(settles) == 1 and settles[0].seed == SHARED.seed
-    assert sweep_mod._settle_groups([(str(k), c.resolved()) for k, c in enumerate(SHARED_RUNS)]) == [["0", "1", "3"]]
+    assert sweep_mod._start_groups([(str(k), c.resolved()) for k, c in enumerate(SHARED_RUNS)], {}) == [(None, ["0", "1", "3"])]
     no_settle = [(str(s), SHARED.with_(speed_rpm=s, settle_seconds=0.0).resolved()) for s in (200, 300)]
-    assert sweep_mod._settle_groups(no_settle) == []
+    assert sweep_mod._start_groups(no_settle, {}) == []
 
 
 def test_a_failed_settle_fails_each_run_of_its_group_alone(tmp_path):

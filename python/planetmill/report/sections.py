@@ -408,7 +408,8 @@ def section_loop(study: Study) -> str:
         ("The paper needed a different viscous damping at every speed and still missed 500 r/min by 28 %. "
         "`planetmill loop` fits the paper's model with ONE V for all speeds (L_d = 0.4), reads the residual, "
         "then refits with each candidate missing effect and scores it by AICc and leave-one-speed-out error "
-        f"(design runs of {j['settings']['seconds']:g} s; see docs/loop.md)."),
+        f"(design runs of {j['settings']['seconds']:g} s, each continuing the base model's charge milled "
+        f"{j['settings'].get('premill_seconds', 0):g} s at its speed, so that steady values are compared; see docs/loop.md)."),
         "",
         _table(["candidate", "error %", "leave-one-out %", "AICc", "fitted parameters"], rows),
         "",

@@ -160,14 +160,14 @@ def run_study(
     # The loop of issue 4 on the paper's power: the base model is the paper's (L_d = 0.4, one
     # global V), every candidate effect tried. Runs go through the same store.
     from .. import burgio
-    from ..loop import run_loop
+    from ..loop import PREMILL_SECONDS, run_loop
     from ..sweep import collect_runs
 
     loop_seconds = LOOP_SECONDS.get(settings.name, settings.seconds)
     with collect_runs() as loop_runs:
         loop_result = run_loop(
             None, base.with_(settle_seconds=settings.settle_seconds), seconds=loop_seconds,
-            store=store, workers=workers, scheduler=scheduler, progress=progress,
+            premill_seconds=LOOP_PREMILL_SECONDS.get(settings.name, PREMILL_SECONDS), store=store, workers=workers, scheduler=scheduler, progress=progress,
         )
     listed = {r.key for _, r in runs}
     for _, r in loop_runs:  # the loop's design runs, each once, unless the study made it already
@@ -198,4 +198,6 @@ def run_study(
 #: Milled time of each loop design run and of each Burgio-comparison run, per preset [s]: the
 #: loop needs ~180 runs, so they are shorter than the calibration's.
 LOOP_SECONDS = {"full": 0.5, "quick": 0.1, "tiny": 0.02}
+#: The loop's premilled start [s] per preset (the tiny preset's runs are smoke tests, not steady).
+LOOP_PREMILL_SECONDS = {"tiny": 0.02}
 BURGIO_SECONDS = {"full": 0.5, "quick": 0.1, "tiny": 0.02}
