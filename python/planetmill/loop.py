@@ -1358,17 +1358,20 @@ def synthetic_data(
     workers: int | None = None,
     progress: bool = False,
     premill_seconds: float = PREMILL_SECONDS,
+    premill_from: MillConfig | None = None,
 ) -> Measured:
     """'Measured' data made by planetmill itself with a hidden effect switched on (kernel settings
     in ``hidden``, drive-train terms in ``drive_train``): the steady values of runs replicated
     until their error is below ``precision`` x ``noise`` (at most ``max_replicas`` seeds), plus
     Gaussian noise of relative size ``noise``. power_sd_w is the noise and the runs' own error
-    in quadrature, so the stated error is the true one. Each run continues its own charge
-    milled for ``premill_seconds`` (a lab measures past the start-up too)."""
+    in quadrature, so the stated error is the true one. Each run continues a charge milled for
+    ``premill_seconds`` (a lab measures past the start-up too): its own (``premill_from`` None),
+    or that of the model ``premill_from`` as the loop's design runs do (``milled_start``), for
+    data made as like-for-like with short design runs (docs/loop.md, 'Design runs')."""
     cfg = base.with_(**(hidden or {}))
     points = [DesignPoint(float(s), (), [cfg.with_(speed_rpm=float(s))]) for s in speeds]
     targets = {float(s): {SUMMARY_OF[c]: precision * noise for c in columns} for s in speeds}
-    kw = {"store": store, "workers": workers, "progress": progress, "premill": (cfg, premill_seconds)}
+    kw = {"store": store, "workers": workers, "progress": progress, "premill": (premill_from or cfg, premill_seconds)}
     bring_to_precision(points, targets, seconds, max_replicas, kw, desc="synthetic data")
     rng = np.random.default_rng(seed)
     cols: dict[str, np.ndarray] = {}

@@ -45,11 +45,16 @@ def store(tmp_path_factory):
 
 
 def data_for(store, truth=TRUTH, **hidden):
-    return synthetic_data(truth, SPEEDS, SECONDS, columns=COLUMNS, noise=0.02, seed=1, store=store, max_replicas=3, **hidden)
+    return synthetic_data(truth, SPEEDS, SECONDS, columns=COLUMNS, noise=0.02, seed=1, store=store, max_replicas=3,
+                          premill_seconds=0.0, **hidden)
 
 
 def loop_on(store, truth=TRUTH, **hidden):
-    return run_loop(data_for(store, truth, **hidden), BASE, seconds=SECONDS, store=store, **LOOP_KW)
+    # Like with like: 0.15 s is shorter than a charge's relaxation from one setting to another
+    # (~0.5 s for the kinetic energy relative to the bowl, docs/loop.md, 'Design runs'), so data
+    # made by short runs are compared with design runs started the same way: these from rest,
+    # LIGGGHTS' (which continue planetmill's milled charge) from the base model's milled charge.
+    return run_loop(data_for(store, truth, **hidden), BASE, seconds=SECONDS, store=store, premill_seconds=0.0, **LOOP_KW)
 
 
 def assert_intervals_physical(j):
@@ -67,17 +72,19 @@ def test_the_loop_names_a_hidden_effect_and_recovers_it(store, effect):
     assert row["supported"] and row["lr_p_value"] < 0.05, row
     lo, hi = row["params"][param]["ci95"]
     assert lo <= truth <= hi, (param, row["params"][param])
-    assert j["loo_error_after_pct"] <= 0.5 * j["loo_error_before_pct"], (j["loo_error_before_pct"], j["loo_error_after_pct"])
     assert_intervals_physical(j)
     if effect == "air_drag":
-        # C_d = 800 is 1600 times a sphere's in air: supported, but flagged as a catch-all and
-        # not accepted as air drag (issue 12). On 0.15 s design runs the quadratic drag cannot be
-        # told from the linear one (charge damping) or from rolling resistance: it is accepted,
-        # or listed as indistinguishable from the accepted one.
+        # C_d = 800 is 1600 times a sphere's in air. Issue 12: a fit of that size is a catch-all
+        # absorbing model error, not air drag: supported, flagged, and NOT accepted as air drag;
+        # the loop names the best plausible rival and lists air_drag as indistinguishable from it.
+        # (So the halving of the leave-one-out error, the issue-4 rule for the accepted effect, is
+        # asserted for the quadratic drag's own fit here, not for the rival's.)
         assert row["plausible"] is False and any("catch-all" in n for n in row["notes"])
-        assert j["effect"] == effect or any(effect in item["effects"] for item in j["indistinguishable"]), j["indistinguishable"]
-        assert j["effect"] != "none"
+        assert j["effect"] not in ("air_drag", "none"), j["effect"]
+        assert any(effect in item["effects"] for item in j["indistinguishable"]), j["indistinguishable"]
+        assert row["loo_error_pct"] <= 0.5 * j["loo_error_before_pct"], (j["loo_error_before_pct"], row["loo_error_pct"])
     else:
+        assert j["loo_error_after_pct"] <= 0.5 * j["loo_error_before_pct"], (j["loo_error_before_pct"], j["loo_error_after_pct"])
         assert j["effect"] == effect, j["candidates"]
         assert j["effect_plausible"] is True
         # One effect hidden: forward selection adds no second one.
@@ -184,12 +191,6 @@ def test_independent_code_without_an_effect_gives_none(store):
     assert j["best_unsupported"]["why"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known gap (issue 12 stays open): on 0.15 s design runs, shorter than the ~0.35 s start-up, "
-    "the base model's V goes to its physical bound 1.0 and absorbs LIGGGHTS' rolling friction; the loop "
-    "answers none (docs/loop.md, 'Data from an independent code')",
-)
 def test_independent_code_with_its_own_rolling_friction_names_it(store):
     """Data from LIGGGHTS with its own rolling resistance (tests/data/liggghts_rolling_cdt.csv:
     `rolling_friction cdt`, coefficient 0.05, the same mill as the no-effect set): the loop must
