@@ -300,9 +300,40 @@ class Family:
     points: list[DesignPoint] = field(default_factory=list)
     extensions: list[dict[str, Any]] = field(default_factory=list)
     base: MillConfig | None = None
+    #: A joint family of several kernel effects (issue 16): per parameter index, the levels it
+    #: takes in the block of points where every effect acts (the others take all their levels
+    #: but 'off'). None: a single family, a full factorial.
+    block: dict[int, tuple[float, ...]] | None = None
+
+    @property
+    def kernel_effects(self) -> tuple[str, ...]:
+        """The kernel effects this family's design varies ('a+b' for a joint family)."""
+        if self.effect in ("none", "drive_train"):
+            return ()
+        return tuple(self.effect.split("+"))
+
+    def effect_index(self, effect: str) -> list[int]:
+        """Indices of ``effect``'s parameters in ``params``."""
+        own = {p.name for p in KERNEL_EFFECTS[effect]}
+        return [i for i, p in enumerate(self.params) if p.name in own]
 
     def design(self) -> list[tuple[float, ...]]:
-        return list(itertools.product(*(p.levels for p in self.params)))
+        """A single family: the full factorial of its levels. A joint family: one face per
+        effect (that effect at all its levels, the other effects 'off', the base parameters at
+        all theirs), which are the single families' designs and so already in the store, plus
+        one block where every effect acts (``block``'s levels, the rest at their levels but
+        'off')."""
+        if self.block is None:
+            return list(itertools.product(*(p.levels for p in self.params)))
+        groups = [self.effect_index(e) for e in self.kernel_effects]
+        in_effect = {i for g in groups for i in g}
+        out: list[tuple[float, ...]] = []
+        for g in groups:
+            out += itertools.product(*((p.levels if i in g or i not in in_effect else (float(p.off),))  # type: ignore[arg-type]
+                                       for i, p in enumerate(self.params)))
+        out += itertools.product(*(self.block.get(i, tuple(v for v in p.levels if v != p.off) if i in in_effect else p.levels)
+                                   for i, p in enumerate(self.params)))
+        return list(dict.fromkeys(out))
 
     def scale(self, values: Sequence[float]) -> np.ndarray:
         return np.array([float(p.to_unit(v)) for v, p in zip(values, self.params)])
@@ -478,7 +509,8 @@ class Model:
         self.pinned = dict(pinned or {})
         names = [p.name for p in family.params]
         # tied: name -> name of the free parameter whose value it takes (the liner's 'off').
-        self.tied = {names.index(a): names.index(b) for a, b in (tied or {}).items()}
+        self.tied_names = dict(tied or {})
+        self.tied = {names.index(a): names.index(b) for a, b in self.tied_names.items()}
         self.free_index = [i for i, p in enumerate(family.params) if p.name not in self.pinned and i not in self.tied]
         self.pinned_x = {i: float(p.to_unit(self.pinned[p.name])) for i, p in enumerate(family.params) if p.name in self.pinned}
         kernel = [(family.params[i].name, family.params[i].unit, family.params[i].bounds) for i in self.free_index]
@@ -487,9 +519,10 @@ class Model:
         self.units = [u for _, u, _ in kernel + drive]
         self.bounds = [b for _, _, b in kernel + drive]
         self.n_kernel = len(kernel)
-        kernel_effect = family.effect not in ("none", "drive_train") and not any(
-            p.name in self.pinned or names.index(p.name) in self.tied for p in KERNEL_EFFECTS.get(family.effect, ()))
-        effects = ([family.effect] if kernel_effect else []) + (["drive_train"] if self.drive_terms else [])
+        # The family's kernel effects that act (none of their parameters pinned or tied).
+        self.kernel_effects = tuple(e for e in family.kernel_effects if not any(
+            p.name in self.pinned or names.index(p.name) in self.tied for p in KERNEL_EFFECTS[e]))
+        effects = list(self.kernel_effects) + (["drive_train"] if self.drive_terms else [])
         self.effects = tuple(order) if order is not None else tuple(effects)
 
     @property
@@ -541,16 +574,20 @@ class Model:
         hi = [1.0] * self.n_kernel + [hi for _, hi in self.bounds[self.n_kernel :]]
         return np.array(lo), np.array(hi)
 
-    def off(self) -> Model | None:
-        """The nested model with this family's effect held at its 'off' value (None where 'off'
-        is not a point of the design, as for the liner)."""
-        params = KERNEL_EFFECTS.get(self.family.effect, ())
-        order = [e for e in self.effects if e != self.family.effect]
+    def off(self, effect: str | None = None) -> Model | None:
+        """The nested model with ``effect`` (default: the last acting kernel effect of the
+        family) held at its 'off' value, on the same surfaces (None where there is none)."""
+        if effect is None:
+            if not self.kernel_effects:
+                return None
+            effect = self.kernel_effects[-1]
+        params = KERNEL_EFFECTS.get(effect, ())
+        order = [e for e in self.effects if e != effect]
         names = [p.name for p in self.family.params]
-        if self.family.effect == "liner":
+        if effect == "liner":
             # Off: the liner has the balls' friction and damping ratio (the base's, free or fixed).
             base = self.family.base or MillConfig()
-            pinned, tied = {}, {}
+            pinned, tied = dict(self.pinned), dict(self.tied_names)
             for liner, free_names, fixed in (("liner_friction", ("friction",), base.wall_friction),
                                              ("liner_viscous", ("viscous", "viscous_normal"), base.viscous_normal)):
                 source = next((n for n in free_names if n in names), None)
@@ -561,7 +598,8 @@ class Model:
             return Model(self.family, self.drive_terms, pinned, order=order, tied=tied)
         if not params or any(p.off is None for p in params):
             return None
-        return Model(self.family, self.drive_terms, {p.name: float(p.off) for p in params if p.off is not None}, order=order)
+        pinned = {**self.pinned, **{p.name: float(p.off) for p in params if p.off is not None}}
+        return Model(self.family, self.drive_terms, pinned, order=order, tied=self.tied_names)
 
 
 def _sigma(data: Measured, out: str, i: int, assumed_sd: float, model_error: float) -> float:
@@ -1002,6 +1040,8 @@ class LoopResult:
     steps: list[dict[str, Any]] = field(default_factory=list)
     final: Candidate | None = None
     base_on_bound: list[dict[str, Any]] = field(default_factory=list)
+    #: Why the final model still lacks something (a base parameter it pushed onto a bound), or None.
+    still_missing: str | None = None
 
     @property
     def effect(self) -> str:
@@ -1039,6 +1079,7 @@ class LoopResult:
             "indistinguishable": self.indistinguishable,
             "bounds_hit": self.bounds_hit,
             "base_on_bound": self.base_on_bound,
+            "still_missing": self.still_missing,
             "next_measurement": self.next_measurement,
             "effects": effects,
             "steps": self.steps,
@@ -1074,9 +1115,17 @@ def _bound_hits(cand: Candidate) -> list[tuple[int, str]]:
     return out
 
 
-def _drive_best(family: Family, data: Measured, err: Errors, k_base: int) -> Candidate | None:
+def _drive_best(family: Family, data: Measured, err: Errors, k_base: int, like: Model | None = None) -> Candidate | None:
+    """The drive-train loss (the subset of terms with the lowest AICc) on top of ``family``, or
+    on top of the model ``like`` (its pins and effects kept, the loss added last)."""
     n = len(data.speeds) * len(data.observables)
-    options = [score(Model(family, terms), data, err) for terms in _drive_subsets(n, k_base)]
+
+    def model(terms: tuple[str, ...]) -> Model:
+        if like is None:
+            return Model(family, terms)
+        return Model(family, terms, like.pinned, order=[*like.effects, "drive_train"], tied=like.tied_names)
+
+    options = [score(model(terms), data, err) for terms in _drive_subsets(n, k_base)]
     options = [o for o in options if math.isfinite(o.fit.aicc)]
     return min(options, key=lambda o: o.fit.aicc) if options else None
 
@@ -1228,25 +1277,50 @@ def run_loop(
     elif best_unsupported is not None and best_unsupported.fit.aicc <= base_cand.fit.aicc + AICC_MARGIN:
         rivals = [base_cand, best_unsupported]
     # Forward selection (issue 16): every remaining candidate on top of the accepted ones.
-    steps = [{"added": "none", "error_pct": 100 * float(base_cand.errors.mean()), "loo_error_pct": 100 * float(base_cand.loo.mean()),
-              "aicc": base_cand.fit.aicc, "params": params_dict(base_cand.fit)}]
+    def joint(current: Candidate, effect: str) -> Family | None:
+        return joint_family(current, effect, families, base, speeds, seconds, targets, max_replicas, sweep_kw)
+
+    def grow(cand: Candidate) -> Candidate:
+        """Extend the design where the fit sits on a bound that is not physical, and refit."""
+        for _ in range(MAX_EXTENSIONS if extend_ranges else 0):
+            model = cand.model
+            assert model is not None
+            fam = model.family
+            hits = [(i, side) for i, side in _bound_hits(cand)
+                    if abs((fam.params[i].bounds[1] if side == "upper" else fam.params[i].bounds[0])
+                           - (fam.params[i].physical[1] if side == "upper" else fam.params[i].physical[0])) > 1e-12]
+            if not hits:
+                break
+            for i, side in hits:
+                at = fam.params[i].bounds[1 if side == "upper" else 0]
+                extend_family(fam, i, side, base, speeds, seconds, targets, max_replicas, sweep_kw)
+                fam.extensions.append({"param": fam.params[i].name, "side": side, "from": at,
+                                       "to": fam.params[i].bounds[1 if side == "upper" else 0]})
+            cand = score(Model(fam, model.drive_terms, model.pinned, order=model.effects, tied=model.tied_names), data, err)
+        return cand
+
+    steps = [_step(base_cand, "none", data)]
     final = chosen
     if chosen is not None:
-        steps.append({"added": chosen.effect, "error_pct": 100 * float(chosen.errors.mean()), "loo_error_pct": 100 * float(chosen.loo.mean()),
-                      "aicc": chosen.fit.aicc, "params": params_dict(chosen.fit)})
-        while final is not None and len(final.fit.effects) < max_effects:
-            nxt = _next_effect(final, families, candidates, data, err, k_base)
+        steps.append(_step(chosen, chosen.effect, data, base_cand, k_base))
+        # A base parameter pushed onto a bound by the accepted effects says the model still
+        # lacks something: the selection then takes the next step even past max_effects.
+        while final is not None and (len(final.fit.effects) < max_effects or steps[-1]["base_on_bound"]):
+            nxt, tried = _next_effect(final, families, candidates, data, err, joint, grow)
+            steps[-1]["next_tried"] = tried
             if nxt is None:
                 break
             final = nxt
-            steps.append({"added": nxt.fit.effects[-1], "error_pct": 100 * float(nxt.errors.mean()),
-                          "loo_error_pct": 100 * float(nxt.loo.mean()), "aicc": nxt.fit.aicc, "params": params_dict(nxt.fit)})
-    base_on_bound = []
-    if final is not None:
-        for i, side in _bound_hits(final):
-            if i < k_base and (side, i) not in [(s, j) for j, s in _bound_hits(base_cand)]:
-                base_on_bound.append({"param": final.fit.names[i], "side": side, "value": float(final.fit.values[i]),
-                                      "note": "pushed onto a bound by the accepted effects: something may still be missing"})
+            steps.append(_step(nxt, nxt.fit.effects[-1], data, base_cand, k_base))
+            if steps[-2]["base_on_bound"]:
+                steps[-1]["reason"] = "tried because " + "; ".join(
+                    f"{b['param']} = {b['value']:.4g} was pushed onto its {b['side']} bound" for b in steps[-2]["base_on_bound"])
+    base_on_bound = list(steps[-1].get("base_on_bound", []))
+    still_missing = None
+    if base_on_bound:
+        still_missing = ("the model is still missing something: " + "; ".join(
+            f"{b['param']} = {b['value']:.4g} sits on its {b['side']} bound, where the base fit did not put it" for b in base_on_bound)
+            + "; no further candidate is supported")
     nm = next_measurement(rivals, data, base, seconds, err, sweep_kw) if propose and rivals else None
     all_families = [f for name, f in families.items() if name != "drive_train"]  # drive_train shares the base's points
     records = [r for f in all_families for r in f.records]
@@ -1272,42 +1346,146 @@ def run_loop(
     return LoopResult(
         data, base_cand, scored_list, chosen, indistinguishable, signature(base_cand, data, err), settings,
         bounds_hit=bounds_hit, next_measurement=nm, design_points=design_rows, best_unsupported=best_unsupported,
-        steps=steps, final=final, base_on_bound=base_on_bound,
+        steps=steps, final=final, base_on_bound=base_on_bound, still_missing=still_missing,
     )
 
 
+def _step(cand: Candidate, added: str, data: Measured, base_cand: Candidate | None = None, k_base: int = 0) -> dict[str, Any]:
+    """One forward-selection step: the effect added, the model's errors (fitted and leave-one-
+    speed-out, overall and per speed), AICc, parameters, predictions, and the base parameters
+    this model pushed onto a bound where the base fit was not (``base_on_bound``)."""
+    speeds = list(map(_speed_key, data.speeds))
+    pushed = []
+    if base_cand is not None:
+        before = set(_bound_hits(base_cand))
+        for i, side in _bound_hits(cand):
+            if i < k_base and (i, side) not in before:
+                pushed.append({"param": cand.fit.names[i], "side": side, "value": float(cand.fit.values[i]),
+                               "note": "pushed onto a bound by the accepted effects: something may still be missing"})
+    return {
+        "added": added,
+        "effects": list(cand.fit.effects),
+        "error_pct": 100 * float(cand.errors.mean()),
+        "loo_error_pct": 100 * float(cand.loo.mean()),
+        "aicc": cand.fit.aicc,
+        "params": params_dict(cand.fit),
+        "error_by_speed_pct": dict(zip(speeds, (100 * cand.errors).tolist())),
+        "loo_error_by_speed_pct": dict(zip(speeds, (100 * cand.loo).tolist())),
+        "predicted": {o: cand.fit.predicted[SUMMARY_OF[o]].tolist() for o in data.observables},
+        "predicted_sd": {o: cand.fit.predicted_sd[SUMMARY_OF[o]].tolist() for o in data.observables},
+        "lr_p_value": cand.lr_p_value,
+        "base_on_bound": pushed,
+    }
+
+
+def _bracket(levels: Sequence[float], value: float) -> tuple[float, float]:
+    """The two adjacent design levels around ``value`` (the two nearest at either end)."""
+    lv = sorted(levels)
+    for a, b in itertools.pairwise(lv):
+        if a <= value <= b:
+            return a, b
+    return (lv[0], lv[1]) if value < lv[0] else (lv[-2], lv[-1])
+
+
+def joint_family(
+    current: Candidate,
+    effect: str,
+    families: dict[str, Family],
+    base: MillConfig,
+    speeds: Sequence[float],
+    seconds: float,
+    targets: dict[float, dict[str, float]],
+    max_replicas: int,
+    sweep_kw: dict[str, Any],
+) -> Family | None:
+    """The family of the kernel effects of ``current`` plus ``effect`` (issue 16), with its
+    design run through the store and its surfaces fitted; None where the pair cannot share a
+    design (the liner: its 'off' is tied to the base parameters, not a design level).
+
+    Design: the faces (each effect alone, the others 'off') are the single families' designs,
+    whose points are reused as they are; the new runs are one block where every effect acts:
+    the base parameters and the accepted effects' parameters at the two design levels around
+    their fit in ``current``, the new effect at each of its levels but 'off'. With one base
+    parameter and one accepted effect that is 2 x 2 x (levels - 1) points per speed."""
+    assert current.model is not None
+    have = [e for e in current.fit.effects if e in KERNEL_EFFECTS]
+    if "liner" in [*have, effect] or effect in have:
+        return None
+    name = "+".join([*have, effect])
+    if name in families:
+        return families[name]
+    cur = current.model.family
+    values = current.model.kernel_values(current.fit.x)
+    new_params = [p for p in families[effect].params if p.name in {q.name for q in KERNEL_EFFECTS[effect]}]
+    fam = Family(name, list(cur.params) + new_params, base=base,
+                 block={i: _bracket(p.levels, float(v)) for i, (p, v) in enumerate(zip(cur.params, values))})
+    known = {(pt.speed, pt.configs[0]): pt for f in families.values() for pt in f.points if pt.configs}
+    new: list[DesignPoint] = []
+    for values_ in fam.design():
+        for s in speeds:
+            cfg = fam.config(base, s, values_)
+            pt = known.get((float(s), cfg))
+            if pt is None:
+                pt = DesignPoint(float(s), values_, [cfg])
+                new.append(pt)
+            elif pt.values != values_:
+                pt = dataclasses.replace(pt, values=values_)
+            fam.points.append(pt)
+    bring_to_precision(new, targets, seconds, max_replicas, sweep_kw, desc=f"loop design ({name})")
+    fam.fit_surfaces(speeds)
+    families[name] = fam
+    return fam
+
+
 def _next_effect(
-    current: Candidate, families: dict[str, Family], candidates: Sequence[str], data: Measured, err: Errors, k_base: int
-) -> Candidate | None:
-    """Forward selection: each remaining candidate on top of the model ``current`` under the same
-    acceptance rule; the supported one with the lowest AICc, or None. Combinations that need no
-    new design (a drive-train loss on top of a kernel effect, or a kernel effect under an
-    accepted drive-train loss) are scored on the existing surfaces; two kernel effects together
-    would need a joint design and are not tried (docs/loop.md)."""
+    current: Candidate,
+    families: dict[str, Family],
+    candidates: Sequence[str],
+    data: Measured,
+    err: Errors,
+    joint: Callable[[Candidate, str], Family | None],
+    grow: Callable[[Candidate], Candidate],
+) -> tuple[Candidate | None, list[dict[str, Any]]]:
+    """Forward selection: each remaining candidate on top of the model ``current``, judged by
+    the same three rules against the nested model with that candidate 'off' on the same
+    surfaces. A drive-train loss goes on top of any family; a kernel effect on top of a kernel
+    effect needs their joint family (``joint``: built and run on first use); ``grow`` extends a
+    candidate's design range where its fit sits on a bound that is not physical. Returns the
+    supported candidate with the lowest AICc (or None) and a row per candidate tried."""
     assert current.model is not None
     have = set(current.fit.effects)
-    options = []
+    cur = current.model
+    options: list[Candidate] = []
+    tried: list[dict[str, Any]] = []
     for effect in candidates:
         if effect in have:
             continue
         ref = current
-        if effect == "drive_train" and current.model.family.effect in KERNEL_EFFECTS:
-            cand = _drive_best(current.model.family, data, err, len(current.model.family.params))
-            if cand is not None:
-                cand.model = Model(cand.model.family, cand.model.drive_terms, order=[*current.fit.effects, "drive_train"])  # type: ignore[union-attr]
-                cand.fit.effects = cand.model.effects
-        elif effect in KERNEL_EFFECTS and have == {"drive_train"}:
-            order = ["drive_train", effect]
-            cand = score(Model(families[effect], current.model.drive_terms, order=order), data, err)
-            off = cand.model.off() if cand.model is not None else None
+        if effect == "drive_train":
+            cand = _drive_best(cur.family, data, err, len(cur.free_index), like=cur)
+            if cand is None:
+                tried.append({"effect": effect, "tried": False, "why": "too few data points for another loss term"})
+                continue
+        elif effect in KERNEL_EFFECTS:
+            kernel = [e for e in current.fit.effects if e in KERNEL_EFFECTS]
+            fam = families.get(effect) if not kernel else joint(current, effect)
+            if fam is None:
+                tried.append({"effect": effect, "tried": False,
+                              "why": "the liner's 'off' is tied to the base parameters: it has no joint design with another kernel effect"})
+                continue
+            cand = grow(score(Model(fam, cur.drive_terms, order=[*current.fit.effects, effect]), data, err))
+            assert cand.model is not None
+            off = cand.model.off(effect)
             ref = score(off, data, err) if off is not None else current
         else:
             continue
-        if cand is None:
-            continue
         judge(cand, ref, data)
         options.append(cand)
-    return _choose(options)
+        tried.append({"effect": effect, "tried": True, "supported": cand.supported, "lr_p_value": cand.lr_p_value,
+                      "aicc": cand.fit.aicc, "error_pct": 100 * float(cand.errors.mean()),
+                      "loo_error_pct": 100 * float(cand.loo.mean()), "not_supported_because": cand.why_not,
+                      "plausible": cand.plausible, "notes": cand.notes})
+    return _choose(options), tried
 
 
 # ------------------------------------------------------------------------------- synthetic data
@@ -1401,10 +1579,9 @@ def format_report(result: LoopResult) -> str:
         lines.append(f"  best candidate {b['effect']} is not supported: " + "; ".join(b["why"]))
     for item in j["indistinguishable"]:
         lines.append(f"  indistinguishable from {item['effects'][1]} (dAICc {item['aicc_difference']:.2f}); tell them apart by {item['measurement_that_tells_them_apart']}")
-    if len(j["steps"]) > 2:
-        lines.append("  steps: " + " -> ".join(f"{s['added']} (LOO {s['loo_error_pct']:.2f} %)" for s in j["steps"]))
-    for b in j["base_on_bound"]:
-        lines.append(f"  {b['param']} = {b['value']:.4g} on its {b['side']} bound: {b['note']}")
+    lines.extend(format_steps(j))
+    if j.get("still_missing"):
+        lines.append(f"  {j['still_missing']}")
     nm = j["next_measurement"]
     if nm:
         preds = ", ".join(f"{k} {v['value']:.4g} +- {v['sd']:.2g}" for k, v in nm["predicted"].items())
@@ -1421,8 +1598,109 @@ def format_report(result: LoopResult) -> str:
     return "\n".join(lines)
 
 
+def format_steps(j: dict[str, Any]) -> list[str]:
+    """The forward selection, a step per line: what was added, the errors before and after that
+    step (fitted and leave-one-speed-out), AICc and the parameters with their 95 % intervals."""
+    steps = j.get("steps") or []
+    if len(steps) < 2:
+        return []
+    lines = ["forward selection (issue 16), one effect added per step:"]
+    for k, (prev, st) in enumerate(itertools.pairwise(steps), start=1):
+        ps = ", ".join(f"{name} = {v['value']:.4g} ({v['ci95'][0]:.4g} .. {v['ci95'][1]:.4g})" for name, v in st["params"].items())
+        lines.append(f"  step {k}: + {st['added']}: error {prev['error_pct']:.2f} -> {st['error_pct']:.2f} %, "
+                     f"LOO {prev['loo_error_pct']:.2f} -> {st['loo_error_pct']:.2f} %, AICc {prev['aicc']:.2f} -> {st['aicc']:.2f}; {ps}")
+        if st.get("reason"):
+            lines.append(f"          {st['reason']}")
+        for b in st.get("base_on_bound", []):
+            lines.append(f"          {b['param']} = {b['value']:.4g} on its {b['side']} bound: {b['note']}")
+    tried = steps[-1].get("next_tried") or []
+    if tried:
+        lines.append("  then tried on top, none added:" if not any(t.get("supported") for t in tried) else "  then tried on top:")
+        for t in tried:
+            if not t["tried"]:
+                lines.append(f"    {t['effect']:<20} not tried: {t['why']}")
+            else:
+                verdict = "supported" if t["supported"] else "not supported: " + "; ".join(t["not_supported_because"])
+                lines.append(f"    {t['effect']:<20} p = {t['lr_p_value']:.3g}, AICc {t['aicc']:.2f}: {verdict}")
+    return lines
+
+
+#: Axis labels of the observables in the step figures.
+OBSERVABLE_LABEL = {
+    "power_w": "power [W]",
+    "friction_power_w": "friction power [W]",
+    "kinetic_per_ball_j": "kinetic energy per ball, lab frame [J]",
+    "kinetic_rel_per_ball_j": "kinetic energy per ball rel. to the bowl [J]",
+}
+
+
+def step_figures(j: dict[str, Any], data: Measured) -> dict[str, Any]:
+    """The forward selection's figures (matplotlib Figures, no pyplot), from the loop's JSON:
+
+    ``loop_steps``: a panel per step (columns) and measured observable (rows), measured against
+    predicted at every speed, error bars the measurement's sd (x) and the model's (y), with the
+    1:1 line; the panel title gives the step's fitted and leave-one-out errors before and after.
+    ``loop_step_errors``: the mean relative error after each step, fitted and leave-one-speed-
+    out (left), and the leave-one-out error at each speed after each step (right)."""
+    from matplotlib.figure import Figure
+
+    steps = j["steps"]
+    observables = list(data.observables)
+    assumed = j["settings"].get("assumed_sd_pct", 100 * ASSUMED_SD) / 100
+    figs: dict[str, Any] = {}
+    fig = Figure(figsize=(3.3 * len(steps) + 0.6, 3.1 * len(observables) + 0.5), dpi=110, layout="constrained")
+    axes = fig.subplots(len(observables), len(steps), squeeze=False)
+    for col, st in enumerate(steps):
+        prev = steps[col - 1] if col else None
+        for row, out in enumerate(observables):
+            ax = axes[row][col]
+            measured = np.asarray(data.columns[out], float)
+            if out == "power_w" and data.power_sd is not None:
+                sd = np.asarray(data.power_sd, float)
+            else:
+                sd = assumed * np.abs(measured)
+            pred = np.asarray(st["predicted"][out], float)
+            pred_sd = np.asarray(st["predicted_sd"][out], float)
+            ax.errorbar(measured, pred, xerr=sd, yerr=pred_sd, fmt="o", capsize=3, color=f"C{col}")
+            for s, x, y in zip(data.speeds, measured, pred):
+                ax.annotate(f"{s:g}", (x, y), textcoords="offset points", xytext=(4, -10), fontsize=7)
+            finite = np.concatenate([measured, pred[np.isfinite(pred)]])
+            hi = 1.15 * float(np.nanmax(finite)) if len(finite) else 1.0
+            ax.plot([0.0, hi], [0.0, hi], "k--", lw=0.8, label="1:1 (model = measurement)")
+            ax.set(xlim=(0.0, hi), ylim=(0.0, hi), xlabel=f"measured {OBSERVABLE_LABEL.get(out, out)}",
+                   ylabel=f"predicted {OBSERVABLE_LABEL.get(out, out)}")
+            ax.set_aspect("equal")
+            if row == 0:
+                what = "base model" if col == 0 else f"step {col}: + {st['added']}"
+                errs = (f"error {st['error_pct']:.1f} %, LOO {st['loo_error_pct']:.1f} %" if prev is None else
+                        f"error {prev['error_pct']:.1f} -> {st['error_pct']:.1f} %\nLOO {prev['loo_error_pct']:.1f} -> {st['loo_error_pct']:.1f} %")
+                ax.set_title(f"{what}\n{errs}", fontsize=9)
+            if row == 0 and col == 0:
+                ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle("The loop, step by step: measured against predicted (labels: disc speed in r/min)", fontsize=10)
+    figs["loop_steps"] = fig
+    fig = Figure(figsize=(10.0, 4.0), dpi=110, layout="constrained")
+    left, right = fig.subplots(1, 2)
+    names = ["base" if k == 0 else f"+ {st['added']}" for k, st in enumerate(steps)]
+    x = np.arange(len(steps))
+    left.bar(x - 0.2, [st["error_pct"] for st in steps], 0.4, label="fitted")
+    left.bar(x + 0.2, [st["loo_error_pct"] for st in steps], 0.4, label="leave-one-speed-out")
+    left.set_xticks(x, names, fontsize=8)
+    left.set(ylabel="mean relative error [%]", title="Error after each step (mean over speeds and observables)")
+    left.legend(fontsize=8)
+    for k, st in enumerate(steps):
+        by_speed = st["loo_error_by_speed_pct"]
+        right.plot([float(v) for v in by_speed], list(by_speed.values()), "o-", label=names[k])
+    right.set(xlabel="disc speed [r/min]", ylabel="leave-one-speed-out error [%]", title="Leave-one-out error at each speed, per step")
+    right.set_ylim(bottom=0.0)
+    right.legend(fontsize=8)
+    figs["loop_step_errors"] = fig
+    return figs
+
+
 def write_figures(result: LoopResult, out: str | Path) -> list[Path]:
-    """Residual against speed before and after, and measured against predicted (PNG)."""
+    """Residual against speed before and after, measured against predicted, and the forward
+    selection's steps (``step_figures``) (PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1437,7 +1715,8 @@ def write_figures(result: LoopResult, out: str | Path) -> list[Path]:
     paths = []
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.errorbar(s, measured - np.array(j["predicted_before_w"]), yerr=sd, fmt="o-", label="before (base model)")
-    ax.errorbar(s + 3, measured - np.array(j["predicted_after_w"]), yerr=sd, fmt="s-", label=f"after ({j['effect']})")
+    after = " + ".join(e["effect"] for e in j["effects"]) or j["effect"]
+    ax.errorbar(s + 3, measured - np.array(j["predicted_after_w"]), yerr=sd, fmt="s-", label=f"after ({after})")
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xlabel("disc speed [r/min]")
     ax.set_ylabel("measured - model power [W]")
@@ -1459,6 +1738,9 @@ def write_figures(result: LoopResult, out: str | Path) -> list[Path]:
     paths.append(out / "loop_measured_vs_predicted.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
+    for name, fig in step_figures(j, result.data).items():
+        paths.append(out / f"{name}.png")
+        fig.savefig(paths[-1])
     return paths
 
 

@@ -213,7 +213,8 @@ def make_figures(study: Study, out: Path) -> None:
 
 def loop_figures(study: Study, out: Path) -> None:
     """The loop's residual against speed and measured against predicted power, each with a
-    title, the second with a labelled 1:1 line (the powers are the loop's fit, docs/loop.md)."""
+    title, the second with a labelled 1:1 line (the powers are the loop's fit, docs/loop.md);
+    then the forward selection's steps (``planetmill.loop.step_figures``)."""
     j = study.loop.to_json()
     speeds = np.array([float(k) for k in j["error_before_by_speed_pct"]])
     measured = np.array(j["measured_w"], float)
@@ -222,11 +223,12 @@ def loop_figures(study: Study, out: Path) -> None:
     if not np.isfinite(sd).any():
         sd = j["settings"].get("assumed_sd_pct", 3.0) / 100.0 * measured
     before, after = np.array(j["predicted_before_w"], float), np.array(j["predicted_after_w"], float)
+    added = " + ".join(e["effect"] for e in j.get("effects", [])) or j["effect"]
     fig = _figure()
     ax = fig.subplots()
     ax.errorbar(speeds, measured - before, yerr=sd, fmt="o-", capsize=3, label="before: the paper's model, one V")
     if j["effect"] != "none":  # no effect chosen: 'after' is 'before'
-        ax.errorbar(speeds + 3, measured - after, yerr=sd, fmt="s-", capsize=3, label=f"after: + {j['effect']}")
+        ax.errorbar(speeds + 3, measured - after, yerr=sd, fmt="s-", capsize=3, label=f"after: + {added}")
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set(xlabel="disc speed [r/min]", ylabel="measured - model power [W]",
            title="The loop: power residual against speed, before and after" if j["effect"] != "none"
@@ -237,10 +239,15 @@ def loop_figures(study: Study, out: Path) -> None:
     ax = fig.subplots()
     ax.errorbar(measured, before, xerr=sd, fmt="o", capsize=3, label="before: the paper's model, one V")
     if j["effect"] != "none":
-        ax.errorbar(measured, after, xerr=sd, fmt="s", capsize=3, label=f"after: + {j['effect']}")
+        ax.errorbar(measured, after, xerr=sd, fmt="s", capsize=3, label=f"after: + {added}")
     hi = 1.1 * float(np.nanmax(np.concatenate([measured, before, after])))
     ax.plot([0.0, hi], [0.0, hi], "k--", lw=0.8, label="1:1 (model = measurement)")
     ax.set(xlim=(0.0, hi), ylim=(0.0, hi), aspect="equal", xlabel="measured power [W]", ylabel="predicted power [W]",
            title="The loop: measured against predicted power")
     ax.legend(fontsize=8)
     _save(study, out, "loop_measured_vs_predicted", fig, "loop_measured_vs_predicted.png")
+    # The forward selection, a panel per step, and the errors after each step (issue 16).
+    from ..loop import step_figures
+
+    for name, fig in step_figures(j, data).items():
+        _save(study, out, name, fig, f"{name}.png")

@@ -412,9 +412,10 @@ def section_loop(study: Study) -> str:
         "",
         _table(["candidate", "error %", "leave-one-out %", "AICc", "fitted parameters"], rows),
         "",
-        _table(["speed r/min", "measured W", "before W", "before error %", f"after ({j['effect']}) W", "after error %"], by_speed),
+        _table(["speed r/min", "measured W", "before W", "before error %", f"after ({' + '.join(e['effect'] for e in j.get('effects', [])) or j['effect']}) W", "after error %"], by_speed),
         "",
-        (f"**Effect chosen: {j['effect']}.** Mean error {j['error_before_pct']:.1f} % before, {j['error_after_pct']:.1f} % after; "
+        (f"**Effect chosen: {j['effect']}" + (f" (then {', '.join(e['effect'] for e in j.get('effects', [])[1:])})"
+                                                if len(j.get("effects", [])) > 1 else "") + f".** Mean error {j['error_before_pct']:.1f} % before, {j['error_after_pct']:.1f} % after; "
         f"leave-one-speed-out {j['loo_error_before_pct']:.1f} % before, {j['loo_error_after_pct']:.1f} % after."),
         "",
         *_loop_extras(j),
@@ -425,6 +426,18 @@ def section_loop(study: Study) -> str:
         _img(study, "loop_residual", "Power residual against speed, before and after"),
         "",
         _img(study, "loop_measured_vs_predicted", "Measured against predicted power"),
+        "",
+        _img(study, "loop_steps", "The loop step by step: measured against predicted"),
+        "",
+        ("*The loop step by step: one column per forward-selection step (the base model, then each effect added), one row "
+         "per measured observable; each point is one speed (labelled in r/min), measured (x, with its sd) against the "
+         "step's model (y, with the surface's sd); the dashed line is model = measurement. The titles give the mean "
+         "relative error and the leave-one-speed-out error before and after the step.*" if "loop_steps" in study.figures else ""),
+        "",
+        _img(study, "loop_step_errors", "Error after each step"),
+        "",
+        ("*Left: mean relative error after each step, fitted and leave-one-speed-out (mean over speeds and observables). "
+         "Right: the leave-one-speed-out error at each speed after each step.*" if "loop_step_errors" in study.figures else ""),
     ])
 
 
@@ -444,10 +457,25 @@ def _loop_extras(j: dict[str, Any]) -> list[str]:
     out: list[str] = []
     steps = j.get("steps")
     if steps:
-        out += ["Forward selection, one effect added per step:", "",
-                _table(["step", "added", "error %", "leave-one-out %", "AICc"],
-                       [[f"{i}", _cell(st.get("added")), _f(st.get("error_pct"), ".1f"), _f(st.get("loo_error_pct"), ".1f"),
-                         _f(st.get("aicc"), ".1f")] for i, st in enumerate(steps)]), ""]
+        rows = []
+        for i, st in enumerate(steps):
+            prev = steps[i - 1] if i else st
+            params = st.get("params") or {}
+            rows.append([f"{i}", _cell(st.get("added")),
+                         f"{_f(prev.get('error_pct'), '.1f')} → {_f(st.get('error_pct'), '.1f')}" if i else _f(st.get("error_pct"), ".1f"),
+                         f"{_f(prev.get('loo_error_pct'), '.1f')} → {_f(st.get('loo_error_pct'), '.1f')}" if i else _f(st.get("loo_error_pct"), ".1f"),
+                         _f(st.get("aicc"), ".1f"),
+                         ", ".join(f"{k} = {v['value']:.3g} ({v['ci95'][0]:.3g} .. {v['ci95'][1]:.3g})" for k, v in params.items()
+                                   if isinstance(v, dict) and "ci95" in v)])
+        out += [("Forward selection, one effect added per step (errors before → after the step; parameters with their "
+                "95 % profile intervals):"), "",
+                _table(["step", "added", "error %", "leave-one-out %", "AICc", "parameters (95 %)"], rows), ""]
+        pushed = [(i, b) for i, st in enumerate(steps) for b in st.get("base_on_bound") or []]
+        for i, b in pushed:
+            out += [(f"Step {i} pushed {b['param']} onto its {b['side']} bound ({b['value']:.3g}): the model still lacks "
+                    "something, so the selection took a further step."), ""]
+        if j.get("still_missing"):
+            out += [f"**{j['still_missing'][0].upper()}{j['still_missing'][1:]}.**", ""]
     effects = j.get("effects")
     if effects:
         if isinstance(effects, list) and all(isinstance(e, dict) for e in effects):
