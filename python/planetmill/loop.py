@@ -83,6 +83,8 @@ ALPHA = 0.05
 MAX_EXTENSIONS = 3
 #: A fit within this fraction of its design span from a bound 'sits on' it.
 ON_BOUND = 0.03
+#: At most this many levels of a new effect in the block of a joint design (issue 16).
+BLOCK_LEVELS = 3
 #: The mill's speed range for a proposed measurement [r/min] (Pulverisette 6: 100-650).
 MILL_SPEED_RANGE = (100.0, 650.0)
 
@@ -1278,7 +1280,9 @@ def run_loop(
         rivals = [base_cand, best_unsupported]
     # Forward selection (issue 16): every remaining candidate on top of the accepted ones.
     def joint(current: Candidate, effect: str) -> Family | None:
-        return joint_family(current, effect, families, base, speeds, seconds, targets, max_replicas, sweep_kw)
+        own = scored.get(effect)
+        hint = dict(zip(own.fit.names, own.fit.values.tolist())) if own is not None else None
+        return joint_family(current, effect, families, base, speeds, seconds, targets, max_replicas, sweep_kw, hint)
 
     def grow(cand: Candidate) -> Candidate:
         """Extend the design where the fit sits on a bound that is not physical, and refit."""
@@ -1397,6 +1401,7 @@ def joint_family(
     targets: dict[float, dict[str, float]],
     max_replicas: int,
     sweep_kw: dict[str, Any],
+    hint: dict[str, float] | None = None,
 ) -> Family | None:
     """The family of the kernel effects of ``current`` plus ``effect`` (issue 16), with its
     design run through the store and its surfaces fitted; None where the pair cannot share a
@@ -1405,8 +1410,9 @@ def joint_family(
     Design: the faces (each effect alone, the others 'off') are the single families' designs,
     whose points are reused as they are; the new runs are one block where every effect acts:
     the base parameters and the accepted effects' parameters at the two design levels around
-    their fit in ``current``, the new effect at each of its levels but 'off'. With one base
-    parameter and one accepted effect that is 2 x 2 x (levels - 1) points per speed."""
+    their fit in ``current``, the new effect at its levels but 'off' (at most the
+    ``BLOCK_LEVELS`` nearest its fit in its own family, ``hint``, where its range grew). With one
+    base parameter and one accepted effect that is 2 x 2 x min(levels - 1, 3) points per speed."""
     assert current.model is not None
     have = [e for e in current.fit.effects if e in KERNEL_EFFECTS]
     if "liner" in [*have, effect] or effect in have:
@@ -1417,8 +1423,14 @@ def joint_family(
     cur = current.model.family
     values = current.model.kernel_values(current.fit.x)
     new_params = [p for p in families[effect].params if p.name in {q.name for q in KERNEL_EFFECTS[effect]}]
-    fam = Family(name, list(cur.params) + new_params, base=base,
-                 block={i: _bracket(p.levels, float(v)) for i, (p, v) in enumerate(zip(cur.params, values))})
+    block: dict[int, tuple[float, ...]] = {i: _bracket(p.levels, float(v)) for i, (p, v) in enumerate(zip(cur.params, values))}
+    for j, p in enumerate(new_params, start=len(cur.params)):
+        on = [v for v in p.levels if v != p.off]
+        if len(on) > BLOCK_LEVELS:
+            near = float(p.to_unit((hint or {}).get(p.name, on[-1])))
+            distance = {v: abs(float(p.to_unit(v)) - near) for v in on}
+            block[j] = tuple(sorted(sorted(on, key=distance.__getitem__)[:BLOCK_LEVELS]))
+    fam = Family(name, list(cur.params) + new_params, base=base, block=block)
     known = {(pt.speed, pt.configs[0]): pt for f in families.values() for pt in f.points if pt.configs}
     new: list[DesignPoint] = []
     for values_ in fam.design():
@@ -1484,7 +1496,7 @@ def _next_effect(
         tried.append({"effect": effect, "tried": True, "supported": cand.supported, "lr_p_value": cand.lr_p_value,
                       "aicc": cand.fit.aicc, "error_pct": 100 * float(cand.errors.mean()),
                       "loo_error_pct": 100 * float(cand.loo.mean()), "not_supported_because": cand.why_not,
-                      "plausible": cand.plausible, "notes": cand.notes})
+                      "plausible": cand.plausible, "notes": cand.notes, "params": params_dict(cand.fit)})
     return _choose(options), tried
 
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from planetmill.loop import BASE_PARAMS, KERNEL_EFFECTS, Family, _bracket, format_report, run_loop, step_figures
+from planetmill.loop import BASE_PARAMS, KERNEL_EFFECTS, Family, _bracket, format_report, run_loop, step_figures, synthetic_data
 from test_loop import BASE, LOOP_KW, SECONDS, assert_intervals_physical, data_for, store  # noqa: F401 (store: the fixture)
 
 #: Two kernel effects hidden at once, each inside its default design range.
@@ -99,3 +99,44 @@ def test_the_steps_are_in_the_text_report_and_the_figures(two_kernel, tmp_path):
         fig.savefig(tmp_path / f"{name}.png")
         assert (tmp_path / f"{name}.png").stat().st_size > 0
     assert math.isfinite(j["steps"][-1]["aicc"])
+
+
+#: Candidates of the bound test (the drive train, and a kernel effect to try on top of it).
+BOUND_CANDIDATES = ("drive_train", "rolling_resistance")
+#: The bound test's data: the motor power alone (as the paper's), at four speeds so that a
+#: drive-train term and V can be scored (n - k - 1 > 0).
+BOUND_SPEEDS = (200.0, 275.0, 350.0, 500.0)
+
+
+def power_data(store, truth, c0_w):  # noqa: F811
+    return synthetic_data(truth, BOUND_SPEEDS, SECONDS, drive_train={"c0_w": c0_w}, noise=0.02, seed=1, store=store, max_replicas=3)
+
+
+def test_a_base_parameter_pushed_onto_a_bound_takes_the_selection_one_step_further(store):  # noqa: F811
+    """Power data at V = 0 (its physical lower bound) with a drive-train loss of 60 W: the base
+    model, short of power everywhere, fits V high; the accepted drive-train loss takes V to 0, a
+    bound the base fit was not on. With --max-effects 1 the selection still tries a next step
+    (the bound says the model may lack something) and says what it found: here nothing else is
+    in the data, so no second effect is added, and the report says the bound is unexplained."""
+    data = power_data(store, BASE.with_(viscous_normal=0.0, viscous_shear=0.0), 60.0)
+    result = run_loop(data, BASE, candidates=BOUND_CANDIDATES, seconds=SECONDS, store=store, max_effects=1, **LOOP_KW)
+    j = result.to_json()
+    assert j["effect"] == "drive_train", j["candidates"]
+    assert [e["effect"] for e in j["effects"]] == ["drive_train"], j["steps"]
+    base_v = j["base_params"]["viscous"]["value"]
+    pushed = j["steps"][1]["base_on_bound"]
+    assert base_v > 0.1 and [(b["param"], b["side"]) for b in pushed] == [("viscous", "lower")], (base_v, pushed)
+    tried = j["steps"][1]["next_tried"]
+    assert [t["effect"] for t in tried] == ["rolling_resistance"] and not tried[0]["supported"], tried
+    assert j["base_on_bound"] == pushed and "viscous" in j["still_missing"]
+    assert "still missing something" in format_report(result)
+
+
+def test_without_a_push_max_effects_stops_the_selection(store):  # noqa: F811
+    """The same kind of data at V = 0.3: the drive train leaves V inside its range, and
+    --max-effects 1 ends the selection after the first step, as before."""
+    data = power_data(store, BASE.with_(viscous_normal=0.3, viscous_shear=0.3), 60.0)
+    j = run_loop(data, BASE, candidates=BOUND_CANDIDATES, seconds=SECONDS, store=store, max_effects=1, **LOOP_KW).to_json()
+    assert [e["effect"] for e in j["effects"]] == ["drive_train"], j["steps"]
+    assert j["steps"][1]["base_on_bound"] == [] and "next_tried" not in j["steps"][1]
+    assert j["still_missing"] is None
