@@ -1639,10 +1639,10 @@ def format_steps(j: dict[str, Any]) -> list[str]:
 
 #: Axis labels of the observables in the step figures.
 OBSERVABLE_LABEL = {
-    "power_w": "power [W]",
-    "friction_power_w": "friction power [W]",
-    "kinetic_per_ball_j": "kinetic energy per ball, lab frame [J]",
-    "kinetic_rel_per_ball_j": "kinetic energy per ball rel. to the bowl [J]",
+    "power_w": ("power [W]", 1.0),
+    "friction_power_w": ("friction power [W]", 1.0),
+    "kinetic_per_ball_j": ("KE per ball, lab [mJ]", 1e3),
+    "kinetic_rel_per_ball_j": ("KE per ball rel. bowl [mJ]", 1e3),
 }
 
 
@@ -1655,6 +1655,7 @@ def step_figures(j: dict[str, Any], data: Measured) -> dict[str, Any]:
     ``loop_step_errors``: the mean relative error after each step, fitted and leave-one-speed-
     out (left), and the leave-one-out error at each speed after each step (right)."""
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     steps = j["steps"]
     observables = list(data.observables)
@@ -1671,17 +1672,20 @@ def step_figures(j: dict[str, Any], data: Measured) -> dict[str, Any]:
                 sd = np.asarray(data.power_sd, float)
             else:
                 sd = assumed * np.abs(measured)
-            pred = np.asarray(st["predicted"][out], float)
-            pred_sd = np.asarray(st["predicted_sd"][out], float)
+            label, unit = OBSERVABLE_LABEL.get(out, (out, 1.0))
+            measured, sd = unit * measured, unit * sd
+            pred = unit * np.asarray(st["predicted"][out], float)
+            pred_sd = unit * np.asarray(st["predicted_sd"][out], float)
             ax.errorbar(measured, pred, xerr=sd, yerr=pred_sd, fmt="o", capsize=3, color=f"C{col}")
             for s, x, y in zip(data.speeds, measured, pred):
                 ax.annotate(f"{s:g}", (x, y), textcoords="offset points", xytext=(4, -10), fontsize=7)
             finite = np.concatenate([measured, pred[np.isfinite(pred)]])
             hi = 1.15 * float(np.nanmax(finite)) if len(finite) else 1.0
             ax.plot([0.0, hi], [0.0, hi], "k--", lw=0.8, label="1:1 (model = measurement)")
-            ax.set(xlim=(0.0, hi), ylim=(0.0, hi), xlabel=f"measured {OBSERVABLE_LABEL.get(out, out)}",
-                   ylabel=f"predicted {OBSERVABLE_LABEL.get(out, out)}")
+            ax.set(xlim=(0.0, hi), ylim=(0.0, hi), xlabel=f"measured {label}", ylabel=f"predicted {label}")
             ax.set_aspect("equal")
+            ax.xaxis.set_major_locator(MaxNLocator(4))
+            ax.yaxis.set_major_locator(MaxNLocator(4))
             if row == 0:
                 what = "base model" if col == 0 else f"step {col}: + {st['added']}"
                 errs = (f"error {st['error_pct']:.1f} %, LOO {st['loo_error_pct']:.1f} %" if prev is None else
