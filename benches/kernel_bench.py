@@ -30,12 +30,19 @@ LARGE_DT = 1.5e-7
 class Case:
     """One row of the table: a prepared run and the times of its rounds."""
 
-    def __init__(self, row: dict, run):
-        self.row, self.run = row, run
+    def __init__(self, row: dict, run, timed=None):
+        """``timed``: instead of timing ``run`` whole, call it and take its (wall, CPU)
+        seconds (for a case whose preparation is not to be counted)."""
+        self.row, self.run, self.timed = row, run, timed
         self.walls: list[float] = []
         self.cpus: list[float] = []
 
     def time_once(self) -> None:
+        if self.timed is not None:
+            wall, cpu = self.timed()
+            self.walls.append(wall)
+            self.cpus.append(cpu)
+            return
         start, start_cpu = time.perf_counter(), time.process_time()
         self.run()
         self.walls.append(time.perf_counter() - start)
@@ -127,12 +134,68 @@ def batch(k: int, seconds: float) -> list[Case]:
     return [Case(row, lambda: _core.run_many(configs, seconds, 0.0, threads))]
 
 
+#: The settings of the issue's user command (issue 15): ``planetmill simulate --speed 400
+#: --local-damping 0 --viscous 0.3 --dashpot-mode 3 --dt 2.5e-7 --settle 0.3 --seconds 1 --json``.
+USER_SETTINGS = {"speed_rpm": 400.0, "local_damping": 0.0, "viscous_normal": 0.3, "viscous_shear": 0.3,
+                 "dashpot_mode": 3, "dt": 2.5e-7}
+
+
+#: The rows of the user's path; their speed-up column is against the simulate command's row.
+USER_ROWS = ("simulate command (process)", "simulate() in Python", "Mill.run, milling alone")
+
+
+def user_path(settle: float, seconds: float) -> list[Case]:
+    """The paper mill as a user runs it, all steps (settle and milling) counted: the
+    ``planetmill simulate`` command in a new process (interpreter start, imports, settle,
+    milling sampled every 1 ms, summary, JSON), ``simulate()`` in this process, and the
+    milling alone by ``Mill.run`` (sampled every 1 ms) of a charge settled beforehand."""
+    import subprocess
+    import sys
+
+    from planetmill.config import MillConfig
+    from planetmill.simulate import simulate
+
+    dt = USER_SETTINGS["dt"]
+    steps = round((settle + seconds) / dt)
+    cfg = MillConfig(**USER_SETTINGS, settle_seconds=settle)  # type: ignore[arg-type]
+    command = [sys.executable, "-m", "planetmill.cli", "simulate", "--speed", "400", "--local-damping", "0",
+               "--viscous", "0.3", "--dashpot-mode", "3", "--dt", str(dt), "--settle", str(settle),
+               "--seconds", str(seconds), "--json"]
+
+    def cli() -> tuple[float, float]:
+        import resource
+
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return wall, (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+
+    def milling_alone() -> tuple[float, float]:
+        # The settle is done before the clock starts: only the milling is timed.
+        mill = _core.Mill(cfg.core_dict())
+        mill.settle()
+        start, start_cpu = time.perf_counter(), time.process_time()
+        mill.run(seconds, 1e-3)
+        return time.perf_counter() - start, time.process_time() - start_cpu
+
+    rows = [
+        Case({"case": USER_ROWS[0], "n": 15, "threads": 1, "steps": steps}, cli, cli),
+        Case({"case": USER_ROWS[1], "n": 15, "threads": 1, "steps": steps}, lambda: simulate(cfg, seconds=seconds)),
+    ]
+    alone = Case({"case": USER_ROWS[2], "n": 15, "threads": 1, "steps": round(seconds / dt)}, milling_alone, milling_alone)
+    return [*rows, alone]
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3,
                         help="rounds over all cases; each case's median is shown (default 3)")
     parser.add_argument("--quick", action="store_true", help="short runs, to check that the script works")
     parser.add_argument("--max-balls", type=int, default=50_000, help="skip larger charges (default 50000)")
+    parser.add_argument("--no-user-path", action="store_true",
+                        help="skip the rows of the user's path (the simulate command, simulate(), Mill.run)")
     args = parser.parse_args(argv)
     scale = 0.05 if args.quick else 1.0
     repeats = 1 if args.quick else args.repeats
@@ -144,6 +207,8 @@ def main(argv: list[str] | None = None) -> None:
         cases.extend(large_charges(n, max(5, int(steps * scale))))
     for k in BATCH_SIZES:
         cases.extend(batch(k, 0.05 * scale))
+    if not args.no_user_path:
+        cases.extend(user_path(0.3 * scale, 1.0 * scale))
     measure_in_rounds(cases, repeats)
     rows = [case.row for case in cases]
 
@@ -153,6 +218,8 @@ def main(argv: list[str] | None = None) -> None:
         row["ns_per_ball_step"] = 1e9 / (row["steps_per_s"] * row["n"])
         row["cpu_ns_per_ball_step"] = 1e9 / (row["cpu_steps_per_s"] * row["n"])
         key = row["case"] if not row["case"].startswith("batch") else "batch"
+        if row["case"] in USER_ROWS:
+            key = "user path"
         if row["threads"] == 1:
             serial[key] = row["steps_per_s"]
         base = serial.get(key)

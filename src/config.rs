@@ -469,6 +469,10 @@ config_fields! {
     dt: Option<f64> = None, "s", Step;
     /// Settle time at rest under gravity before milling.
     settle_seconds: f64 = 0.3, "s", NonNegative;
+    /// Settle ends early, before settle_seconds, once every ball's speed and spin x radius relative to the bowl stay below this for settle_rest_seconds (0: off, the full settle_seconds).
+    settle_rest_speed: f64 = 0.0, "m/s", NonNegative;
+    /// How long the charge must stay below settle_rest_speed for the settle to end early.
+    settle_rest_seconds: f64 = 0.01, "s", NonNegative;
     /// Seed of the random ball placement.
     seed: u64 = 1, "", Any;
     /// Verlet skin added to the contact distance when listing neighbours (0: all pairs; results are bit-identical either way).

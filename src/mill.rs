@@ -80,6 +80,8 @@ pub struct Mill {
     impacts: ImpactStats,
     series: Series,
     wall_seconds: f64,
+    /// Steps of the settle phase run by this mill (see [`Mill::settle_steps_run`]).
+    settle_steps_run: u64,
 }
 
 impl Mill {
@@ -181,6 +183,7 @@ impl Mill {
             impacts: ImpactStats::default(),
             series: Series::default(),
             wall_seconds: 0.0,
+            settle_steps_run: 0,
             x,
             cfg,
         }
@@ -308,11 +311,47 @@ impl Mill {
             return Ok(());
         }
         let mut params = self.step_params(self.cfg.local_damping.max(SETTLE_LOCAL_DAMPING), SETTLE_DRAG_RATE);
-        while self.step_index < 0 {
-            self.step(&mut params)?;
+        let rest_speed = self.cfg.settle_rest_speed;
+        if rest_speed > 0.0 {
+            // Steps the charge must stay below the rest speed for (at least one).
+            let hold = ((self.cfg.settle_rest_seconds / self.cfg.dt()).round() as i64).max(1);
+            let mut quiet = 0;
+            while self.step_index < 0 {
+                self.step(&mut params)?;
+                self.settle_steps_run += 1;
+                quiet = if self.at_rest(rest_speed) { quiet + 1 } else { 0 };
+                if quiet >= hold {
+                    // At rest: milling starts now. The disc is at rest for any t <= 0, so
+                    // the clock jumps to 0 without moving the bowl.
+                    self.step_index = 0;
+                }
+            }
+        } else {
+            while self.step_index < 0 {
+                self.step(&mut params)?;
+                self.settle_steps_run += 1;
+            }
         }
         self.begin_milling();
         Ok(())
+    }
+
+    /// Whether every ball moves slower than `speed` [m/s] relative to the bowl, in translation
+    /// and in spin times its radius (the settle's rest criterion, `settle_rest_speed`).
+    fn at_rest(&self, speed: f64) -> bool {
+        let s = self.bowl_state();
+        let omega = Vec3::new(0.0, 0.0, s.spin);
+        let (limit2, r) = (speed * speed, self.radius);
+        self.x.iter().zip(&self.v).all(|(x, v)| (v - s.point_velocity(x)).norm_squared() < limit2)
+            && self.w.iter().all(|w| ((w - omega) * r).norm_squared() < limit2)
+    }
+
+    /// Steps the settle phase ran (fewer than `settle_seconds / dt` when it ended at rest
+    /// before its cap, `settle_rest_speed`); 0 before the settle. A copy of a settled mill
+    /// ([`Mill::settled_copy_for`]) keeps its source's count; a mill continued in another
+    /// process ([`Mill::continue_settled`]) counts 0.
+    pub fn settle_steps_run(&self) -> u64 {
+        self.settle_steps_run
     }
 
     /// Restart the energy sums and impact statistics from the current state (done at the start

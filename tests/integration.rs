@@ -10,5 +10,6 @@ mod integration {
     mod liggghts_variants;
     mod mill_energy;
     mod performance;
+    mod settle_at_rest;
     mod settled_charge;
 }

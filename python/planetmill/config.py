@@ -89,6 +89,8 @@ class MillConfig:
     # Time stepping.
     dt: float | None = _DEFAULTS["dt"]
     settle_seconds: float = _DEFAULTS["settle_seconds"]
+    settle_rest_speed: float = _DEFAULTS["settle_rest_speed"]
+    settle_rest_seconds: float = _DEFAULTS["settle_rest_seconds"]
     seed: int = _DEFAULTS["seed"]
     neighbor_skin: float = _DEFAULTS["neighbor_skin"]
     max_overlap_fraction: float = _DEFAULTS["max_overlap_fraction"]

@@ -142,6 +142,13 @@ impl PyMill {
         self.inner.neighbor_rebuilds()
     }
 
+    /// Steps the settle phase ran: settle_seconds / dt, or fewer when it ended at rest
+    /// (settle_rest_speed); 0 before the settle.
+    #[getter]
+    fn settle_steps_run(&self) -> u64 {
+        self.inner.settle_steps_run()
+    }
+
     /// The settings in use, as a dict.
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         config_to_dict(py, self.inner.config())

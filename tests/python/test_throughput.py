@@ -1,0 +1,51 @@
+"""The settle that ends at rest (``settle_rest_speed``, capped by ``settle_seconds``), as the
+binding, the config file and the command line carry it (issue 15)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+from planetmill import MillConfig, _core
+from planetmill.simulate import simulate
+
+DT = 2.5e-7
+
+
+def test_a_charge_at_rest_settles_early_and_mills_from_t_0():
+    # Three balls poured onto the bottom are at rest from the start: the settle runs the hold
+    # time (0.005 s) and no more, instead of its 0.3 s cap.
+    cfg = MillConfig(n_balls=3, dt=DT, settle_seconds=0.3, settle_rest_speed=1e-3, settle_rest_seconds=0.005)
+    mill = _core.Mill(cfg.core_dict())
+    assert mill.settle_steps_run == 0
+    mill.run(0.002, 1e-3)
+    assert mill.settle_steps_run == round(0.005 / DT)
+    assert mill.step_index == round(0.002 / DT)
+    speeds = np.linalg.norm(np.asarray(mill.velocities()), axis=1)
+    assert speeds.max() > 1e-3, "milling at 400 r/min moves the balls"
+    # Off (the default): the whole settle_seconds, as before.
+    fixed = _core.Mill(cfg.with_(settle_rest_speed=0.0).core_dict())
+    fixed.settle()
+    assert fixed.settle_steps_run == round(0.3 / DT)
+
+
+def test_the_setting_round_trips_through_toml_and_a_bad_value_exits_2(tmp_path):
+    cfg = MillConfig(settle_rest_speed=2e-3, settle_rest_seconds=0.02)
+    path = tmp_path / "mill.toml"
+    path.write_text(cfg.to_toml())
+    assert MillConfig.from_toml(path) == cfg
+    bad = tmp_path / "bad.toml"
+    bad.write_text("settle_rest_speed = -1.0\n")
+    p = subprocess.run([sys.executable, "-m", "planetmill.cli", "simulate", "--config", str(bad), "--seconds", "0.001",
+                        "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    err = p.stderr.strip()
+    assert err.count("\n") == 0 and "settle_rest_speed" in err and ">= 0" in err, err
+
+
+def test_a_run_that_settles_at_rest_reports_a_closed_energy_balance():
+    cfg = MillConfig(n_balls=3, dt=DT, settle_seconds=0.3, settle_rest_speed=1e-3, settle_rest_seconds=0.002)
+    result = simulate(cfg, seconds=0.02)
+    assert result.summary["steps"] == round(0.02 / DT)
+    assert result.summary["energy_residual"] < 1e-3
+    assert json.dumps(result.summary)
