@@ -104,14 +104,15 @@ fn the_cap_holds_and_an_unmet_criterion_changes_nothing() {
 
 #[test]
 fn runs_sharing_an_early_settle_equal_runs_that_settle_alone() {
-    let base = MillConfig { settle_rest_speed: 1e-3, settle_rest_seconds: 0.005, ..paper(0.3) };
+    // Three poured balls: at rest at once, so the settle ends after its hold time.
+    let base = MillConfig { n_balls: 3, settle_rest_speed: 1e-3, settle_rest_seconds: 0.005, ..paper(0.3) };
     let configs: Vec<MillConfig> = [200.0, 450.0].iter().map(|&s| MillConfig { speed_rpm: s, ..base.clone() }).collect();
     let batch = planetmill::batch::run_batch(&configs, 0.005, 1e-3, 2);
     for (cfg, shared) in configs.iter().zip(batch) {
         let mut alone = Mill::new(cfg.clone()).expect("valid");
         alone.run(0.005, 1e-3).expect("stable");
         let mut shared = shared.expect("stable");
-        assert!(alone.settle_steps_run() < (0.3 / DT) as u64);
+        assert_eq!(alone.settle_steps_run(), (0.005 / DT).round() as u64);
         assert_eq!(bits(&mut shared), bits(&mut alone), "{} r/min", cfg.speed_rpm);
     }
 }
