@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> None:
         key = row["case"] if not row["case"].startswith("batch") else "batch"
         if row["case"] in USER_ROWS:
             key = "user path"
-        if row["threads"] == 1:
+        if row["threads"] == 1 and not (key == "user path" and key in serial):
             serial[key] = row["steps_per_s"]
         base = serial.get(key)
         row["speedup"] = row["steps_per_s"] / base if base else float("nan")
