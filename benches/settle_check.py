@@ -41,10 +41,14 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--seconds", type=float, default=1.5)
     parser.add_argument("--speeds", type=float, nargs="+", default=[200.0, 300.0, 400.0, 500.0])
+    parser.add_argument("--settles", nargs="+", default=list(SETTLES), choices=list(SETTLES),
+                        help="the settles to run; the first is the reference")
     args = parser.parse_args()
     base = {"dt": 2.5e-7}
+    reference = args.settles[0]
     results: dict[tuple[str, float], list[dict]] = {}
-    for name, settle in SETTLES.items():
+    for name in args.settles:
+        settle = SETTLES[name]
         configs = [MillConfig(**base, **settle, speed_rpm=s, seed=seed)  # type: ignore[arg-type]
                    for s in args.speeds for seed in range(1, args.seeds + 1)]
         start = time.perf_counter()
@@ -58,18 +62,17 @@ def main() -> None:
             mill.settle()
             lengths.append(mill.settle_steps_run * base["dt"])
         print(f"{name}: settle lengths {[round(x, 3) for x in lengths]} s; batch wall time {wall:.1f} s", flush=True)
-    print()
-    print(f"{'r/min':>6} {'settle':<18} " + " ".join(f"{k:>34}" for k, _ in KEYS))
-    for speed in args.speeds:
-        ref = {k: seed_mean([r[k] for r in results[("fixed 0.3 s", speed)]], [r[e] for r in results[("fixed 0.3 s", speed)]])
-               for k, e in KEYS}
-        for name in SETTLES:
+        print(f"{'r/min':>6} {'settle':<18} " + " ".join(f"{k:>34}" for k, _ in KEYS))
+        for speed in args.speeds:
+            ref = results[(reference, speed)]
             cells = []
             for k, e in KEYS:
-                mean, err = seed_mean([r[k] for r in results[(name, speed)]], [r[e] for r in results[(name, speed)]])
-                z = (mean - ref[k][0]) / math.hypot(err, ref[k][1]) if name != "fixed 0.3 s" else 0.0
+                ref_mean, ref_err = seed_mean([r[k] for r in ref], [r[e] for r in ref])
+                mine = results[(name, speed)]
+                mean, err = seed_mean([r[k] for r in mine], [r[e] for r in mine])
+                z = (mean - ref_mean) / math.hypot(err, ref_err) if name != reference else 0.0
                 cells.append(f"{mean:>12.5g} +- {err:<9.3g} z={z:>+5.2f}")
-            print(f"{speed:>6.0f} {name:<18} " + " ".join(f"{c:>34}" for c in cells))
+            print(f"{speed:>6.0f} {name:<18} " + " ".join(f"{c:>34}" for c in cells), flush=True)
 
 
 if __name__ == "__main__":
