@@ -36,7 +36,13 @@ import numpy as np
 for _name in ("pymbar", "pymbar.timeseries", "pymbar.mbar_solvers"):
     logging.getLogger(_name).setLevel(logging.ERROR)
 
-from pymbar import timeseries as _ts
+
+def _timeseries() -> Any:
+    """pymbar's timeseries module, imported on first use: pymbar (with scipy.stats) is ~85 % of
+    the package's import time, which every command would pay before its first step."""
+    from pymbar import timeseries
+
+    return timeseries
 
 #: At most this many candidate starts are tried (every N // MAX_ORIGINS-th sample).
 MAX_ORIGINS = 100
@@ -72,7 +78,7 @@ def statistical_inefficiency(x: np.ndarray) -> float:
     x = np.asarray(x, dtype=float)
     if len(x) < 2 or float(np.std(x)) == 0.0:
         return 1.0
-    return float(_ts.statistical_inefficiency(x, mintime=MIN_LAG))
+    return float(_timeseries().statistical_inefficiency(x, mintime=MIN_LAG))
 
 
 def detect_start(x: np.ndarray) -> int:
@@ -90,7 +96,7 @@ def detect_start(x: np.ndarray) -> int:
         if float(np.std(tail)) == 0.0:
             return t0
         # fast=True: lags grow as they go; enough to rank the starts (the error uses the exact sum).
-        g = float(_ts.statistical_inefficiency(tail, fast=True, mintime=MIN_LAG))
+        g = float(_timeseries().statistical_inefficiency(tail, fast=True, mintime=MIN_LAG))
         ess = len(tail) / g
         if ess > best_ess:
             best, best_ess = t0, ess

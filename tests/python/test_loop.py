@@ -10,14 +10,13 @@ fixture), so the model's design runs are made once.
 """
 
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from planetmill import MillConfig
-from planetmill.loop import BASE_PARAMS, KERNEL_EFFECTS, chi_bar_square_sf, run_loop, synthetic_data
+from planetmill.loop import BASE_PARAMS, KERNEL_EFFECTS, PREMILL_SECONDS, chi_bar_square_sf, run_loop, synthetic_data
 from scipy import stats
 
 SPEEDS = (200.0, 350.0, 500.0)
@@ -27,7 +26,9 @@ BASE = MillConfig(settle_seconds=0.05)
 TRUTH = BASE.with_(viscous_normal=0.3, viscous_shear=0.3)
 #: CI settings: one run per design point (short runs cannot reach SEM < sd / 3 anyway; the
 #: surfaces carry the points' real errors), truth runs replicated up to 3 seeds.
-LOOP_KW = {"max_replicas": 1, "progress": False}
+LOOP_KW = {"max_replicas": 1, "progress": False, "premill_seconds": 0.0}
+#: The LIGGGHTS data continue planetmill's milled charge: so do the design runs compared with them.
+LIGGGHTS_KW = {**LOOP_KW, "premill_seconds": PREMILL_SECONDS}
 
 CASES = {
     "drive_train": ({"drive_train": {"c0_w": 35.0}}, "c0_w", 35.0),
@@ -36,12 +37,6 @@ CASES = {
 }
 
 PHYSICAL = {p.name: p.physical for ps in KERNEL_EFFECTS.values() for p in ps} | {p.name: p.physical for p in BASE_PARAMS.values()}
-
-
-@pytest.fixture(scope="session")
-def store(tmp_path_factory):
-    # PLANETMILL_TEST_STORE keeps the design runs between local sessions (CI: a fresh one).
-    return os.environ.get("PLANETMILL_TEST_STORE") or tmp_path_factory.mktemp("loop") / "runs.db"
 
 
 def data_for(store, truth=TRUTH, **hidden):
@@ -54,7 +49,7 @@ def loop_on(store, truth=TRUTH, **hidden):
     # (~0.5 s for the kinetic energy relative to the bowl, docs/loop.md, 'Design runs'), so data
     # made by short runs are compared with design runs started the same way: these from rest,
     # LIGGGHTS' (which continue planetmill's milled charge) from the base model's milled charge.
-    return run_loop(data_for(store, truth, **hidden), BASE, seconds=SECONDS, store=store, premill_seconds=0.0, **LOOP_KW)
+    return run_loop(data_for(store, truth, **hidden), BASE, seconds=SECONDS, store=store, **LOOP_KW)
 
 
 def assert_intervals_physical(j):
@@ -186,7 +181,7 @@ def test_independent_code_without_an_effect_gives_none(store):
 
     data = load_measured(DATA / "liggghts_no_effect.csv")
     base = MillConfig(settle_seconds=0.05, local_damping=0.0, dashpot_mode=2)
-    j = run_loop(data, base, seconds=SECONDS, store=store, **LOOP_KW).to_json()
+    j = run_loop(data, base, seconds=SECONDS, store=store, **LIGGGHTS_KW).to_json()
     assert j["effect"] == "none", [(c["effect"], c["lr_p_value"], c["not_supported_because"]) for c in j["candidates"]]
     assert j["best_unsupported"]["why"]
 
@@ -201,7 +196,7 @@ def test_independent_code_with_its_own_rolling_friction_names_it(store):
 
     data = load_measured(DATA / "liggghts_rolling_cdt.csv")
     base = MillConfig(settle_seconds=0.05, local_damping=0.0, dashpot_mode=2)
-    j = run_loop(data, base, seconds=SECONDS, store=store, **LOOP_KW).to_json()
+    j = run_loop(data, base, seconds=SECONDS, store=store, **LIGGGHTS_KW).to_json()
     named = [e["effect"] for e in j.get("effects", [])]
     if j["effect"] == "rolling_resistance" or "rolling_resistance" in named:
         return

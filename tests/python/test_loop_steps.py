@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 from planetmill.loop import BASE_PARAMS, KERNEL_EFFECTS, Family, _bracket, format_report, run_loop, step_figures
-from test_loop import BASE, LOOP_KW, SECONDS, assert_intervals_physical, data_for, store  # noqa: F401 (store: the fixture)
+from test_loop import BASE, LOOP_KW, SECONDS, assert_intervals_physical, data_for
 
 #: Two kernel effects hidden at once: a weak charge damping and a rolling resistance inside
 #: the range where its physical reading holds (0..0.3), beyond the first design levels.
@@ -44,7 +44,7 @@ def test_a_joint_design_reuses_the_single_designs_and_adds_one_block():
 
 
 @pytest.fixture(scope="module")
-def two_kernel(store):  # noqa: F811 (the fixture imported above)
+def two_kernel(store):
     """The loop on the two-effect data with --max-effects 1: any second effect comes from the
     rule that a base parameter pushed onto a bound takes the selection one step further."""
     data = data_for(store, hidden=TWO_KERNEL)
@@ -113,7 +113,7 @@ def test_a_base_parameter_pushed_onto_a_bound_takes_the_selection_one_step_furth
         assert j["steps"][2]["reason"].startswith("tried because viscous")
 
 
-def test_without_a_push_max_effects_stops_the_selection(store):  # noqa: F811
+def test_without_a_push_max_effects_stops_the_selection(store):
     """A charge damping of 70 1/s alone (test_loop.py's data): the accepted effect leaves V inside
     its range, and --max-effects 1 ends the selection after the first step, as before."""
     data = data_for(store, hidden={"charge_damping": 70.0})
