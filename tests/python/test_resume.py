@@ -126,7 +126,10 @@ def kill_trial(cmd: list[str], store: Path, kind: str, rng: random.Random, n_run
     SIGKILLs, any moment from the start (interpreter start-up included)."""
     before = stored(store)
     env = dict(os.environ, PYTHONFAULTHANDLER="1")
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, env=env)
+    # SIGINT's default restored in the child: a runner that starts the suite in the background
+    # hands it SIGINT ignored, and Python then keeps it ignored (no KeyboardInterrupt to test).
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, env=env,
+                         preexec_fn=_default_sigint)  # noqa: PLW1509 - it only resets one signal disposition
     proc = psutil.Process(p.pid)
     target = rng.randint(len(before), n_runs - 1)
     if kind == "SIGKILL" and rng.random() < 0.25:
@@ -212,6 +215,10 @@ def episode(tmp: Path, speeds, kinds, rng, cache) -> Episode:
             for name, arr in r.series.items():
                 assert np.array_equal(got.series[name], arr), name
     return ep
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def report(episodes: list[Episode]) -> str:

@@ -120,7 +120,9 @@ def test_ctrl_c_interrupts_a_long_run():
     import time
 
     code = "import planetmill\nm = planetmill.Mill({'settle_seconds': 0.0})\nprint('go', flush=True)\nm.run(1000.0)\n"
-    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT's default restored in the child (a suite started in the background inherits it ignored).
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # noqa: PLW1509 - one signal reset
     assert p.stdout.readline().strip() == "go"
     time.sleep(0.5)
     p.send_signal(signal.SIGINT)
