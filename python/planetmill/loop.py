@@ -278,14 +278,7 @@ class Surface:
         self.scatter = float(np.sqrt(raw @ raw / fit.dof)) if fit.dof > 0 else 0.0
 
     def _features(self, x: np.ndarray) -> np.ndarray:
-        x = np.atleast_2d(x)
-        cols = [np.ones(len(x))]
-        for i, degree in enumerate(self.degrees):
-            for power in range(1, degree + 1):
-                cols.append(x[:, i] ** power)
-        for i, j in itertools.combinations(range(len(self.degrees)), 2):
-            cols.append(x[:, i] * x[:, j])
-        return np.stack(cols, axis=1)
+        return _features(np.atleast_2d(x), self.degrees)
 
     def __call__(self, x: np.ndarray) -> tuple[float, float]:
         f = self._features(np.asarray(x, dtype=float))[0]
@@ -295,6 +288,42 @@ class Surface:
             y = math.exp(min(value, 700.0))
             return y, y * max(sd, SURFACE_FLOOR)
         return value, max(sd, SURFACE_FLOOR * abs(value))
+
+
+def _features(x: np.ndarray, degrees: Sequence[int]) -> np.ndarray:
+    """The surfaces' polynomial terms of the rows of ``x`` (scaled parameters): 1, each
+    parameter's powers up to its degree, and every pair's product."""
+    cols = [np.ones(len(x))]
+    for i, degree in enumerate(degrees):
+        for power in range(1, degree + 1):
+            cols.append(x[:, i] ** power)
+    for i, j in itertools.combinations(range(len(degrees)), 2):
+        cols.append(x[:, i] * x[:, j])
+    return np.stack(cols, axis=1)
+
+
+class SurfaceStack:
+    """Several surfaces of one family (same parameters, same degrees) evaluated at one point
+    at once: what a fit's residuals need at every step, for every speed and observable. The
+    terms are built once and the surfaces' coefficients and covariances applied as one matrix
+    product, the same numbers as calling each ``Surface`` (to rounding)."""
+
+    def __init__(self, surfaces: Sequence[Surface]):
+        self.surfaces = tuple(surfaces)
+        self.degrees = surfaces[0].degrees
+        if any(s.degrees != self.degrees for s in surfaces):
+            raise ValueError("a SurfaceStack needs surfaces of the same degrees")
+        self.coef = np.stack([s.coef for s in surfaces], axis=1)
+        self.cov = np.stack([s.cov for s in surfaces])
+        self.scatter2 = np.array([s.scatter**2 for s in surfaces])
+        self.positive = np.array([s.positive for s in surfaces])
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        f = _features(np.asarray(x, dtype=float)[None, :], self.degrees)[0]
+        value = f @ self.coef
+        sd = np.sqrt(np.maximum(0.0, (self.cov @ f) @ f) + self.scatter2)
+        y = np.where(self.positive, np.exp(np.minimum(value, 700.0)), value)
+        return y, np.where(self.positive, y * np.maximum(sd, SURFACE_FLOOR), np.maximum(sd, SURFACE_FLOOR * np.abs(value)))
 
 
 @dataclass
@@ -312,6 +341,8 @@ class Family:
     #: takes in the block of points where every effect acts (the others take all their levels
     #: but 'off'). None: a single family, a full factorial.
     block: dict[int, tuple[float, ...]] | None = None
+    #: ``stack``'s cache: the surfaces of a list of (speed, output) keys as one SurfaceStack.
+    _stacks: dict[tuple[tuple[float, str], ...], SurfaceStack] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def kernel_effects(self) -> tuple[str, ...]:
@@ -355,6 +386,15 @@ class Family:
     @property
     def records(self) -> list[Any]:
         return [r for pt in self.points for r in pt.records]
+
+    def stack(self, keys: Sequence[tuple[float, str]]) -> SurfaceStack:
+        """The surfaces of ``keys`` (speed, output) as one ``SurfaceStack``, made again only
+        when a surface has been refitted since (a range extension)."""
+        surfaces = tuple(self.surfaces[k] for k in keys)
+        stack = self._stacks.get(tuple(keys))
+        if stack is None or any(a is not b for a, b in zip(stack.surfaces, surfaces)):
+            stack = self._stacks[tuple(keys)] = SurfaceStack(surfaces)
+        return stack
 
     def fit_surfaces(self, speeds: Sequence[float]) -> None:
         # Degree at most 2: a cubic through 4 single-seed levels interpolates their noise.
@@ -578,6 +618,15 @@ class Model:
             y += self.loss(x, speed)
         return y, sd
 
+    def predict_many(self, x: np.ndarray, keys: Sequence[tuple[float, str]]) -> tuple[np.ndarray, np.ndarray]:
+        """``predict`` at every (speed, output) of ``keys`` at once, as arrays."""
+        stack = self.family.stack(keys)
+        y, sd = stack(self.kernel_x(x))
+        for k, (speed, out) in enumerate(keys):
+            if out == "power_w" and self.drive_terms:
+                y[k] += self.loss(x, speed)
+        return y, sd
+
     def loss(self, x: np.ndarray, speed: float) -> float:
         return float(sum(x[self.n_kernel + j] * (speed / self.n_ref) ** DRIVE_TERMS[t] for j, t in enumerate(self.drive_terms)))
 
@@ -644,20 +693,19 @@ class Errors:
 
 def _residuals(model: Model, data: Measured, err: Errors) -> Callable[[np.ndarray], np.ndarray]:
     outs = data.observables
-    sig = [[_sigma(data, o, i, err.assumed_sd, err.model_error) for o in outs] for i in range(len(data.speeds))]
+    index = [(i, out) for i in range(len(data.speeds)) for out in outs]
+    keys = [(float(data.speeds[i]), SUMMARY_OF[out]) for i, out in index]
+    sig = np.array([_sigma(data, out, i, err.assumed_sd, err.model_error) for i, out in index])
+    measured = np.array([float(data.columns[out][i]) for i, out in index])
 
     def residuals(x: np.ndarray) -> np.ndarray:
-        r = []
-        for i, s in enumerate(data.speeds):
-            for j, out in enumerate(outs):
-                y, sd = model.predict(x, float(s), SUMMARY_OF[out])
-                measured = float(data.columns[out][i])
-                # The surface's relative uncertainty applied to the measured value: taken at the
-                # prediction it would reward a fit for going where the prediction is large and
-                # uncertain (a wrong fit with a wide error bar).
-                sd_surface = sd / abs(y) * abs(measured) if y else sd
-                r.append((measured - y) / math.hypot(sig[i][j], sd_surface))
-        return np.array(r)
+        y, sd = model.predict_many(x, keys)
+        # The surface's relative uncertainty applied to the measured value: taken at the
+        # prediction it would reward a fit for going where the prediction is large and
+        # uncertain (a wrong fit with a wide error bar).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sd_surface = np.where(y != 0, sd / np.abs(y) * np.abs(measured), sd)
+        return (measured - y) / np.hypot(sig, sd_surface)
 
     return residuals
 

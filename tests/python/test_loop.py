@@ -206,3 +206,21 @@ def test_independent_code_with_its_own_rolling_friction_names_it(store):
         j["effect"], named, j["indistinguishable"], nm,
         [(c["effect"], c["supported"], c["lr_p_value"], c["not_supported_because"]) for c in j["candidates"]],
     )
+
+
+def test_a_surface_stack_predicts_what_each_surface_predicts():
+    """The fits evaluate all (speed, output) surfaces of a family at once (SurfaceStack): the
+    same values and errors as each surface alone, for log-fitted and signed surfaces."""
+    import numpy as np
+    from planetmill.loop import Surface, SurfaceStack
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0, 1, (24, 3))
+    ys = [np.exp(1 + x @ rng.normal(size=3)), x @ rng.normal(size=3) - 0.5]
+    surfaces = [Surface(x, y, 0.05 * np.abs(y) + 1e-3, [2, 2, 1]) for y in ys * 2]
+    stack = SurfaceStack(surfaces)
+    assert stack.positive.tolist() == [True, False, True, False]
+    for point in rng.uniform(-0.2, 1.2, (20, 3)):
+        y, sd = stack(point)
+        one = np.array([s(point) for s in surfaces])
+        assert y == pytest.approx(one[:, 0], rel=1e-12, abs=1e-14) and sd == pytest.approx(one[:, 1], rel=1e-12, abs=1e-14)
