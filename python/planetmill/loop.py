@@ -319,11 +319,16 @@ class SurfaceStack:
         self.positive = np.array([s.positive for s in surfaces])
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        f = _features(np.asarray(x, dtype=float)[None, :], self.degrees)[0]
+        """Values and errors of every surface at ``x`` (one point), or (rows, surfaces) arrays
+        for the rows of a 2-D ``x``."""
+        x = np.asarray(x, dtype=float)
+        f = _features(np.atleast_2d(x), self.degrees)
         value = f @ self.coef
-        sd = np.sqrt(np.maximum(0.0, (self.cov @ f) @ f) + self.scatter2)
+        var = np.einsum("pm,smn,pn->ps", f, self.cov, f)
+        sd = np.sqrt(np.maximum(0.0, var) + self.scatter2)
         y = np.where(self.positive, np.exp(np.minimum(value, 700.0)), value)
-        return y, np.where(self.positive, y * np.maximum(sd, SURFACE_FLOOR), np.maximum(sd, SURFACE_FLOOR * np.abs(value)))
+        sd = np.where(self.positive, y * np.maximum(sd, SURFACE_FLOOR), np.maximum(sd, SURFACE_FLOOR * np.abs(value)))
+        return (y[0], sd[0]) if x.ndim == 1 else (y, sd)
 
 
 @dataclass
@@ -619,13 +624,15 @@ class Model:
         return y, sd
 
     def predict_many(self, x: np.ndarray, keys: Sequence[tuple[float, str]]) -> tuple[np.ndarray, np.ndarray]:
-        """``predict`` at every (speed, output) of ``keys`` at once, as arrays."""
-        stack = self.family.stack(keys)
-        y, sd = stack(self.kernel_x(x))
-        for k, (speed, out) in enumerate(keys):
-            if out == "power_w" and self.drive_terms:
-                y[k] += self.loss(x, speed)
-        return y, sd
+        """``predict`` at every (speed, output) of ``keys`` at once, as arrays; for the rows of
+        a 2-D ``x`` (several parameter sets), arrays of (rows, keys)."""
+        rows = np.atleast_2d(x)
+        y, sd = self.family.stack(keys)(np.array([self.kernel_x(r) for r in rows]))
+        if self.drive_terms:
+            for k, (speed, out) in enumerate(keys):
+                if out == "power_w":
+                    y[:, k] += [self.loss(r, speed) for r in rows]
+        return (y[0], sd[0]) if np.ndim(x) == 1 else (y, sd)
 
     def loss(self, x: np.ndarray, speed: float) -> float:
         return float(sum(x[self.n_kernel + j] * (speed / self.n_ref) ** DRIVE_TERMS[t] for j, t in enumerate(self.drive_terms)))
@@ -692,6 +699,8 @@ class Errors:
 
 
 def _residuals(model: Model, data: Measured, err: Errors) -> Callable[[np.ndarray], np.ndarray]:
+    """Weighted residuals of every speed and observable at scaled parameters ``x``; for the rows
+    of a 2-D ``x``, one row of residuals each (how ``_forward_jacobian`` takes its steps)."""
     outs = data.observables
     index = [(i, out) for i in range(len(data.speeds)) for out in outs]
     keys = [(float(data.speeds[i]), SUMMARY_OF[out]) for i, out in index]
@@ -710,10 +719,27 @@ def _residuals(model: Model, data: Measured, err: Errors) -> Callable[[np.ndarra
     return residuals
 
 
+def _forward_jacobian(residuals: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray) -> Callable[..., np.ndarray]:
+    """The Jacobian that least_squares' default '2-point' scheme takes (a forward step of
+    sqrt(eps) x max(1, |x|), backward where it would leave the bounds), with every step
+    evaluated in one call of the row-wise ``residuals``."""
+    root_eps = math.sqrt(np.finfo(float).eps)
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        h = root_eps * np.where(x >= 0, 1.0, -1.0) * np.maximum(1.0, np.abs(x))
+        h = np.where((x + h > hi) | (x + h < lo), -h, h)
+        steps = x + np.diag(h)
+        r = residuals(np.vstack([x, steps]))
+        return ((r[1:] - r[0]) / (np.diag(steps) - x)[:, None]).T
+
+    return jac
+
+
 def _least_squares(residuals: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, starts: Sequence[np.ndarray]) -> Any:
     best = None
+    jac = _forward_jacobian(residuals, lo, hi)
     for x0 in starts:
-        res = optimize.least_squares(residuals, np.clip(x0, lo, hi), bounds=(lo, hi), method="trf", x_scale="jac")
+        res = optimize.least_squares(residuals, np.clip(x0, lo, hi), jac=jac, bounds=(lo, hi), method="trf", x_scale="jac")
         if best is None or res.cost < best.cost:
             best = res
     return best

@@ -224,3 +224,24 @@ def test_a_surface_stack_predicts_what_each_surface_predicts():
         y, sd = stack(point)
         one = np.array([s(point) for s in surfaces])
         assert y == pytest.approx(one[:, 0], rel=1e-12, abs=1e-14) and sd == pytest.approx(one[:, 1], rel=1e-12, abs=1e-14)
+
+
+def test_the_fits_jacobian_is_the_forward_difference_inside_the_bounds():
+    """Residuals linear in x have the Jacobian A exactly (to the step's rounding); at an upper
+    bound the step goes backward, so no residual is asked for outside the fit's bounds."""
+    import numpy as np
+    from planetmill.loop import _forward_jacobian
+
+    a = np.array([[1.0, -2.0, 0.5], [3.0, 0.0, -1.0], [0.2, 4.0, 2.0], [-1.5, 1.0, 0.0]])
+    lo, hi = np.zeros(3), np.array([1.0, 1.0, 50.0])
+    asked = []
+
+    def residuals(x):
+        asked.append(np.atleast_2d(x))
+        return np.atleast_2d(x) @ a.T + 1.0 if np.ndim(x) == 2 else a @ x + 1.0
+
+    jac = _forward_jacobian(residuals, lo, hi)
+    for x in (np.array([0.0, 0.5, 10.0]), np.array([1.0, 1.0, 50.0])):
+        assert jac(x) == pytest.approx(a, abs=1e-6)
+    rows = np.vstack(asked)
+    assert np.all(rows >= lo) and np.all(rows <= hi)
