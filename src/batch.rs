@@ -2,6 +2,7 @@
 
 use crate::config::MillConfig;
 use crate::error::Result;
+use crate::lanes::{LANES, LaneShape, lane_shape, run_in_lanes, settle_in_lanes, uses_lanes};
 use crate::mill::Mill;
 use rayon::prelude::*;
 
@@ -17,6 +18,11 @@ pub fn run_batch(configs: &[MillConfig], seconds: f64, sample_interval: f64, thr
 /// Runs that differ only in their disc speed (and speed ramp) share one settle: the disc is at
 /// rest until milling starts, so their settled charges are the same bit for bit, and each run
 /// continues from a copy. A run's `wall_seconds` then includes the shared settle's.
+///
+/// Mills of one shape (ball count, ball, bowl, time step, code path of the contact law) settle
+/// and mill in groups of [`LANES`], lane k of the SIMD registers holding mill k
+/// ([`crate::lanes`]); each run's results equal its own single run bit for bit. A run's
+/// `wall_seconds` then is its group's.
 pub fn run_batch_with(
     configs: &[MillConfig],
     seconds: f64,
@@ -33,26 +39,78 @@ pub fn run_batch_with(
         leader[k] = (0..k).find(|&j| valid[j] && valid[k] && leader[j] == j && keys[j] == keys[k]).unwrap_or(k);
     }
     let leaders: Vec<usize> = (0..configs.len()).filter(|&k| leader[k] == k).collect();
-    let settle = |k: usize| -> Result<Mill> {
-        let mut mill = Mill::new(configs[k].clone())?;
-        prepare(k, &mut mill);
-        mill.settle()?;
-        Ok(mill)
-    };
-    let finish = |k: usize, settled: &[(usize, Result<Mill>)]| -> Result<Mill> {
-        let (_, base) = settled.iter().find(|(j, _)| *j == leader[k]).expect("every group has a leader");
-        let mut mill = base.as_ref().map_err(Clone::clone)?.settled_copy_for(configs[k].clone())?;
-        mill.run(seconds, sample_interval)?;
-        Ok(mill)
-    };
     let run = || -> Vec<Result<Mill>> {
-        let settled: Vec<(usize, Result<Mill>)> = leaders.par_iter().map(|&k| (k, settle(k))).collect();
-        (0..configs.len()).into_par_iter().map(|k| finish(k, &settled)).collect()
+        // The leaders settle, mills of one shape in the lanes of one group (crate::lanes).
+        let fresh: Vec<Result<Mill>> = leaders
+            .par_iter()
+            .map(|&k| {
+                let mut mill = Mill::new(configs[k].clone())?;
+                prepare(k, &mut mill);
+                Ok(mill)
+            })
+            .collect();
+        let settled = in_groups(fresh, settle_in_lanes);
+        // Every run continues from a copy of its leader's charge, then mills.
+        let copies: Vec<Result<Mill>> = (0..configs.len())
+            .into_par_iter()
+            .map(|k| {
+                let at = leaders.binary_search(&leader[k]).expect("every group has a leader");
+                settled[at].as_ref().map_err(Clone::clone)?.settled_copy_for(configs[k].clone())
+            })
+            .collect();
+        in_groups(copies, |mills| run_in_lanes(mills, seconds, sample_interval))
     };
     match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
         Ok(pool) => pool.install(run),
         Err(_) => run(),
     }
+}
+
+/// Run `work` on the mills of `items` in groups that can share lanes (consecutive in order of
+/// [`lane_shape`], at most [`LANES`] a group; every other mill alone), the groups in parallel,
+/// and give the results back in the order of `items` (an item that is an error stays one).
+/// The grouping does not depend on the number of threads, and each lane's result is its
+/// mill's own run bit for bit, so the results depend on neither.
+fn in_groups(items: Vec<Result<Mill>>, work: impl Fn(&mut [&mut Mill]) -> Vec<Result<()>> + Sync) -> Vec<Result<Mill>> {
+    let shapes: Vec<Option<LaneShape>> =
+        items.iter().map(|m| if uses_lanes() { m.as_ref().ok().and_then(lane_shape) } else { None }).collect();
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut open: Vec<usize> = Vec::new(); // groups still taking members
+    for k in 0..items.len() {
+        let joined = shapes[k]
+            .as_ref()
+            .and_then(|shape| open.iter().position(|&g| shapes[groups[g][0]].as_ref() == Some(shape) && groups[g].len() < LANES));
+        match joined {
+            Some(at) => groups[open[at]].push(k),
+            None => {
+                groups.push(vec![k]);
+                if shapes[k].is_some() {
+                    open.push(groups.len() - 1);
+                }
+            }
+        }
+        open.retain(|&g| groups[g].len() < LANES);
+    }
+    let mut slots: Vec<Option<Result<Mill>>> = items.into_iter().map(Some).collect();
+    let owned: Vec<Vec<(usize, Result<Mill>)>> =
+        groups.iter().map(|g| g.iter().map(|&k| (k, slots[k].take().expect("each item in one group"))).collect()).collect();
+    let done: Vec<Vec<(usize, Result<Mill>)>> = owned
+        .into_par_iter()
+        .map(|group| {
+            let (ok, failed): (Vec<_>, Vec<_>) = group.into_iter().partition(|(_, m)| m.is_ok());
+            let (index, mut mills): (Vec<usize>, Vec<Mill>) = ok.into_iter().map(|(k, m)| (k, m.expect("partitioned"))).unzip();
+            let mut refs: Vec<&mut Mill> = mills.iter_mut().collect();
+            let outcomes = work(&mut refs);
+            let mut out: Vec<(usize, Result<Mill>)> =
+                index.into_iter().zip(mills).zip(outcomes).map(|((k, m), r)| (k, r.map(|_| m))).collect();
+            out.extend(failed);
+            out
+        })
+        .collect();
+    for (k, m) in done.into_iter().flatten() {
+        slots[k] = Some(m);
+    }
+    slots.into_iter().map(|m| m.expect("every item comes back")).collect()
 }
 
 /// What `prepare` switches on for run `k` (ball paths, impact log): it shows in the first

@@ -7,21 +7,54 @@
 
 use crate::config::{CoulombNormal, DashpotMode, ShearHistory, dashpot_coefficient, series_stiffness};
 use crate::math::Vec3;
+use nalgebra::Vector3;
+use simba::simd::{SimdBool, SimdRealField, SimdValue, WideF64x4};
+
+/// The number type a contact, a ball update or a ledger is computed in: `f64` for one mill, or
+/// [`crate::lanes::Lanes`] (4 mills in the lanes of one SIMD register, lane k mill k). The code is
+/// written once over it; each lane does the IEEE operations of `f64` in the same order (no fused
+/// multiply-add, sums in the same order, branches taken as selects), so a lane's bits are those
+/// of its own single run.
+pub trait Lane: SimdRealField<Element = f64> + Copy {
+    /// [`f64::max`] lane by lane (SIMD max instructions differ from it in the sign of a zero).
+    fn max_exact(self, other: Self) -> Self;
+}
+
+impl Lane for f64 {
+    #[inline(always)]
+    fn max_exact(self, other: Self) -> Self {
+        self.max(other)
+    }
+}
+
+impl Lane for WideF64x4 {
+    #[inline(always)]
+    fn max_exact(self, other: Self) -> Self {
+        let (a, b) = (self.into_arr(), other.into_arr());
+        WideF64x4::from([a[0].max(b[0]), a[1].max(b[1]), a[2].max(b[2]), a[3].max(b[3])])
+    }
+}
+
+/// The constant `x` in every lane.
+#[inline(always)]
+pub fn splat<T: Lane>(x: f64) -> T {
+    T::splat(x)
+}
 
 /// Contact law of one kind of contact (ball-ball or ball-wall), with the entity properties
-/// already combined.
+/// already combined; `T` = f64 for one mill, or one value per lane (mill) of a batch.
 #[derive(Clone, Copy, Debug)]
-pub struct LinearContactLaw {
+pub struct LinearContactLaw<T = f64> {
     /// Contact normal stiffness k_n = kA kB / (kA + kB) [N/m].
-    pub kn: f64,
+    pub kn: T,
     /// Contact shear stiffness k_s [N/m].
-    pub ks: f64,
+    pub ks: T,
     /// Normal dashpot coefficient c_n = 2 V_dn sqrt(m_c k_n) [N s/m].
-    pub cn: f64,
+    pub cn: T,
     /// Shear dashpot coefficient c_s = 2 V_ds sqrt(m_c k_s) [N s/m].
-    pub cs: f64,
+    pub cs: T,
     /// Friction coefficient (the smaller of the two entities').
-    pub mu: f64,
+    pub mu: T,
     /// PFC dashpot mode.
     pub mode: DashpotMode,
     /// Which normal force caps the shear force (default: the spring part, as PFC).
@@ -62,30 +95,51 @@ impl LinearContactLaw {
     pub fn with_variants(self, coulomb_normal: CoulombNormal, shear_history: ShearHistory) -> Self {
         Self { coulomb_normal, shear_history, ..self }
     }
+
+    /// Whether `self` and `other` take the same code path (mode and variants), so that they
+    /// can run in the lanes of one law.
+    pub fn same_path(&self, other: &Self) -> bool {
+        self.mode == other.mode && self.coulomb_normal == other.coulomb_normal && self.shear_history == other.shear_history
+    }
 }
 
-/// What one contact did in one step.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct ContactForces {
+/// What one contact did in one step (`T` = f64, or one value per lane).
+#[derive(Clone, Copy, Debug)]
+pub struct ContactForces<T: Lane = f64> {
     /// Total force on A: -(F_n spring + F_n dashpot) n + F_s spring + F_s dashpot [N].
-    pub force: Vec3,
+    pub force: Vector3<T>,
     /// Normal dashpot force on A [N].
-    pub dashpot_normal: Vec3,
+    pub dashpot_normal: Vector3<T>,
     /// Shear dashpot force on A [N].
-    pub dashpot_shear: Vec3,
+    pub dashpot_shear: Vector3<T>,
     /// Normal spring force k_n * overlap, compressive positive [N].
-    pub normal_spring: f64,
+    pub normal_spring: T,
     /// Total normal force (spring + dashpot), compressive positive [N].
-    pub normal_total: f64,
+    pub normal_total: T,
     /// Whether the shear spring sits on the Coulomb limit.
-    pub sliding: bool,
+    pub sliding: T::SimdBool,
     /// Strain energy stored after the step, F_n^2 / 2 k_n + |F_s|^2 / 2 k_s [J].
-    pub strain_energy: f64,
+    pub strain_energy: T,
     /// Energy dissipated by slip in this step [J] (PFC's definition, SPEC §7).
-    pub friction: f64,
+    pub friction: T,
 }
 
-impl LinearContactLaw {
+impl Default for ContactForces {
+    fn default() -> Self {
+        Self {
+            force: Vec3::zeros(),
+            dashpot_normal: Vec3::zeros(),
+            dashpot_shear: Vec3::zeros(),
+            normal_spring: 0.0,
+            normal_total: 0.0,
+            sliding: false,
+            strain_energy: 0.0,
+            friction: 0.0,
+        }
+    }
+}
+
+impl<T: Lane> LinearContactLaw<T> {
     /// Advance one contact by one step.
     ///
     /// `shear` is the contact's shear spring force on A (its history); it is first rotated onto
@@ -93,8 +147,12 @@ impl LinearContactLaw {
     /// projected, as LIGGGHTS), then incremented by -k_s v_t dt and capped at mu F_n (spring
     /// part of the normal force, as PFC does; with [`CoulombNormal::Total`] mu |spring +
     /// dashpot|, as LIGGGHTS).
+    ///
+    /// Over lanes, every branch is a select, and a branch's work is done only when some lane
+    /// takes it (for f64 these are the plain branches).
     #[inline(always)]
-    pub fn apply(&self, shear: &mut Vec3, overlap: f64, n: &Vec3, v_rel: &Vec3, dt: f64) -> ContactForces {
+    pub fn apply(&self, shear: &mut Vector3<T>, overlap: T, n: &Vector3<T>, v_rel: &Vector3<T>, dt: T) -> ContactForces<T> {
+        let zero = T::zero();
         let v_n = v_rel.dot(n);
         let v_t = v_rel - n * v_n;
 
@@ -102,35 +160,45 @@ impl LinearContactLaw {
         let old_magnitude2 = shear.norm_squared();
         let mut fs_old = *shear - n * shear.dot(n);
         let projected2 = fs_old.norm_squared();
-        if self.shear_history == ShearHistory::Rotate && projected2 > 0.0 && projected2 != old_magnitude2 {
-            fs_old *= (old_magnitude2 / projected2).sqrt();
+        if self.shear_history == ShearHistory::Rotate {
+            let turned = projected2.simd_gt(zero) & projected2.simd_ne(old_magnitude2);
+            if turned.any() {
+                fs_old = (fs_old * (old_magnitude2 / projected2).simd_sqrt()).select(turned, fs_old);
+            }
         }
 
         let fn_spring = self.kn * overlap;
         let mut fn_dashpot = self.cn * v_n;
-        if self.mode.limits_tension() && fn_spring + fn_dashpot < 0.0 {
-            fn_dashpot = -fn_spring;
+        if self.mode.limits_tension() {
+            let tension = (fn_spring + fn_dashpot).simd_lt(zero);
+            fn_dashpot = (-fn_spring).select(tension, fn_dashpot);
         }
         let normal_total = fn_spring + fn_dashpot;
         let mut fs = fs_old - v_t * (self.ks * dt);
         let limit = self.mu
             * match self.coulomb_normal {
                 CoulombNormal::Spring => fn_spring,
-                CoulombNormal::Total => normal_total.abs(),
+                CoulombNormal::Total => normal_total.simd_abs(),
             };
         let fs2 = fs.norm_squared();
-        let sliding = fs2 > limit * limit;
-        let mut friction = 0.0;
-        if sliding {
-            fs *= if fs2 > 0.0 { limit / fs2.sqrt() } else { 0.0 };
+        let sliding = fs2.simd_gt(limit * limit);
+        let mut friction = zero;
+        if sliding.any() {
+            let scale = (limit / fs2.simd_sqrt()).select(fs2.simd_gt(zero), zero);
+            let capped = fs * scale;
             // Slip increment = total shear displacement increment minus the elastic one.
-            let slip = v_t * dt + (fs - fs_old) / self.ks;
-            friction = (-0.5 * (fs_old + fs).dot(&slip)).max(0.0);
+            let slip = v_t * dt + (capped - fs_old) / self.ks;
+            let slip_work = (splat::<T>(-0.5) * (fs_old + capped).dot(&slip)).max_exact(zero);
+            fs = capped.select(sliding, fs);
+            friction = slip_work.select(sliding, zero);
         }
         *shear = fs;
 
-        let fs_dashpot = if sliding && self.mode.drops_shear_while_sliding() { Vec3::zeros() } else { v_t * (-self.cs) };
+        let dashpot = v_t * (-self.cs);
+        let fs_dashpot =
+            if self.mode.drops_shear_while_sliding() && sliding.any() { Vector3::zeros().select(sliding, dashpot) } else { dashpot };
         let dashpot_normal = n * (-fn_dashpot);
+        let half = splat::<T>(0.5);
         ContactForces {
             force: n * (-normal_total) + fs + fs_dashpot,
             dashpot_normal,
@@ -138,7 +206,7 @@ impl LinearContactLaw {
             normal_spring: fn_spring,
             normal_total,
             sliding,
-            strain_energy: 0.5 * fn_spring * fn_spring / self.kn + 0.5 * fs.norm_squared() / self.ks,
+            strain_energy: half * fn_spring * fn_spring / self.kn + half * fs.norm_squared() / self.ks,
             friction,
         }
     }

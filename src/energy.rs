@@ -83,25 +83,28 @@ impl Term {
     }
 }
 
-/// One number per [`Term`] [J], indexed by it: a step's sums or the ledger's running totals.
+/// One number per [`Term`] [J], indexed by it: a step's sums or the ledger's running totals
+/// (`T` = f64, or one value per lane of a batch stepped in lockstep).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Terms(pub [f64; Term::COUNT]);
+pub struct Terms<T = f64>(pub [T; Term::COUNT]);
 
-impl Index<Term> for Terms {
-    type Output = f64;
-    fn index(&self, t: Term) -> &f64 {
+impl<T> Index<Term> for Terms<T> {
+    type Output = T;
+    #[inline(always)]
+    fn index(&self, t: Term) -> &T {
         &self.0[t as usize]
     }
 }
 
-impl IndexMut<Term> for Terms {
-    fn index_mut(&mut self, t: Term) -> &mut f64 {
+impl<T> IndexMut<Term> for Terms<T> {
+    #[inline(always)]
+    fn index_mut(&mut self, t: Term) -> &mut T {
         &mut self.0[t as usize]
     }
 }
 
-impl AddAssign for Terms {
-    fn add_assign(&mut self, other: Terms) {
+impl<T: Copy + AddAssign> AddAssign for Terms<T> {
+    fn add_assign(&mut self, other: Terms<T>) {
         for (a, b) in self.0.iter_mut().zip(other.0) {
             *a += b;
         }

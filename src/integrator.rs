@@ -4,6 +4,7 @@
 //! x_{n+1} = x_n + v_{n+1/2} dt. Rotation is integrated the same way with the moment of a
 //! solid sphere (isotropic inertia, so no gyroscopic term).
 
+use crate::contact::Lane;
 use crate::math::Vec3;
 
 /// PFC local damping force for the unbalanced force `f` of a body moving with velocity `v`:
@@ -17,14 +18,16 @@ pub fn local_damping(f: &Vec3, v: &Vec3, alpha: f64) -> Vec3 {
     Vec3::new(local_damping_component(f.x, v.x, alpha), local_damping_component(f.y, v.y, alpha), local_damping_component(f.z, v.z, alpha))
 }
 
-/// One component of [`local_damping`]: -alpha |f| sign(v), sign(0) = 0.
+/// One component of [`local_damping`]: -alpha |f| sign(v), sign(0) = 0 (f64, or one mill per
+/// lane).
 #[inline(always)]
-pub fn local_damping_component(f: f64, v: f64, alpha: f64) -> f64 {
+pub fn local_damping_component<T: Lane>(f: T, v: T, alpha: T) -> T {
     // Without branches: * 1 and * -1 are exact, so selecting between m, -m and m * 0 (which
     // keeps the sign of the zero) gives the product's bits.
-    let m = -alpha * f.abs();
-    let up = if v > 0.0 { m } else { m * 0.0 };
-    if v < 0.0 { -m } else { up }
+    let zero = T::zero();
+    let m = -alpha * f.simd_abs();
+    let up = m.select(v.simd_gt(zero), m * zero);
+    (-m).select(v.simd_lt(zero), up)
 }
 
 /// Advance a velocity by one step under `force` (local damping already included) and return the

@@ -8,7 +8,9 @@
 //! spin_factor = -ratio (paper reading) or 1 - ratio (disc-relative reading).
 
 use crate::config::{KinematicsReading, MillConfig};
+use crate::contact::Lane;
 use crate::math::Vec3;
+use nalgebra::Vector3;
 
 /// The bowl's motion at one instant.
 #[derive(Clone, Copy, Debug)]
@@ -29,8 +31,13 @@ impl BowlState {
     /// Velocity of the bowl-fixed point at `x` [m/s]: V_c + Omega x (x - c), Omega = (0, 0, spin).
     #[inline]
     pub fn point_velocity(&self, x: &Vec3) -> Vec3 {
-        let r = x - self.centre;
-        Vec3::new(self.velocity.x - self.spin * r.y, self.velocity.y + self.spin * r.x, self.velocity.z)
+        self.frame().point_velocity(x)
+    }
+
+    /// What the contacts need of the bowl's motion now.
+    #[inline(always)]
+    pub fn frame(&self) -> BowlFrame {
+        BowlFrame { centre: self.centre, velocity: self.velocity, spin: self.spin }
     }
 
     /// Transform a lab position into bowl coordinates (origin at the bowl's bottom centre, axes
@@ -45,6 +52,27 @@ impl BowlState {
     pub fn to_lab(&self, p: &Vec3) -> Vec3 {
         let (s, c) = self.angle.sin_cos();
         self.centre + Vec3::new(c * p.x - s * p.y, s * p.x + c * p.y, p.z)
+    }
+}
+
+/// The bowl's centre, its velocity and its spin at one instant: what the contacts and the ball
+/// update need of its motion (`T` = f64, or one mill per lane).
+#[derive(Clone, Copy, Debug)]
+pub struct BowlFrame<T: Lane = f64> {
+    /// Bowl centre [m], lab frame.
+    pub centre: Vector3<T>,
+    /// Velocity of the bowl centre [m/s], lab frame.
+    pub velocity: Vector3<T>,
+    /// Absolute angular velocity of the bowl about its own axis (z) [rad/s].
+    pub spin: T,
+}
+
+impl<T: Lane> BowlFrame<T> {
+    /// Velocity of the bowl-fixed point at `x` [m/s]: V_c + Omega x (x - c), Omega = (0, 0, spin).
+    #[inline(always)]
+    pub fn point_velocity(&self, x: &Vector3<T>) -> Vector3<T> {
+        let r = x - self.centre;
+        Vector3::new(self.velocity.x - self.spin * r.y, self.velocity.y + self.spin * r.x, self.velocity.z)
     }
 }
 

@@ -56,32 +56,34 @@ pub struct MillState {
 /// A planetary mill with its charge.
 #[derive(Clone, Debug)]
 pub struct Mill {
-    cfg: MillConfig,
-    motion: BowlMotion,
-    bowl: Bowl,
-    radius: f64,
-    mass: f64,
-    inertia: f64,
-    law_ball_ball: LinearContactLaw,
-    law_ball_wall: LinearContactLaw,
-    step_index: i64,
-    milling: bool,
-    x: Vec<Vec3>,
-    v: Vec<Vec3>,
-    w: Vec<Vec3>,
-    neighbors: NeighborList,
-    wall_history: Vec<ContactHistory>,
+    pub(crate) cfg: MillConfig,
+    pub(crate) motion: BowlMotion,
+    pub(crate) bowl: Bowl,
+    pub(crate) radius: f64,
+    pub(crate) mass: f64,
+    pub(crate) inertia: f64,
+    pub(crate) law_ball_ball: LinearContactLaw,
+    pub(crate) law_ball_wall: LinearContactLaw,
+    pub(crate) step_index: i64,
+    pub(crate) milling: bool,
+    pub(crate) x: Vec<Vec3>,
+    pub(crate) v: Vec<Vec3>,
+    pub(crate) w: Vec<Vec3>,
+    pub(crate) neighbors: NeighborList,
+    pub(crate) wall_history: Vec<ContactHistory>,
     /// Per ball, which of its three wall histories are active (bit k: `wall_history[3 i + k]`).
-    wall_open: Vec<u8>,
-    workspace: Workspace,
-    threads: usize,
-    pool: Option<Arc<rayon::ThreadPool>>,
-    ledger: EnergyLedger,
-    impacts: ImpactStats,
-    series: Series,
-    wall_seconds: f64,
+    pub(crate) wall_open: Vec<u8>,
+    pub(crate) workspace: Workspace,
+    pub(crate) threads: usize,
+    pub(crate) pool: Option<Arc<rayon::ThreadPool>>,
+    pub(crate) ledger: EnergyLedger,
+    pub(crate) impacts: ImpactStats,
+    pub(crate) series: Series,
+    pub(crate) wall_seconds: f64,
     /// Steps of the settle phase run by this mill (see [`Mill::settle_steps_run`]).
-    settle_steps_run: u64,
+    pub(crate) settle_steps_run: u64,
+    /// Steps run in the lanes of a batch group (see [`Mill::lane_steps`]).
+    pub(crate) lane_steps: u64,
 }
 
 impl Mill {
@@ -184,6 +186,7 @@ impl Mill {
             series: Series::default(),
             wall_seconds: 0.0,
             settle_steps_run: 0,
+            lane_steps: 0,
             x,
             cfg,
         }
@@ -354,6 +357,12 @@ impl Mill {
         self.settle_steps_run
     }
 
+    /// Steps this mill ran in the lanes of a batch group ([`crate::lanes`], settle and milling)
+    /// rather than alone: a diagnostic (the results are the same bit for bit either way).
+    pub fn lane_steps(&self) -> u64 {
+        self.lane_steps
+    }
+
     /// Restart the energy sums and impact statistics from the current state (done at the start
     /// of milling; useful after [`Mill::restore`] of a hand-made state).
     pub fn reset_ledger(&mut self) {
@@ -375,7 +384,7 @@ impl Mill {
         self.wall_history.iter_mut().for_each(restart);
     }
 
-    fn begin_milling(&mut self) {
+    pub(crate) fn begin_milling(&mut self) {
         self.milling = true;
         self.reset_ledger();
         self.series.clear();
@@ -417,7 +426,7 @@ impl Mill {
     /// Stop when the ledger shows energy appearing without input: the stored and dissipated
     /// energy exceed what the walls and gravity supplied by more than [`ENERGY_GROWTH_LIMIT`] of
     /// the energy turned over. Checked at every sample.
-    fn check_energy(&self) -> Result<()> {
+    pub(crate) fn check_energy(&self) -> Result<()> {
         let l = &self.ledger;
         let turnover = l[Term::WallWork].abs() + l[Term::GravityWork].abs() + l.kinetic_start + l.strain_start + l.dissipated();
         let created = -l.residual();
@@ -600,7 +609,7 @@ impl Mill {
     /// The settings of the steps with local damping `alpha` and a drag of rate `drag_rate`
     /// [1/s] on the balls' rotation (settle phase only); [`Mill::step`] sets the time and the
     /// bowl's position of each step.
-    fn step_params(&self, alpha: f64, drag_rate: f64) -> StepParams {
+    pub(crate) fn step_params(&self, alpha: f64, drag_rate: f64) -> StepParams {
         let r = self.radius;
         StepParams {
             dt: self.cfg.dt(),

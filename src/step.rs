@@ -18,15 +18,17 @@
 //! ball update runs in cache-sized blocks over flat components), which is cheaper; each ball
 //! receives the same additions in the same order either way.
 
-use crate::contact::{ContactForces, LinearContactLaw, rolling_torque};
+use crate::contact::{ContactForces, Lane, LinearContactLaw, rolling_torque, splat};
 use crate::energy::{Term, Terms};
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
 use crate::integrator::local_damping_component;
-use crate::kinematics::BowlState;
+use crate::kinematics::{BowlFrame, BowlState};
 use crate::math::Vec3;
 use crate::neighbors::{NeighborList, PairSlot};
-use crate::walls::{Bowl, WALLS};
+use crate::walls::{Bowl, WALLS, WallContact};
+use nalgebra::Vector3;
 use rayon::prelude::*;
+use simba::simd::{SimdBool, SimdValue};
 
 /// The settings of one step.
 #[derive(Clone, Copy, Debug)]
@@ -57,34 +59,35 @@ impl StepParams {
     }
 }
 
-/// What a step added to the energy sums (ledger increments, and the strain energy now).
+/// What a step added to the energy sums (ledger increments, and the strain energy now); `T` =
+/// f64, or one mill per lane.
 #[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct StepSums {
+pub(crate) struct StepSums<T = f64> {
     /// The step's inputs and sinks [J].
-    pub energy: Terms,
+    pub energy: Terms<T>,
     /// Strain energy stored in the contacts after the step [J].
-    pub strain: f64,
+    pub strain: T,
     /// The largest ball speed |v_{n+1/2}| of the step [m/s] (for the neighbour list).
     pub max_speed: f64,
 }
 
-/// A ball-ball contact active in this step.
+/// A ball-ball contact active in this step (`T` = f64, or one mill per lane).
 #[derive(Clone, Copy, Debug, Default)]
-struct PairContact {
+pub(crate) struct PairContact<T: Lane = f64> {
     /// Slot in the pair list.
-    slot: u32,
-    a: u32,
-    b: u32,
-    lever_a: Vec3,
-    lever_b: Vec3,
-    force: Vec3,
-    rolling: Vec3,
-    dashpot_normal: Vec3,
-    dashpot_shear: Vec3,
-    friction: f64,
-    strain: f64,
+    pub slot: u32,
+    pub a: u32,
+    pub b: u32,
+    pub lever_a: Vector3<T>,
+    pub lever_b: Vector3<T>,
+    pub force: Vector3<T>,
+    pub rolling: Vector3<T>,
+    pub dashpot_normal: Vector3<T>,
+    pub dashpot_shear: Vector3<T>,
+    pub friction: T,
+    pub strain: T,
     /// Normal dashpot, shear dashpot and rolling dissipation of the step.
-    dissipation: [f64; 3],
+    pub dissipation: [T; 3],
 }
 
 /// A ball-wall contact active in this step (phased path): its geometry, the contact law's
@@ -101,22 +104,22 @@ struct WallContactOut {
 
 /// What a ball-wall contact adds to the contact law's result.
 #[derive(Clone, Copy, Debug, Default)]
-struct WallExtras {
+pub(crate) struct WallExtras<T: Lane = f64> {
     /// Work of the contact force and of the rolling torque on the ball, this step.
-    work: [f64; 2],
-    rolling: Vec3,
+    pub work: [T; 2],
+    pub rolling: Vector3<T>,
 }
 
 /// Per-ball energy terms of the update.
 #[derive(Clone, Copy, Debug, Default)]
-struct BallTerms {
-    gravity: f64,
-    local: f64,
-    drag: f64,
-    charge: f64,
-    body_work: f64,
+pub(crate) struct BallTerms<T = f64> {
+    gravity: T,
+    local: T,
+    drag: T,
+    charge: T,
+    body_work: T,
     /// |v_{n+1/2}|^2.
-    speed2: f64,
+    speed2: T,
 }
 
 /// Aligned to two cache lines: the threads push into neighbouring chunks at once, and chunks
@@ -233,12 +236,12 @@ fn drive<V: Send>(pool: Option<&rayon::ThreadPool>, views: impl Iterator<Item = 
     }
 }
 
-fn start_contact(hist: &mut ContactHistory, t: f64, approach_speed: f64) {
+pub(crate) fn start_contact(hist: &mut ContactHistory, t: f64, approach_speed: f64) {
     *hist = ContactHistory { active: true, t_start: t, approach_speed, ..ContactHistory::default() };
 }
 
 /// End a contact: its impact event (if it began and ended while milling), history cleared.
-fn end_contact(events: &mut Vec<ImpactEvent>, hist: &mut ContactHistory, kind: ContactKind, t: f64, reduced_mass: f64) {
+pub(crate) fn end_contact(events: &mut Vec<ImpactEvent>, hist: &mut ContactHistory, kind: ContactKind, t: f64, reduced_mass: f64) {
     if t >= 0.0 && hist.t_start >= 0.0 {
         let v = hist.approach_speed.max(0.0);
         events.push(ImpactEvent {
@@ -256,12 +259,36 @@ fn end_contact(events: &mut Vec<ImpactEvent>, hist: &mut ContactHistory, kind: C
 
 /// The geometry of a ball-ball contact before the contact law.
 #[derive(Clone, Copy, Debug)]
-struct PairTouch {
-    normal: Vec3,
-    overlap: f64,
-    lever_a: Vec3,
-    lever_b: Vec3,
-    v_rel: Vec3,
+pub(crate) struct PairTouch<T: Lane = f64> {
+    pub normal: Vector3<T>,
+    pub overlap: T,
+    pub dist: T,
+    pub lever_a: Vector3<T>,
+    pub lever_b: Vector3<T>,
+    pub v_rel: Vector3<T>,
+}
+
+/// The geometry of two balls of radius `r` closer than 2 r: `d` = x_j - x_i, `dist2` = |d|^2,
+/// velocities and spins of i and j.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn pair_geometry<T: Lane>(
+    r: T,
+    d: Vector3<T>,
+    dist2: T,
+    vi: &Vector3<T>,
+    wi: &Vector3<T>,
+    vj: &Vector3<T>,
+    wj: &Vector3<T>,
+) -> PairTouch<T> {
+    let contact_distance = splat::<T>(2.0) * r;
+    let dist = dist2.simd_sqrt();
+    let overlap = contact_distance - dist;
+    let nrm = d / dist;
+    let lever_a = nrm * (r - splat::<T>(0.5) * overlap);
+    let lever_b = lever_a - d;
+    let v_rel = vi + wi.cross(&lever_a) - vj - wj.cross(&lever_b);
+    PairTouch { normal: nrm, overlap, dist, lever_a, lever_b, v_rel }
 }
 
 /// A listed pair up to the contact law: ends a finished contact (its event), starts a new one,
@@ -289,20 +316,16 @@ fn pair_touch(
         }
         return Ok(None);
     }
-    let dist = dist2.sqrt();
-    let overlap = contact_distance - dist;
-    if overlap > p.max_overlap || dist == 0.0 {
+    let touch = pair_geometry(r, d, dist2, &v[i], &w[i], &v[j], &w[j]);
+    let overlap = touch.overlap;
+    if overlap > p.max_overlap || touch.dist == 0.0 {
         return Err((i, format!("ball-ball overlap {overlap:.3e} m with ball {j}")));
     }
-    let nrm = d / dist;
-    let lever_a = nrm * (r - 0.5 * overlap);
-    let lever_b = lever_a - d;
-    let v_rel = v[i] + w[i].cross(&lever_a) - v[j] - w[j].cross(&lever_b);
     if !hist.active {
-        start_contact(hist, p.t, v_rel.dot(&nrm));
+        start_contact(hist, p.t, touch.v_rel.dot(&touch.normal));
         slot.active = true;
     }
-    Ok(Some(PairTouch { normal: nrm, overlap, lever_a, lever_b, v_rel }))
+    Ok(Some(touch))
 }
 
 /// A ball-ball contact after the contact law `o`: its history, the rolling torque, and the
@@ -361,12 +384,34 @@ fn pair_contact(
 /// The geometry of a ball-wall contact before the contact law: where it acts and how fast the
 /// surfaces slide there.
 #[derive(Clone, Copy, Debug, Default)]
-struct WallTouch {
-    normal: Vec3,
-    overlap: f64,
-    lever_a: Vec3,
-    wall_velocity: Vec3,
-    v_rel: Vec3,
+pub(crate) struct WallTouch<T: Lane = f64> {
+    pub normal: Vector3<T>,
+    pub overlap: T,
+    pub lever_a: Vector3<T>,
+    pub wall_velocity: Vector3<T>,
+    pub v_rel: Vector3<T>,
+}
+
+/// The geometry of ball (x, v, w) of radius `r` touching a wall of the bowl `bowl` (`cw`).
+#[inline(always)]
+pub(crate) fn wall_geometry<T: Lane>(
+    cw: &WallContact<T>,
+    r: T,
+    x: &Vector3<T>,
+    v: &Vector3<T>,
+    w: &Vector3<T>,
+    bowl: &BowlFrame<T>,
+) -> WallTouch<T> {
+    let lever_a = cw.normal * (r - splat::<T>(0.5) * cw.overlap);
+    let wall_velocity = bowl.point_velocity(&(x + lever_a));
+    let v_rel = v + w.cross(&lever_a) - wall_velocity;
+    WallTouch { normal: cw.normal, overlap: cw.overlap, lever_a, wall_velocity, v_rel }
+}
+
+/// The work of a wall contact's force on the ball this step (the wall's side of it).
+#[inline(always)]
+pub(crate) fn wall_work<T: Lane>(t: &WallTouch<T>, o: &ContactForces<T>, dt: T) -> T {
+    o.force.dot(&t.wall_velocity) * dt
 }
 
 /// A ball-wall contact up to the contact law: ends a finished contact (its event), starts a
@@ -398,14 +443,12 @@ fn wall_touch(
         let overlap = cw.overlap;
         return Err((i, format!("overlap {overlap:.3e} m with the {wall:?} wall")));
     }
-    let lever_a = cw.normal * (r - 0.5 * cw.overlap);
-    let wall_velocity = bowl.point_velocity(&(x[i] + lever_a));
-    let v_rel = v[i] + w[i].cross(&lever_a) - wall_velocity;
+    let touch = wall_geometry(&cw, r, &x[i], &v[i], &w[i], &bowl.frame());
     if !hist.active {
-        start_contact(hist, p.t, v_rel.dot(&cw.normal));
+        start_contact(hist, p.t, touch.v_rel.dot(&cw.normal));
         *open |= 1 << wi;
     }
-    Ok(Some(WallTouch { normal: cw.normal, overlap: cw.overlap, lever_a, wall_velocity, v_rel }))
+    Ok(Some(touch))
 }
 
 /// A ball-wall contact after the contact law `o`: its history, the wall's work and the
@@ -414,7 +457,7 @@ fn wall_touch(
 fn wall_finish(p: &StepParams, w: &[Vec3], i: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallExtras {
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
-    let mut work = [o.force.dot(&t.wall_velocity) * p.dt, 0.0];
+    let mut work = [wall_work(t, o, p.dt), 0.0];
     let mut rolling = Vec3::zeros();
     if p.rolling_friction > 0.0 {
         let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
@@ -447,46 +490,52 @@ fn wall_contact(
 
 /// Scratch of the ball update (one block of balls), reused from step to step.
 #[derive(Clone, Debug, Default)]
-struct BodyScratch {
+pub(crate) struct BodyScratch<T: Lane = f64> {
     /// Local damping force and torque of each ball this step.
-    f_local: Vec<Vec3>,
-    q_local: Vec<Vec3>,
+    f_local: Vec<Vector3<T>>,
+    q_local: Vec<Vector3<T>>,
     /// Air drag and charge damping forces, and the medium's velocity at each ball (used only
     /// when those body forces are on).
-    drag: Vec<Vec3>,
-    charge: Vec<Vec3>,
-    medium: Vec<Vec3>,
+    drag: Vec<Vector3<T>>,
+    charge: Vec<Vector3<T>>,
+    medium: Vec<Vector3<T>>,
 }
 
-impl BodyScratch {
-    fn heap_bytes(&self) -> usize {
+impl<T: Lane> BodyScratch<T> {
+    pub(crate) fn heap_bytes(&self) -> usize {
         let b = [&self.f_local, &self.q_local, &self.drag, &self.charge, &self.medium];
-        b.iter().map(|v| v.capacity()).sum::<usize>() * std::mem::size_of::<Vec3>()
+        b.iter().map(|v| v.capacity()).sum::<usize>() * std::mem::size_of::<Vector3<T>>()
     }
 }
 
 /// The x, y, z components of a slice of vectors as one flat slice.
-fn components(v: &[Vec3]) -> &[f64] {
-    bytemuck::cast_slice(v)
+#[inline(always)]
+fn components<T: Lane>(v: &[Vector3<T>]) -> &[T] {
+    // SAFETY: Vector3<T> is a #[repr(C)] matrix over a #[repr(transparent)] [[T; 3]; 1]: three
+    // T in a row, without padding, at T's alignment (what bytemuck::cast_slice checks for f64).
+    unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<T>(), 3 * v.len()) }
 }
 
-fn components_mut(v: &mut [Vec3]) -> &mut [f64] {
-    bytemuck::cast_slice_mut(v)
+#[inline(always)]
+fn components_mut<T: Lane>(v: &mut [Vector3<T>]) -> &mut [T] {
+    // SAFETY: as in `components`; the borrow of `v` is carried over.
+    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<T>(), 3 * v.len()) }
 }
 
 /// Local damping and the leapfrog kick of one component, over flat components, which the
 /// compiler vectorises: v_{n+1/2} = v_{n-1/2} + (f + f_local) dt / m ([`local_damping_component`],
 /// the operations of [`crate::integrator::kick`] in its order).
 #[inline(always)]
-fn kick_components(f: &[f64], v: &mut [f64], v_mid: &mut [f64], f_local: &mut [f64], scale: f64, alpha: f64) {
+fn kick_components<T: Lane>(f: &[T], v: &mut [T], v_mid: &mut [T], f_local: &mut [T], scale: T, alpha: T) {
     // Equal lengths made plain to the compiler: no bounds checks, one vectorised loop.
     let n = f.len();
     let (v, v_mid, f_local) = (&mut v[..n], &mut v_mid[..n], &mut f_local[..n]);
+    let half = splat::<T>(0.5);
     for c in 0..n {
         let damping = local_damping_component(f[c], v[c], alpha);
         let v_new = v[c] + (f[c] + damping) * scale;
         f_local[c] = damping;
-        v_mid[c] = (v[c] + v_new) * 0.5;
+        v_mid[c] = (v[c] + v_new) * half;
         v[c] = v_new;
     }
 }
@@ -498,32 +547,74 @@ const BLOCK: usize = 64;
 
 /// The per-ball slices of a run of balls: contact force and torque sums (weight included; the
 /// update adds the body forces), state, mid-step velocities and the energy terms it writes.
-struct BallRun<'a> {
-    force: &'a mut [Vec3],
-    torque: &'a mut [Vec3],
-    x: &'a mut [Vec3],
-    v: &'a mut [Vec3],
-    w: &'a mut [Vec3],
-    v_mid: &'a mut [Vec3],
-    w_mid: &'a mut [Vec3],
-    terms: &'a mut [BallTerms],
+pub(crate) struct BallRun<'a, T: Lane = f64> {
+    pub force: &'a mut [Vector3<T>],
+    pub torque: &'a mut [Vector3<T>],
+    pub x: &'a mut [Vector3<T>],
+    pub v: &'a mut [Vector3<T>],
+    pub w: &'a mut [Vector3<T>],
+    pub v_mid: &'a mut [Vector3<T>],
+    pub w_mid: &'a mut [Vector3<T>],
+    pub terms: &'a mut [BallTerms<T>],
 }
 
-/// The ball update, the one both steps call (serially over all balls, on the pool over chunks
-/// of balls): body forces, local damping, kick and drift, in blocks of [`BLOCK`] balls in ball
-/// order, each ball's energy terms written to `terms` (summed by [`add_ball_terms`]). Returns
-/// the first ball (index in the run) whose velocity or spin is not finite.
+/// What the ball update needs of the step's settings (`T` = f64, or one mill per lane).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct BodyParams<T: Lane = f64> {
+    pub dt: T,
+    /// m g [N], for gravity's work.
+    pub weight: T,
+    /// PFC local damping alpha.
+    pub alpha: T,
+    /// dt / m and dt / I.
+    pub kick_v: T,
+    pub kick_w: T,
+    /// Drag on the spins, rate x inertia [N m s] (settle only), and whether any lane has it.
+    pub spin_drag: T,
+    pub has_spin_drag: bool,
+    /// Air drag factor and charge damping rate x mass, and whether any lane has them.
+    pub drag_factor: T,
+    pub charge_rate: T,
+    pub has_body_forces: bool,
+    pub bowl: BowlFrame<T>,
+}
+
+impl BodyParams {
+    /// The ball update's settings of one mill's step.
+    #[inline(always)]
+    pub(crate) fn of(p: &StepParams) -> Self {
+        Self {
+            dt: p.dt,
+            weight: p.mass * p.gravity,
+            alpha: p.alpha,
+            kick_v: (1.0 / p.mass) * p.dt,
+            kick_w: (1.0 / p.inertia) * p.dt,
+            spin_drag: p.drag_rate * p.inertia,
+            has_spin_drag: p.drag_rate > 0.0,
+            drag_factor: p.drag_factor,
+            charge_rate: p.charge_rate,
+            has_body_forces: p.has_body_forces(),
+            bowl: p.bowl.frame(),
+        }
+    }
+}
+
+/// The ball update, the one every step calls (serially over all balls, on the pool over chunks
+/// of balls, over the lanes of a batch): body forces, local damping, kick and drift, in blocks of
+/// [`BLOCK`] balls in ball order, each ball's energy terms written to `terms` (summed by
+/// [`add_ball_terms`]). Returns the first ball (index in the run) whose velocity or spin is not
+/// finite (in some lane).
 #[inline(always)]
-fn advance_balls(p: &StepParams, run: BallRun<'_>, scratch: &mut BodyScratch) -> Result<(), usize> {
+pub(crate) fn advance_balls<T: Lane>(p: &BodyParams<T>, run: BallRun<'_, T>, scratch: &mut BodyScratch<T>) -> Result<(), usize> {
     let BallRun { force, torque, x, v, w, v_mid, w_mid, terms } = run;
     let n = x.len();
     let block_len = n.min(BLOCK);
     for buffer in [&mut scratch.f_local, &mut scratch.q_local] {
-        buffer.resize(block_len, Vec3::zeros());
+        buffer.resize(block_len, Vector3::zeros());
     }
-    if p.has_body_forces() {
+    if p.has_body_forces {
         for buffer in [&mut scratch.drag, &mut scratch.charge, &mut scratch.medium] {
-            buffer.resize(block_len, Vec3::zeros());
+            buffer.resize(block_len, Vector3::zeros());
         }
     }
     for start in (0..n).step_by(BLOCK) {
@@ -546,10 +637,10 @@ fn advance_balls(p: &StepParams, run: BallRun<'_>, scratch: &mut BodyScratch) ->
 /// One block: body forces per ball, then local damping, kick and drift over the flat
 /// components of the block, then the per-ball energy terms.
 #[inline(always)]
-fn advance_block(p: &StepParams, b: BallRun<'_>, scratch: &mut BodyScratch) -> Result<(), usize> {
+fn advance_block<T: Lane>(p: &BodyParams<T>, b: BallRun<'_, T>, scratch: &mut BodyScratch<T>) -> Result<(), usize> {
     let BallRun { force, torque, x, v, w, v_mid, w_mid, terms } = b;
     let n = x.len();
-    let body_forces = p.has_body_forces();
+    let body_forces = p.has_body_forces;
     let f_local = &mut scratch.f_local[..n];
     let q_local = &mut scratch.q_local[..n];
     if body_forces {
@@ -562,37 +653,35 @@ fn advance_block(p: &StepParams, b: BallRun<'_>, scratch: &mut BodyScratch) -> R
             force[i] += drag[i] + charge[i];
         }
     }
-    if p.drag_rate > 0.0 {
-        let rate = p.drag_rate * p.inertia;
+    if p.has_spin_drag {
+        let rate = p.spin_drag;
         for (q, &w) in components_mut(torque).iter_mut().zip(components(w)) {
             *q -= w * rate;
         }
     }
-    kick_components(components(force), components_mut(v), components_mut(v_mid), components_mut(f_local), (1.0 / p.mass) * p.dt, p.alpha);
-    kick_components(
-        components(torque),
-        components_mut(w),
-        components_mut(w_mid),
-        components_mut(q_local),
-        (1.0 / p.inertia) * p.dt,
-        p.alpha,
-    );
+    kick_components(components(force), components_mut(v), components_mut(v_mid), components_mut(f_local), p.kick_v, p.alpha);
+    kick_components(components(torque), components_mut(w), components_mut(w_mid), components_mut(q_local), p.kick_w, p.alpha);
     let (xc, vc) = (components_mut(x), components(v));
     let vc = &vc[..xc.len()];
     for c in 0..xc.len() {
         xc[c] += vc[c] * p.dt;
     }
+    let infinity = splat::<T>(f64::INFINITY);
     for i in 0..n {
         let speed2 = v[i].norm_squared();
-        if !(speed2 + w[i].norm_squared()).is_finite() {
+        // |s| < infinity is s.is_finite(), lane by lane.
+        if !(speed2 + w[i].norm_squared()).simd_abs().simd_lt(infinity).all() {
             return Err(i);
         }
         let (vm, wm) = (v_mid[i], w_mid[i]);
+        let zero = T::zero();
         let mut term = BallTerms {
-            gravity: p.mass * p.gravity * vm.z * p.dt,
+            gravity: p.weight * vm.z * p.dt,
             local: (f_local[i].dot(&vm) + q_local[i].dot(&wm)) * p.dt,
             speed2,
-            ..BallTerms::default()
+            drag: zero,
+            charge: zero,
+            body_work: zero,
         };
         if body_forces {
             let relative = vm - scratch.medium[i];
@@ -608,7 +697,13 @@ fn advance_block(p: &StepParams, b: BallRun<'_>, scratch: &mut BodyScratch) -> R
 /// The balls' energy terms into the step's sums, in ball order, and the largest speed.
 fn add_ball_terms(p: &StepParams, terms: &[BallTerms], sums: &mut StepSums) {
     sums.max_speed = terms.iter().fold(0.0f64, |m, t| m.max(t.speed2)).sqrt();
-    let body_forces = p.has_body_forces();
+    add_ball_energy(p.has_body_forces(), terms, sums);
+}
+
+/// The balls' energy terms into the step's sums, in ball order (the ledger's part of
+/// [`add_ball_terms`], over f64 or lanes).
+#[inline(always)]
+pub(crate) fn add_ball_energy<T: Lane>(body_forces: bool, terms: &[BallTerms<T>], sums: &mut StepSums<T>) {
     for term in terms {
         sums.energy[Term::GravityWork] -= term.gravity;
         sums.energy[Term::LocalDamping] -= term.local;
@@ -620,45 +715,72 @@ fn add_ball_terms(p: &StepParams, terms: &[BallTerms], sums: &mut StepSums) {
     }
 }
 
-/// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain
-/// energy to the step's sums.
+/// `acc += x` in the lanes of `mask` (for f64 with `mask` true, plain `+=`): the other lanes
+/// keep their bits (adding 0.0 would turn a -0.0 into +0.0).
 #[inline(always)]
-fn scatter_pair(pc: &PairContact, force: &mut [Vec3], torque: &mut [Vec3], mu_r: f64, sums: &mut StepSums) {
+pub(crate) fn add_where<T: Lane>(acc: &mut T, mask: T::SimdBool, x: T) {
+    *acc = (*acc + x).select(mask, *acc);
+}
+
+/// `acc += x` for vectors, in the lanes of `mask`.
+#[inline(always)]
+fn add3_where<T: Lane>(acc: &mut Vector3<T>, mask: T::SimdBool, x: &Vector3<T>) {
+    *acc = (*acc + x).select(mask, *acc);
+}
+
+/// `acc -= x` for vectors, in the lanes of `mask`.
+#[inline(always)]
+fn sub3_where<T: Lane>(acc: &mut Vector3<T>, mask: T::SimdBool, x: &Vector3<T>) {
+    *acc = (*acc - x).select(mask, *acc);
+}
+
+/// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain
+/// energy to the step's sums (in the lanes of `mask`).
+#[inline(always)]
+pub(crate) fn scatter_pair<T: Lane>(
+    pc: &PairContact<T>,
+    mask: T::SimdBool,
+    force: &mut [Vector3<T>],
+    torque: &mut [Vector3<T>],
+    rolling: bool,
+    sums: &mut StepSums<T>,
+) {
     let (i, j) = (pc.a as usize, pc.b as usize);
-    sums.energy[Term::Friction] += pc.friction;
-    sums.strain += pc.strain;
-    force[i] += pc.force;
-    force[j] -= pc.force;
-    torque[i] += pc.lever_a.cross(&pc.force);
-    torque[j] -= pc.lever_b.cross(&pc.force);
-    if mu_r > 0.0 {
-        torque[i] += pc.rolling;
-        torque[j] -= pc.rolling;
+    add_where(&mut sums.energy[Term::Friction], mask, pc.friction);
+    add_where(&mut sums.strain, mask, pc.strain);
+    add3_where(&mut force[i], mask, &pc.force);
+    sub3_where(&mut force[j], mask, &pc.force);
+    add3_where(&mut torque[i], mask, &pc.lever_a.cross(&pc.force));
+    sub3_where(&mut torque[j], mask, &pc.lever_b.cross(&pc.force));
+    if rolling {
+        add3_where(&mut torque[i], mask, &pc.rolling);
+        sub3_where(&mut torque[j], mask, &pc.rolling);
     }
 }
 
 /// Add a ball-wall contact's force and torque to its ball's sums, and its slip and strain
-/// energy and the wall's work to the step's sums.
+/// energy and the wall's work to the step's sums (in the lanes of `mask`).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn scatter_wall(
+pub(crate) fn scatter_wall<T: Lane>(
     i: usize,
-    t: &WallTouch,
-    o: &ContactForces,
-    e: &WallExtras,
-    force: &mut [Vec3],
-    torque: &mut [Vec3],
-    mu_r: f64,
-    sums: &mut StepSums,
+    mask: T::SimdBool,
+    t: &WallTouch<T>,
+    o: &ContactForces<T>,
+    e: &WallExtras<T>,
+    force: &mut [Vector3<T>],
+    torque: &mut [Vector3<T>],
+    rolling: bool,
+    sums: &mut StepSums<T>,
 ) {
-    sums.energy[Term::Friction] += o.friction;
-    sums.strain += o.strain_energy;
-    force[i] += o.force;
-    torque[i] += t.lever_a.cross(&o.force);
-    sums.energy[Term::WallWork] += e.work[0];
-    if mu_r > 0.0 {
-        torque[i] += e.rolling;
-        sums.energy[Term::WallWork] += e.work[1];
+    add_where(&mut sums.energy[Term::Friction], mask, o.friction);
+    add_where(&mut sums.strain, mask, o.strain_energy);
+    add3_where(&mut force[i], mask, &o.force);
+    add3_where(&mut torque[i], mask, &t.lever_a.cross(&o.force));
+    add_where(&mut sums.energy[Term::WallWork], mask, e.work[0]);
+    if rolling {
+        add3_where(&mut torque[i], mask, &e.rolling);
+        add_where(&mut sums.energy[Term::WallWork], mask, e.work[1]);
     }
 }
 
@@ -666,7 +788,7 @@ const NOT_FINITE: &str = "velocity is not finite: dt too large for the stiffness
 
 /// Dashpot and rolling dissipation of a ball-ball contact at the mid-step velocities.
 #[inline(always)]
-fn pair_dissipation(pc: &PairContact, v_mid: &[Vec3], w_mid: &[Vec3], dt: f64) -> [f64; 3] {
+pub(crate) fn pair_dissipation<T: Lane>(pc: &PairContact<T>, v_mid: &[Vector3<T>], w_mid: &[Vector3<T>], dt: T) -> [T; 3] {
     let (a, b) = (pc.a as usize, pc.b as usize);
     let va = v_mid[a] + w_mid[a].cross(&pc.lever_a);
     let vb = v_mid[b] + w_mid[b].cross(&pc.lever_b);
@@ -680,22 +802,30 @@ fn pair_dissipation(pc: &PairContact, v_mid: &[Vec3], w_mid: &[Vec3], dt: f64) -
 /// Dashpot and rolling dissipation of ball `a`'s wall contact at the mid-step velocities.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn wall_dissipation(
+pub(crate) fn wall_dissipation<T: Lane>(
     a: usize,
-    t: &WallTouch,
-    o: &ContactForces,
-    rolling: &Vec3,
-    v_mid: &[Vec3],
-    w_mid: &[Vec3],
-    omega_bowl: &Vec3,
-    dt: f64,
-) -> [f64; 3] {
+    t: &WallTouch<T>,
+    o: &ContactForces<T>,
+    rolling: &Vector3<T>,
+    v_mid: &[Vector3<T>],
+    w_mid: &[Vector3<T>],
+    omega_bowl: &Vector3<T>,
+    dt: T,
+) -> [T; 3] {
     let va = v_mid[a] + w_mid[a].cross(&t.lever_a);
     let v_rel = va - t.wall_velocity;
     let e_n = -o.dashpot_normal.dot(&v_rel) * dt;
     let e_s = -o.dashpot_shear.dot(&v_rel) * dt;
     let e_r = -rolling.dot(&(w_mid[a] - omega_bowl)) * dt;
     [e_n, e_s, e_r]
+}
+
+/// The step's dissipation of one contact into the sums, in the lanes of `mask`.
+#[inline(always)]
+pub(crate) fn add_dissipation<T: Lane>(sums: &mut StepSums<T>, mask: T::SimdBool, [e_n, e_s, e_r]: [T; 3]) {
+    add_where(&mut sums.energy[Term::ViscousNormal], mask, e_n);
+    add_where(&mut sums.energy[Term::ViscousShear], mask, e_s);
+    add_where(&mut sums.energy[Term::Rolling], mask, e_r);
 }
 
 /// One step; `chunks` = 1 runs the fused serial loop, more share the phases on the pool. On
@@ -776,7 +906,7 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
         let list = &mut *s.neighbors;
         for (k, (slot, hist)) in list.pairs.iter_mut().zip(list.histories.iter_mut()).enumerate() {
             let Some(pc) = pair_contact(p, x, v, w, slot, hist, k, &mut serial.events)? else { continue };
-            scatter_pair(&pc, force, torque, mu_r, &mut sums);
+            scatter_pair(&pc, true, force, torque, mu_r > 0.0, &mut sums);
             serial.contacts.push(pc);
         }
         let balls = s.wall_history[..3 * n].as_chunks_mut::<3>().0.iter_mut().zip(&mut s.wall_open[..n]).zip(x);
@@ -802,13 +932,13 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
             let hist = &mut s.wall_history[3 * i + wi];
             hist.shear = *shear;
             let e = wall_finish(p, w, i, t, o, hist);
-            scatter_wall(i, t, o, &e, force, torque, mu_r, &mut sums);
+            scatter_wall(i, true, t, o, &e, force, torque, mu_r > 0.0, &mut sums);
             extras.push(e);
         }
     }
     terms.resize(n, BallTerms::default());
     let run = BallRun { force, torque, x: &mut s.x[..n], v: &mut s.v[..n], w: &mut s.w[..n], v_mid, w_mid, terms };
-    advance_balls(p, run, body).map_err(|i| (i, NOT_FINITE.to_string()))?;
+    advance_balls(&BodyParams::of(p), run, body).map_err(|i| (i, NOT_FINITE.to_string()))?;
     add_ball_terms(p, terms, &mut sums);
     let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
     for pc in &serial.contacts {
@@ -896,10 +1026,10 @@ fn step_phased(
     torque.clear();
     torque.resize(n, Vec3::zeros());
     for pc in pair_chunks.iter().flat_map(|c| &c.contacts) {
-        scatter_pair(pc, force, torque, mu_r, &mut sums);
+        scatter_pair(pc, true, force, torque, mu_r > 0.0, &mut sums);
     }
     for wc in wall_chunks.iter().flat_map(|c| &c.contacts) {
-        scatter_wall(wc.ball as usize, &wc.touch, &wc.law, &wc.extras, force, torque, mu_r, &mut sums);
+        scatter_wall(wc.ball as usize, true, &wc.touch, &wc.law, &wc.extras, force, torque, mu_r > 0.0, &mut sums);
     }
 
     // 4. The ball update over chunks of balls.
@@ -915,9 +1045,10 @@ fn step_phased(
         .zip(terms.chunks_mut(ball_len))
         .zip(body_chunks.iter_mut());
     let first_failure = std::sync::Mutex::new(None::<usize>);
+    let body_params = BodyParams::of(p);
     drive(pool, views, |c, ((((((((force, torque), x), v), w), v_mid), w_mid), terms), scratch)| {
         let run = BallRun { force, torque, x, v, w, v_mid, w_mid, terms };
-        if let Err(k) = advance_balls(p, run, scratch) {
+        if let Err(k) = advance_balls(&body_params, run, scratch) {
             let i = c * ball_len + k;
             let mut first = first_failure.lock().unwrap_or_else(|e| e.into_inner());
             if first.is_none_or(|b| i < b) {
@@ -1022,7 +1153,7 @@ mod tests {
             w_mid: &mut w_mid,
             terms: &mut terms,
         };
-        let out = advance_balls(p, run, &mut BodyScratch::default());
+        let out = advance_balls(&BodyParams::of(p), run, &mut BodyScratch::default());
         (x, v, terms, out)
     }
 

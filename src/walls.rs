@@ -4,8 +4,11 @@
 //! normal to the bowl axis, which is the lab z axis, so the bowl's rotation angle never enters:
 //! the ball centre relative to the bowl centre gives the overlap and the normal directly.
 
-use crate::kinematics::BowlState;
+use crate::contact::Lane;
+use crate::kinematics::{BowlFrame, BowlState};
 use crate::math::Vec3;
+use nalgebra::Vector3;
+use simba::simd::SimdBool;
 
 /// Which wall a ball touches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -21,13 +24,13 @@ pub enum Wall {
 /// The three walls, in the order of the per-ball wall contact slots.
 pub const WALLS: [Wall; 3] = [Wall::Cylinder, Wall::Bottom, Wall::Lid];
 
-/// Geometry of a sphere touching a wall.
+/// Geometry of a sphere touching a wall (`T` = f64, or one mill per lane).
 #[derive(Clone, Copy, Debug)]
-pub struct WallContact {
+pub struct WallContact<T: Lane = f64> {
     /// Overlap [m], > 0.
-    pub overlap: f64,
+    pub overlap: T,
     /// Unit normal from the ball centre towards the wall (lab frame).
-    pub normal: Vec3,
+    pub normal: Vector3<T>,
 }
 
 /// The bowl: a cylinder of radius `radius` between the planes z = 0 and z = `height`.
@@ -43,12 +46,44 @@ impl Bowl {
     /// Contact of a sphere (centre `x`, radius `r`, lab frame) with one wall, if they overlap.
     #[inline]
     pub fn contact(&self, wall: Wall, x: &Vec3, r: f64, bowl: &BowlState) -> Option<WallContact> {
+        let (touches, contact) = self.contact_lanes(wall, x, r, &bowl.frame());
+        touches.then_some(contact)
+    }
+
+    /// [`Bowl::contact`] lane by lane: which lanes touch, and their geometry (the other lanes'
+    /// values are meaningless; all zero when no lane touches).
+    #[inline(always)]
+    pub fn contact_lanes<T: Lane>(&self, wall: Wall, x: &Vector3<T>, r: T, bowl: &BowlFrame<T>) -> (T::SimdBool, WallContact<T>) {
         match wall {
-            Wall::Cylinder => contact_sphere_cylinder(x, r, bowl, self.radius),
-            Wall::Bottom => contact_sphere_plane(x.z - bowl.centre.z, r, -1.0),
-            Wall::Lid => contact_sphere_plane(self.height - (x.z - bowl.centre.z), r, 1.0),
+            Wall::Cylinder => cylinder_lanes(x, r, bowl, T::splat(self.radius)),
+            Wall::Bottom => plane_lanes(x.z - bowl.centre.z, r, -1.0),
+            Wall::Lid => plane_lanes(T::splat(self.height) - (x.z - bowl.centre.z), r, 1.0),
         }
     }
+}
+
+/// [`contact_sphere_cylinder`] over lanes.
+#[inline(always)]
+fn cylinder_lanes<T: Lane>(x: &Vector3<T>, r: T, bowl: &BowlFrame<T>, radius: T) -> (T::SimdBool, WallContact<T>) {
+    let px = x.x - bowl.centre.x;
+    let py = x.y - bowl.centre.y;
+    let rho2 = px * px + py * py;
+    let reach = radius - r;
+    // Negated, so that a NaN position counts as touching.
+    let touches = !rho2.simd_le(reach * reach);
+    if !touches.any() {
+        return (touches, WallContact { overlap: T::zero(), normal: Vector3::zeros() });
+    }
+    let rho = rho2.simd_sqrt();
+    // rho > reach >= 0 where it touches (validated: r < radius), so the normal is well defined.
+    (touches, WallContact { overlap: rho - reach, normal: Vector3::new(px / rho, py / rho, T::zero()) })
+}
+
+/// [`contact_sphere_plane`] over lanes.
+#[inline(always)]
+fn plane_lanes<T: Lane>(distance: T, r: T, normal_z: f64) -> (T::SimdBool, WallContact<T>) {
+    let touches = !distance.simd_ge(r);
+    (touches, WallContact { overlap: r - distance, normal: Vector3::new(T::zero(), T::zero(), T::splat(normal_z)) })
 }
 
 impl Bowl {
@@ -70,26 +105,16 @@ impl Bowl {
 /// Sphere inside a cylinder of radius `radius` about the bowl axis: overlap |p_xy| + r - R_bowl.
 #[inline]
 pub fn contact_sphere_cylinder(x: &Vec3, r: f64, bowl: &BowlState, radius: f64) -> Option<WallContact> {
-    let px = x.x - bowl.centre.x;
-    let py = x.y - bowl.centre.y;
-    let rho2 = px * px + py * py;
-    let reach = radius - r;
-    if rho2 <= reach * reach {
-        return None;
-    }
-    let rho = rho2.sqrt();
-    // rho > reach >= 0 here (validated: r < radius), so the normal is well defined.
-    Some(WallContact { overlap: rho - reach, normal: Vec3::new(px / rho, py / rho, 0.0) })
+    let (touches, contact) = cylinder_lanes(x, r, &bowl.frame(), radius);
+    touches.then_some(contact)
 }
 
 /// Sphere and a plane at signed distance `distance` from its centre, the plane's outward
 /// normal being `normal_z` along z.
 #[inline]
 pub fn contact_sphere_plane(distance: f64, r: f64, normal_z: f64) -> Option<WallContact> {
-    if distance >= r {
-        return None;
-    }
-    Some(WallContact { overlap: r - distance, normal: Vec3::new(0.0, 0.0, normal_z) })
+    let (touches, contact) = plane_lanes(distance, r, normal_z);
+    touches.then_some(contact)
 }
 
 #[cfg(test)]

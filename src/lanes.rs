@@ -1,0 +1,692 @@
+//! Mills of one shape stepped in lockstep: lane k of a SIMD register holds mill k.
+//!
+//! A group of up to [`LANES`] mills with the same ball count, ball, bowl, time step and code path
+//! of the contact law (their speeds, damping, friction, stiffness and seeds may differ) steps
+//! together. Walls and ball pairs are the same slots in every lane, so nothing is padded: all
+//! pairs i < j are tested in the order of the single mill's sorted pair list, all three walls of
+//! every ball, and a contact that touches in some lanes only is applied through masks (a select,
+//! not an added 0.0, which would turn a -0.0 into +0.0). The contact law, the contact geometry,
+//! the ball update and the ledger are the single mill's code ([`crate::step`],
+//! [`crate::contact`]), generic over the lane type, so that each lane does its own mill's IEEE
+//! operations in the same order: every lane is bit-identical to its own single run (tested).
+//! Contact starts and ends, impact events, histories and failures stay per lane, in f64.
+//!
+//! What runs in lanes ([`lane_shape`]): up to [`MAX_LANE_BALLS`] balls, no rolling resistance,
+//! air drag or charge damping, no settle that ends at rest, one thread. Everything else, and
+//! a group in which any lane fails (an overlap, a blow-up, the energy check), runs the plain
+//! path from the group's start, so that errors and results are the single runs' own.
+
+use crate::contact::{LinearContactLaw, splat};
+use crate::energy::Term;
+use crate::error::Result;
+use crate::impacts::{ContactHistory, ContactKind, ImpactEvent};
+use crate::kinematics::BowlFrame;
+use crate::math::Vec3;
+use crate::mill::{Mill, SETTLE_DRAG_RATE, SETTLE_LOCAL_DAMPING};
+use crate::neighbors::NeighborList;
+use crate::step::{
+    BallRun, BallTerms, BodyParams, BodyScratch, PairContact, StepParams, StepSums, WallExtras, WallTouch, add_ball_energy,
+    add_dissipation, end_contact, pair_dissipation, pair_geometry, scatter_pair, scatter_wall, start_contact, wall_dissipation,
+    wall_geometry, wall_work,
+};
+use crate::walls::WALLS;
+use nalgebra::Vector3;
+use simba::simd::{SimdBool, SimdPartialOrd, SimdValue, WideF64x4};
+
+/// The lane type: four f64 lanes (AVX2's 256-bit registers; two SSE2 halves on the baseline
+/// x86-64 copy).
+pub type Lanes = WideF64x4;
+/// Mills per group.
+pub const LANES: usize = 4;
+/// Largest charge stepped in lanes: all n (n - 1) / 2 pairs are tested every step, as the
+/// neighbour list's own all-pairs build does up to this size.
+pub const MAX_LANE_BALLS: usize = 64;
+
+/// Whether batches may step groups of mills in lanes (default: yes). Results are bit-identical
+/// either way (tested); turning it off serves that test and comparisons of speed.
+static LANES_ALLOWED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+
+/// Allow or forbid lanes in batches (process-wide).
+pub fn allow_lanes(allowed: bool) {
+    LANES_ALLOWED.store(allowed, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Whether batches step groups of mills in lanes now.
+pub fn uses_lanes() -> bool {
+    LANES_ALLOWED.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// What mills must share to step in the lanes of one group; `None` for a mill the lanes do not
+/// support (it runs the plain path).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LaneShape {
+    n_balls: usize,
+    /// Bit patterns of radius, mass, inertia, bowl radius and height, dt, largest overlap.
+    sizes: [u64; 7],
+    step_index: i64,
+    milling: bool,
+    /// Code path of the two laws (mode and variants), as their debug names.
+    path: String,
+}
+
+/// The lane shape of `mill` (see [`LaneShape`]), or `None` if it must run the plain path.
+pub fn lane_shape(mill: &Mill) -> Option<LaneShape> {
+    let p = mill.step_params(mill.cfg.local_damping, 0.0);
+    let supported = mill.x.len() <= MAX_LANE_BALLS
+        && p.rolling_friction == 0.0
+        && !p.has_body_forces()
+        && (mill.milling || mill.cfg.settle_rest_speed == 0.0)
+        && mill.pool.is_none();
+    if !supported {
+        return None;
+    }
+    let (bb, bw) = (&p.law_ball_ball, &p.law_ball_wall);
+    Some(LaneShape {
+        n_balls: mill.x.len(),
+        sizes: [p.radius, p.mass, p.inertia, p.geometry.radius, p.geometry.height, p.dt, p.max_overlap].map(f64::to_bits),
+        step_index: mill.step_index,
+        milling: mill.milling,
+        path: format!(
+            "{:?}{:?}{:?}{:?}{:?}{:?}",
+            bb.mode, bb.coulomb_normal, bb.shear_history, bw.mode, bw.coulomb_normal, bw.shear_history
+        ),
+    })
+}
+
+/// Four f64 values as lanes.
+#[inline(always)]
+fn gather(values: [f64; LANES]) -> Lanes {
+    Lanes::from(values)
+}
+
+/// Four vectors as a vector of lanes.
+#[inline(always)]
+fn gather3(v: [Vec3; LANES]) -> Vector3<Lanes> {
+    Vector3::new(gather(v.map(|c| c.x)), gather(v.map(|c| c.y)), gather(v.map(|c| c.z)))
+}
+
+/// Lane `l` of a vector of lanes.
+#[inline(always)]
+fn lane3(v: &Vector3<Lanes>, l: usize) -> Vec3 {
+    Vec3::new(v.x.extract(l), v.y.extract(l), v.z.extract(l))
+}
+
+/// The four laws of a group as one law over lanes (their code paths are equal: [`LaneShape`]).
+fn law_lanes(laws: [LinearContactLaw; LANES]) -> LinearContactLaw<Lanes> {
+    LinearContactLaw {
+        kn: gather(laws.map(|l| l.kn)),
+        ks: gather(laws.map(|l| l.ks)),
+        cn: gather(laws.map(|l| l.cn)),
+        cs: gather(laws.map(|l| l.cs)),
+        mu: gather(laws.map(|l| l.mu)),
+        mode: laws[0].mode,
+        coulomb_normal: laws[0].coulomb_normal,
+        shear_history: laws[0].shear_history,
+    }
+}
+
+/// The lanes whose bit is set in `bits`.
+fn lanes_of(bits: u64) -> impl Iterator<Item = usize> {
+    (0..LANES).filter(move |l| bits & (1 << l) != 0)
+}
+
+/// A wall contact of the step: ball, wall, touching lanes, geometry, shear spring.
+#[derive(Clone, Copy, Debug)]
+struct WallSlot {
+    ball: usize,
+    wall: usize,
+    mask: <Lanes as SimdValue>::SimdBool,
+    touch: WallTouch<Lanes>,
+    law: crate::contact::ContactForces<Lanes>,
+    extras: WallExtras<Lanes>,
+}
+
+/// The state of a group in lanes and the step's scratch.
+struct Group {
+    n: usize,
+    x: Vec<Vector3<Lanes>>,
+    v: Vec<Vector3<Lanes>>,
+    w: Vec<Vector3<Lanes>>,
+    /// All pairs i < j in the sorted order of the pair list, with one history per lane.
+    pairs: Vec<(u32, u32)>,
+    pair_history: Vec<[ContactHistory; LANES]>,
+    /// Three per ball (cylinder, bottom, lid), one history per lane.
+    wall_history: Vec<[ContactHistory; LANES]>,
+    force: Vec<Vector3<Lanes>>,
+    torque: Vec<Vector3<Lanes>>,
+    v_mid: Vec<Vector3<Lanes>>,
+    w_mid: Vec<Vector3<Lanes>>,
+    terms: Vec<BallTerms<Lanes>>,
+    body: BodyScratch<Lanes>,
+    pair_contacts: Vec<(<Lanes as SimdValue>::SimdBool, PairContact<Lanes>)>,
+    walls: Vec<WallSlot>,
+    pair_events: [Vec<ImpactEvent>; LANES],
+    wall_events: [Vec<ImpactEvent>; LANES],
+}
+
+/// Lane `l`'s mill: the group's mill `l`, or its last for the padding lanes.
+fn source(l: usize, k: usize) -> usize {
+    l.min(k - 1)
+}
+
+impl Group {
+    /// The state of `mills` (1 to [`LANES`], one shape) in lanes; lanes beyond the mills repeat
+    /// the last mill (their results are dropped).
+    #[allow(clippy::needless_range_loop)] // l indexes the lanes of every history
+    fn of(mills: &[&mut Mill]) -> Self {
+        let k = mills.len();
+        let n = mills[0].x.len();
+        let m = |l: usize| &*mills[source(l, k)];
+        let per_ball = |f: &dyn Fn(&Mill) -> &Vec<Vec3>| (0..n).map(|i| gather3(std::array::from_fn(|l| f(m(l))[i]))).collect();
+        let pairs: Vec<(u32, u32)> = (0..n).flat_map(|i| ((i + 1)..n).map(move |j| (i as u32, j as u32))).collect();
+        let mut pair_history = vec![std::array::from_fn(|_| ContactHistory::default()); pairs.len()];
+        for l in 0..LANES {
+            let list = &m(l).neighbors;
+            for (slot, h) in list.pairs.iter().zip(&list.histories) {
+                pair_history[pair_index(n, slot.i as usize, slot.j as usize)][l] = h.clone();
+            }
+        }
+        let wall_history = (0..3 * n).map(|s| std::array::from_fn(|l| m(l).wall_history[s].clone())).collect();
+        Self {
+            n,
+            x: per_ball(&|mill| &mill.x),
+            v: per_ball(&|mill| &mill.v),
+            w: per_ball(&|mill| &mill.w),
+            pairs,
+            pair_history,
+            wall_history,
+            force: Vec::new(),
+            torque: Vec::new(),
+            v_mid: vec![Vector3::zeros(); n],
+            w_mid: vec![Vector3::zeros(); n],
+            terms: vec![BallTerms::default(); n],
+            body: BodyScratch::default(),
+            pair_contacts: Vec::new(),
+            walls: Vec::new(),
+            pair_events: Default::default(),
+            wall_events: Default::default(),
+        }
+    }
+
+    /// Positions, velocities and spins back into the mills.
+    fn write_balls(&self, mills: &mut [&mut Mill]) {
+        for (l, mill) in mills.iter_mut().enumerate() {
+            for i in 0..self.n {
+                mill.x[i] = lane3(&self.x[i], l);
+                mill.v[i] = lane3(&self.v[i], l);
+                mill.w[i] = lane3(&self.w[i], l);
+            }
+        }
+    }
+
+    /// The whole state back into the mills: balls, wall histories and flags, and a neighbour
+    /// list rebuilt at the positions with the pair histories carried in (as
+    /// [`Mill::restore`] does: the list decides which pairs are tested, never their order).
+    fn write_back(&self, mills: &mut [&mut Mill]) {
+        self.write_balls(mills);
+        for (l, mill) in mills.iter_mut().enumerate() {
+            for (s, h) in self.wall_history.iter().enumerate() {
+                mill.wall_history[s] = h[l].clone();
+            }
+            for i in 0..self.n {
+                mill.wall_open[i] = (0..3).map(|k| (mill.wall_history[3 * i + k].active as u8) << k).sum();
+            }
+            let mut list = NeighborList::default();
+            list.rebuild(&mill.x, mill.radius, mill.cfg.neighbor_skin);
+            for k in 0..list.pairs.len() {
+                let slot = list.pairs[k];
+                let h = &self.pair_history[pair_index(self.n, slot.i as usize, slot.j as usize)][l];
+                if *h != ContactHistory::default() {
+                    list.set_history(k, h.clone());
+                }
+            }
+            mill.neighbors = list;
+        }
+    }
+}
+
+/// Index of pair (i, j), i < j, among all pairs of `n` balls in (i, j) order.
+fn pair_index(n: usize, i: usize, j: usize) -> usize {
+    i * n - i * (i + 1) / 2 + (j - i - 1)
+}
+
+/// The per-lane settings of a group's steps.
+struct Settings {
+    params: [StepParams; LANES],
+    law_ball_ball: LinearContactLaw<Lanes>,
+    law_ball_wall: LinearContactLaw<Lanes>,
+}
+
+impl Settings {
+    fn of(mills: &[&mut Mill], settle: bool) -> Self {
+        let k = mills.len();
+        let params: [StepParams; LANES] = std::array::from_fn(|l| {
+            let m = &*mills[source(l, k)];
+            if settle {
+                m.step_params(m.cfg.local_damping.max(SETTLE_LOCAL_DAMPING), SETTLE_DRAG_RATE)
+            } else {
+                m.step_params(m.cfg.local_damping, 0.0)
+            }
+        });
+        Self {
+            law_ball_ball: law_lanes(params.map(|p| p.law_ball_ball)),
+            law_ball_wall: law_lanes(params.map(|p| p.law_ball_wall)),
+            params,
+        }
+    }
+}
+
+/// One step of the group at step index `step_index` (time step_index dt); adds each lane's sums
+/// to its mill's ledger and records its events. On failure returns the failing lane.
+#[inline(always)]
+fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_index: i64) -> std::result::Result<(), usize> {
+    let k = mills.len();
+    for (l, p) in s.params.iter_mut().enumerate() {
+        let m = &*mills[source(l, k)];
+        p.t = step_index as f64 * p.dt;
+        p.bowl = m.motion.at(p.t);
+    }
+    let p0 = s.params[0];
+    let (t, dt_f64) = (p0.t, p0.dt);
+    let lanes_of_params = |f: &dyn Fn(&StepParams) -> f64| gather(s.params.each_ref().map(f));
+    let frame = BowlFrame {
+        centre: gather3(s.params.map(|p| p.bowl.centre)),
+        velocity: gather3(s.params.map(|p| p.bowl.velocity)),
+        spin: lanes_of_params(&|p| p.bowl.spin),
+    };
+    let body = BodyParams {
+        dt: splat::<Lanes>(dt_f64),
+        weight: lanes_of_params(&|p| p.mass * p.gravity),
+        alpha: lanes_of_params(&|p| p.alpha),
+        kick_v: lanes_of_params(&|p| (1.0 / p.mass) * p.dt),
+        kick_w: lanes_of_params(&|p| (1.0 / p.inertia) * p.dt),
+        spin_drag: lanes_of_params(&|p| p.drag_rate * p.inertia),
+        has_spin_drag: s.params.iter().any(|p| p.drag_rate > 0.0),
+        drag_factor: Lanes::splat(0.0),
+        charge_rate: Lanes::splat(0.0),
+        has_body_forces: false,
+        bowl: frame,
+    };
+    let dt = body.dt;
+    let zero = Lanes::splat(0.0);
+    let (radius, mass, max_overlap) = (p0.radius, p0.mass, p0.max_overlap);
+    let r = splat::<Lanes>(radius);
+    let contact_distance = 2.0 * radius;
+    let cd2 = splat::<Lanes>(contact_distance * contact_distance);
+    let n = g.n;
+    let Group {
+        x,
+        v,
+        w,
+        pairs,
+        pair_history,
+        wall_history,
+        force,
+        torque,
+        v_mid,
+        w_mid,
+        terms,
+        body: scratch,
+        pair_contacts,
+        walls,
+        pair_events,
+        wall_events,
+        ..
+    } = g;
+    for e in pair_events.iter_mut().chain(wall_events.iter_mut()) {
+        e.clear();
+    }
+    pair_contacts.clear();
+    walls.clear();
+    let weight = Vector3::new(zero, zero, lanes_of_params(&|p| -p.mass * p.gravity));
+    force.clear();
+    force.resize(n, weight);
+    torque.clear();
+    torque.resize(n, Vector3::zeros());
+    let mut sums = StepSums::<Lanes>::default();
+
+    // Ball-ball contacts, all pairs in the pair list's order.
+    for (slot, (&(i, j), hist)) in pairs.iter().zip(pair_history.iter_mut()).enumerate() {
+        let (i, j) = (i as usize, j as usize);
+        let d = x[j] - x[i];
+        let dist2 = d.norm_squared();
+        // Negated as in the single mill's test, so that a NaN distance counts as touching.
+        let touching = !dist2.simd_ge(cd2);
+        let touch_bits = touching.bitmask();
+        let open_bits: u64 = (0..LANES).map(|l| (hist[l].active as u64) << l).sum();
+        for l in lanes_of(open_bits & !touch_bits) {
+            end_contact(&mut pair_events[l], &mut hist[l], ContactKind::BallBall, t, 0.5 * mass);
+        }
+        if touch_bits == 0 {
+            continue;
+        }
+        let touch = pair_geometry(r, d, dist2, &v[i], &w[i], &v[j], &w[j]);
+        for l in lanes_of(touch_bits) {
+            if touch.overlap.extract(l) > max_overlap || touch.dist.extract(l) == 0.0 {
+                return Err(l);
+            }
+        }
+        let approach = touch.v_rel.dot(&touch.normal);
+        for l in lanes_of(touch_bits & !open_bits) {
+            start_contact(&mut hist[l], t, approach.extract(l));
+        }
+        let mut shear = gather3(std::array::from_fn(|l| hist[l].shear));
+        let o = s.law_ball_ball.apply(&mut shear, touch.overlap, &touch.normal, &touch.v_rel, dt);
+        for l in lanes_of(touch_bits) {
+            let h = &mut hist[l];
+            h.shear = lane3(&shear, l);
+            h.peak_force = h.peak_force.max(o.normal_total.extract(l));
+            h.dissipated += o.friction.extract(l);
+        }
+        let pc = PairContact {
+            slot: slot as u32,
+            a: i as u32,
+            b: j as u32,
+            lever_a: touch.lever_a,
+            lever_b: touch.lever_b,
+            force: o.force,
+            rolling: Vector3::zeros(),
+            dashpot_normal: o.dashpot_normal,
+            dashpot_shear: o.dashpot_shear,
+            friction: o.friction,
+            strain: o.strain_energy,
+            dissipation: [zero; 3],
+        };
+        scatter_pair(&pc, touching, force, torque, false, &mut sums);
+        pair_contacts.push((touching, pc));
+    }
+
+    // Ball-wall contacts, ball by ball, wall by wall.
+    let geometry = p0.geometry;
+    for i in 0..n {
+        for (wi, &wall) in WALLS.iter().enumerate() {
+            let hist = &mut wall_history[3 * i + wi];
+            let (touching, cw) = geometry.contact_lanes(wall, &x[i], r, &frame);
+            let touch_bits = touching.bitmask();
+            let open_bits: u64 = (0..LANES).map(|l| (hist[l].active as u64) << l).sum();
+            for l in lanes_of(open_bits & !touch_bits) {
+                end_contact(&mut wall_events[l], &mut hist[l], ContactKind::BallWall, t, mass);
+            }
+            if touch_bits == 0 {
+                continue;
+            }
+            for l in lanes_of(touch_bits) {
+                if cw.overlap.extract(l) > max_overlap {
+                    return Err(l);
+                }
+            }
+            let touch = wall_geometry(&cw, r, &x[i], &v[i], &w[i], &frame);
+            let approach = touch.v_rel.dot(&cw.normal);
+            for l in lanes_of(touch_bits & !open_bits) {
+                start_contact(&mut hist[l], t, approach.extract(l));
+            }
+            let mut shear = gather3(std::array::from_fn(|l| hist[l].shear));
+            let law = s.law_ball_wall.apply(&mut shear, touch.overlap, &touch.normal, &touch.v_rel, dt);
+            for l in lanes_of(touch_bits) {
+                let h = &mut hist[l];
+                h.shear = lane3(&shear, l);
+                h.peak_force = h.peak_force.max(law.normal_total.extract(l));
+                h.dissipated += law.friction.extract(l);
+            }
+            let extras = WallExtras { work: [wall_work(&touch, &law, dt), zero], rolling: Vector3::zeros() };
+            walls.push(WallSlot { ball: i, wall: wi, mask: touching, touch, law, extras });
+        }
+    }
+    for c in walls.iter() {
+        scatter_wall(c.ball, c.mask, &c.touch, &c.law, &c.extras, force, torque, false, &mut sums);
+    }
+
+    // The ball update and its energy terms.
+    let run = BallRun { force, torque, x, v, w, v_mid, w_mid, terms };
+    if let Err(ball) = crate::step::advance_balls(&body, run, scratch) {
+        // The first lane that is not finite at that ball.
+        let bad = |l: usize| !(v[ball].norm_squared() + w[ball].norm_squared()).extract(l).is_finite();
+        return Err((0..LANES).find(|&l| bad(l)).unwrap_or(0));
+    }
+    add_ball_energy(false, terms, &mut sums);
+
+    // Dissipation at the mid-step velocities, pairs then walls.
+    let omega_bowl = Vector3::new(zero, zero, frame.spin);
+    for (mask, pc) in pair_contacts.iter() {
+        let e = pair_dissipation(pc, v_mid, w_mid, dt);
+        add_dissipation(&mut sums, *mask, e);
+        let hist = &mut pair_history[pc.slot as usize];
+        for l in lanes_of(mask.bitmask()) {
+            hist[l].dissipated += e[0].extract(l) + e[1].extract(l) + e[2].extract(l);
+        }
+    }
+    for c in walls.iter() {
+        let e = wall_dissipation(c.ball, &c.touch, &c.law, &c.extras.rolling, v_mid, w_mid, &omega_bowl, dt);
+        add_dissipation(&mut sums, c.mask, e);
+        let hist = &mut wall_history[3 * c.ball + c.wall];
+        for l in lanes_of(c.mask.bitmask()) {
+            hist[l].dissipated += e[0].extract(l) + e[1].extract(l) + e[2].extract(l);
+        }
+    }
+
+    // Each lane's sums into its mill's ledger, its events into its statistics.
+    for (l, mill) in mills.iter_mut().enumerate() {
+        let ledger = &mut mill.ledger;
+        for term in Term::ALL {
+            ledger.terms[term] += sums.energy[term].extract(l);
+        }
+        ledger.strain = sums.strain.extract(l);
+        pair_events[l].iter().chain(wall_events[l].iter()).for_each(|e| mill.impacts.record(*e));
+    }
+    Ok(())
+}
+
+/// `n_steps` steps of the group, sampling every `sample_every` steps (0: never) as
+/// [`Mill::run_steps`] does; on failure the failing lane.
+fn run_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], n_steps: u64, sample_every: u64) -> std::result::Result<(), usize> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::step::uses_avx2() {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { run_group_avx2(g, s, mills, n_steps, sample_every) };
+    }
+    run_group_loop(g, s, mills, n_steps, sample_every)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn run_group_avx2(
+    g: &mut Group,
+    s: &mut Settings,
+    mills: &mut [&mut Mill],
+    n_steps: u64,
+    sample_every: u64,
+) -> std::result::Result<(), usize> {
+    run_group_loop(g, s, mills, n_steps, sample_every)
+}
+
+#[inline(always)]
+fn run_group_loop(
+    g: &mut Group,
+    s: &mut Settings,
+    mills: &mut [&mut Mill],
+    n_steps: u64,
+    sample_every: u64,
+) -> std::result::Result<(), usize> {
+    let mut step_index = mills[0].step_index;
+    let set_index = |mills: &mut [&mut Mill], index: i64| mills.iter_mut().for_each(|m| m.step_index = index);
+    for _ in 0..n_steps {
+        step_group(g, s, mills, step_index)?;
+        step_index += 1;
+        if sample_every > 0 && (step_index as u64).is_multiple_of(sample_every) {
+            set_index(mills, step_index);
+            g.write_balls(mills);
+            for (l, mill) in mills.iter_mut().enumerate() {
+                mill.sample();
+                mill.check_energy().map_err(|_| l)?;
+            }
+        }
+    }
+    set_index(mills, step_index);
+    g.write_balls(mills);
+    if sample_every > 0 && n_steps > 0 && !(step_index as u64).is_multiple_of(sample_every) {
+        mills.iter_mut().for_each(|m| m.sample());
+    }
+    Ok(())
+}
+
+/// Settle `mills` (one [`LaneShape`], not yet milling) in lockstep, as [`Mill::settle`] each;
+/// a group that fails in any lane settles each mill on the plain path instead.
+pub fn settle_in_lanes(mills: &mut [&mut Mill]) -> Vec<Result<()>> {
+    in_lanes(mills, true, 0.0, 0.0)
+}
+
+/// Mill `mills` (one [`LaneShape`], settled) for `seconds`, sampling every `sample_interval`, in
+/// lockstep, as [`Mill::run`] each; a group that fails in any lane runs each mill on the plain
+/// path from where the group started instead (so errors are the single runs' own).
+pub fn run_in_lanes(mills: &mut [&mut Mill], seconds: f64, sample_interval: f64) -> Vec<Result<()>> {
+    in_lanes(mills, false, seconds, sample_interval)
+}
+
+fn in_lanes(mills: &mut [&mut Mill], settle: bool, seconds: f64, sample_interval: f64) -> Vec<Result<()>> {
+    let plain = |mills: &mut [&mut Mill]| -> Vec<Result<()>> {
+        mills.iter_mut().map(|m| if settle { m.settle() } else { m.run(seconds, sample_interval) }).collect()
+    };
+    let shape = mills.first().and_then(|m| lane_shape(m));
+    let valid = crate::config::check_duration("seconds", seconds).is_ok()
+        && crate::config::check_duration("sample_interval", sample_interval).is_ok();
+    let alike = shape.is_some() && mills.iter().all(|m| lane_shape(m) == shape) && mills.iter().all(|m| m.milling != settle);
+    if mills.len() < 2 || mills.len() > LANES || !alike || !valid {
+        return plain(mills);
+    }
+    let start = std::time::Instant::now();
+    let saved: Vec<Mill> = mills.iter().map(|m| (**m).clone()).collect();
+    let dt = mills[0].cfg.dt();
+    let (n_steps, every) = if settle {
+        ((-mills[0].step_index).max(0) as u64, 0)
+    } else {
+        let every = if sample_interval > 0.0 { ((sample_interval / dt).round() as u64).max(1) } else { 0 };
+        ((seconds / dt).round() as u64, every)
+    };
+    let mut group = Group::of(mills);
+    let mut settings = Settings::of(mills, settle);
+    if run_group(&mut group, &mut settings, mills, n_steps, every).is_err() {
+        for (m, s) in mills.iter_mut().zip(saved) {
+            **m = s;
+        }
+        return plain(mills);
+    }
+    group.write_back(mills);
+    let elapsed = start.elapsed().as_secs_f64();
+    for m in mills.iter_mut() {
+        m.wall_seconds += elapsed;
+        m.lane_steps += n_steps;
+        if settle {
+            m.settle_steps_run += n_steps;
+            m.begin_milling();
+        }
+    }
+    (0..mills.len()).map(|_| Ok(())).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{CoulombNormal, DashpotMode, ShearHistory};
+    use crate::contact::ContactForces;
+    use crate::math::SplitMix64;
+
+    /// The bits of every output of a law's step.
+    fn bits(o: &ContactForces, shear: &Vec3) -> Vec<u64> {
+        let mut out: Vec<u64> = [o.force, o.dashpot_normal, o.dashpot_shear, *shear]
+            .iter()
+            .flat_map(|v| v.iter().map(|c| c.to_bits()).collect::<Vec<_>>())
+            .collect();
+        out.extend([o.normal_spring, o.normal_total, o.strain_energy, o.friction].map(f64::to_bits));
+        out.push(o.sliding as u64);
+        out
+    }
+
+    fn lane_bits(o: &ContactForces<Lanes>, shear: &Vector3<Lanes>, l: usize) -> Vec<u64> {
+        let one = ContactForces {
+            force: lane3(&o.force, l),
+            dashpot_normal: lane3(&o.dashpot_normal, l),
+            dashpot_shear: lane3(&o.dashpot_shear, l),
+            normal_spring: o.normal_spring.extract(l),
+            normal_total: o.normal_total.extract(l),
+            sliding: o.sliding.extract(l),
+            strain_energy: o.strain_energy.extract(l),
+            friction: o.friction.extract(l),
+        };
+        bits(&one, &lane3(shear, l))
+    }
+
+    #[test]
+    fn the_law_in_lanes_equals_the_f64_law_lane_by_lane_bit_for_bit() {
+        // Random contacts through every branch: stuck and sliding, tension limited or not,
+        // the stored shear turned onto a new plane or not (zero, parallel, tilted), zero
+        // approach speeds; every dashpot mode and both variants; four different laws at once.
+        let mut rng = SplitMix64::new(42);
+        let mut u = move |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
+        let mut seen = [0usize; 4];
+        for mode in [DashpotMode::Full, DashpotMode::NoTension, DashpotMode::NoShearWhileSliding, DashpotMode::NoTensionNoShearWhileSliding]
+        {
+            for coulomb in [CoulombNormal::Spring, CoulombNormal::Total] {
+                for history in [ShearHistory::Rotate, ShearHistory::Project] {
+                    for _ in 0..500 {
+                        let laws: [LinearContactLaw; LANES] = std::array::from_fn(|_| {
+                            let k = u(1e8, 3e9);
+                            let beta = if u(0.0, 1.0) < 0.2 { 0.0 } else { u(0.0, 0.9) };
+                            LinearContactLaw::new(k, k, k * u(0.5, 1.0), k, u(0.0, 0.5), beta, beta, u(1e-3, 2e-2), mode)
+                                .with_variants(coulomb, history)
+                        });
+                        let mut shears = [Vec3::zeros(); LANES];
+                        let mut args = Vec::new();
+                        for (l, shear) in shears.iter_mut().enumerate() {
+                            let n = Vec3::new(u(-1.0, 1.0), u(-1.0, 1.0), u(-1.0, 1.0)).normalize();
+                            let kind = u(0.0, 4.0) as usize;
+                            *shear = match kind {
+                                0 => Vec3::zeros(),
+                                1 => n * u(-10.0, 10.0),
+                                _ => Vec3::new(u(-1.0, 1.0), u(-1.0, 1.0), u(-1.0, 1.0)) * u(0.0, 1e3),
+                            };
+                            let mut v = Vec3::new(u(-3.0, 3.0), u(-3.0, 3.0), u(-3.0, 3.0));
+                            if l == 3 && kind == 0 {
+                                v = Vec3::zeros();
+                            }
+                            args.push((u(0.0, 1e-5), n, v));
+                        }
+                        let dt = 2.5e-7;
+                        let lanes_law = law_lanes(laws);
+                        let mut shear = gather3(shears);
+                        let o = lanes_law.apply(
+                            &mut shear,
+                            gather(std::array::from_fn(|l| args[l].0)),
+                            &gather3(std::array::from_fn(|l| args[l].1)),
+                            &gather3(std::array::from_fn(|l| args[l].2)),
+                            splat(dt),
+                        );
+                        for l in 0..LANES {
+                            let mut one = shears[l];
+                            let (overlap, n, v) = args[l];
+                            let single = laws[l].apply(&mut one, overlap, &n, &v, dt);
+                            assert_eq!(lane_bits(&o, &shear, l), bits(&single, &one), "{mode:?} {coulomb:?} {history:?} lane {l}");
+                            seen[0] += single.sliding as usize;
+                            seen[1] += (!single.sliding) as usize;
+                            seen[2] += (single.normal_total == 0.0 && single.normal_spring > 0.0) as usize;
+                            seen[3] += (o.sliding.bitmask() != 0 && o.sliding.bitmask() != 0b1111) as usize;
+                        }
+                    }
+                }
+            }
+        }
+        // Every branch was taken, and lanes disagreed about sliding (the masks were used).
+        assert!(seen.iter().all(|&c| c > 100), "{seen:?}");
+    }
+
+    #[test]
+    fn pair_index_counts_pairs_in_list_order() {
+        let n = 6;
+        let mut k = 0;
+        for i in 0..n {
+            for j in (i + 1)..n {
+                assert_eq!(pair_index(n, i, j), k);
+                k += 1;
+            }
+        }
+    }
+}

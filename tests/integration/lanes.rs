@@ -1,0 +1,132 @@
+//! Batches step mills of one shape in lockstep, lane k of the SIMD registers holding mill k
+//! (`planetmill::lanes`): every lane's run equals its mill's own single run bit for bit (ledger,
+//! full state, series, impact statistics and log), whatever the other lanes do, in whatever
+//! order the batch lists them and for every thread count; mills the lanes do not support, and
+//! a group in which a lane fails, run the plain path with the single run's result or error.
+
+use planetmill::batch::{run_batch, run_batch_with};
+use planetmill::config::{DashpotMode, MillConfig};
+use planetmill::error::Error;
+use planetmill::lanes::{run_in_lanes, settle_in_lanes};
+use planetmill::mill::Mill;
+use planetmill::{Term, uses_lanes};
+
+/// Everything a run leaves behind, as bit patterns (the contact histories through their debug
+/// text, which tells -0.0 from 0.0 and prints every f64 exactly). The neighbour list's rebuild
+/// count is a timing figure (the lanes test all pairs) and is left out.
+fn bits(mill: &mut Mill) -> Vec<String> {
+    let mut out: Vec<String> = mill.ledger().values().map(|v| v.to_bits().to_string()).to_vec();
+    let s = mill.state();
+    let v3 = |v: &planetmill::math::Vec3| v.iter().map(|c| c.to_bits().to_string()).collect::<Vec<_>>();
+    out.extend(s.positions.iter().chain(&s.velocities).chain(&s.spins).flat_map(v3));
+    out.push(format!("{:?} {:?} {} {}", s.pair_contacts, s.wall_contacts, s.step_index, s.milling));
+    out.extend(mill.series().columns.iter().flat_map(|c| c.iter().map(|v| v.to_bits().to_string()).collect::<Vec<_>>()));
+    out.extend(mill.series().positions_bowl.iter().flat_map(v3));
+    out.push(format!("{:?}", mill.impacts()));
+    out
+}
+
+/// The run of `cfg` alone, as a batch of one runs it.
+fn alone(cfg: &MillConfig, seconds: f64, interval: f64, log: bool) -> Mill {
+    let mut mill = Mill::new(cfg.clone()).expect("valid");
+    mill.set_keep_impact_log(log);
+    mill.run(seconds, interval).expect("stable");
+    mill
+}
+
+/// The paper's mill at a time step of its own: the recommended step depends on the damping,
+/// and mills of different steps cannot step in lockstep.
+fn paper() -> MillConfig {
+    MillConfig { settle_seconds: 0.02, dt: Some(2.5e-7), ..MillConfig::default() }
+}
+
+#[test]
+fn every_lane_equals_its_single_run_bit_for_bit() {
+    assert!(uses_lanes(), "lanes are on by default");
+    let base = paper();
+    // Speeds, damping, friction, stiffness, dashpots, gravity and seeds differ between lanes;
+    // runs 0-3 and 6-7 share the default shape (a group of 4 and one of 2 padded to 4 lanes),
+    // run 4 has rolling resistance (plain path), run 5 another ball count (plain path, alone in
+    // its shape), run 8 another dashpot mode (its own shape: a group of one, plain).
+    let configs = vec![
+        MillConfig { speed_rpm: 200.0, ..base.clone() },
+        MillConfig { speed_rpm: 500.0, local_damping: 0.0, viscous_normal: 0.3, viscous_shear: 0.1, seed: 2, ..base.clone() },
+        MillConfig { speed_rpm: 300.0, ball_friction: 0.1, wall_friction: 0.5, ramp_seconds: 0.003, seed: 3, ..base.clone() },
+        MillConfig { speed_rpm: 450.0, wall_kn: 1.4e9, liner_viscous: Some(0.2), gravity: 9.0, seed: 4, ..base.clone() },
+        MillConfig { rolling_friction: 0.05, seed: 5, ..base.clone() },
+        MillConfig { n_balls: 10, seed: 6, ..base.clone() },
+        MillConfig { speed_rpm: 350.0, seed: 7, ..base.clone() },
+        MillConfig { speed_rpm: 600.0, local_damping: 0.1, seed: 8, ..base.clone() },
+        MillConfig { dashpot_mode: DashpotMode::NoTensionNoShearWhileSliding, seed: 9, ..base.clone() },
+    ];
+    // Ball paths for run 1 and an impact log for run 6 (they show in the series and the log).
+    let prepare = |k: usize, m: &mut Mill| {
+        m.series_mut().record_balls = k == 1;
+        m.set_keep_impact_log(k == 6);
+    };
+    let (seconds, interval) = (0.03, 1e-3);
+    let batch = run_batch_with(&configs, seconds, interval, 2, prepare);
+    for (k, (cfg, out)) in configs.iter().zip(batch).enumerate() {
+        let mut single = Mill::new(cfg.clone()).expect("valid");
+        prepare(k, &mut single);
+        single.run(seconds, interval).expect("stable");
+        let mut out = out.expect("stable");
+        assert_eq!(bits(&mut out), bits(&mut single), "run {k}");
+        let in_lanes = matches!(k, 0 | 1 | 2 | 3 | 6 | 7);
+        assert_eq!(out.lane_steps() > 0, in_lanes, "run {k}: {} lane steps", out.lane_steps());
+        if in_lanes {
+            // The settle (0.02 s) and the milling (0.03 s), all at dt = 2.5e-7 s.
+            assert_eq!(out.lane_steps(), 200_000, "run {k}");
+        }
+        // The energy ledger closes on every lane: a residual within 1 % of the wall's work.
+        let ledger = out.ledger();
+        assert!(ledger.residual().abs() < 0.01 * ledger[Term::WallWork].abs(), "run {k}: {ledger:?}");
+        assert!(out.impacts().kinds[1].count > 0, "run {k}: the balls hit the walls");
+    }
+}
+
+#[test]
+fn lanes_give_the_same_results_for_every_thread_count_and_order() {
+    let configs: Vec<MillConfig> = (0..5).map(|k| MillConfig { speed_rpm: 200.0 + 70.0 * k as f64, seed: 1 + k, ..paper() }).collect();
+    let one: Vec<Vec<String>> = run_batch(&configs, 0.01, 1e-3, 1).into_iter().map(|m| bits(&mut m.expect("stable"))).collect();
+    let two: Vec<Vec<String>> = run_batch(&configs, 0.01, 1e-3, 2).into_iter().map(|m| bits(&mut m.expect("stable"))).collect();
+    assert_eq!(one, two);
+    // Reversed, the groups are other mills (4 + 1): each run's result is still its own.
+    let reversed: Vec<MillConfig> = configs.iter().rev().cloned().collect();
+    let back: Vec<Vec<String>> = run_batch(&reversed, 0.01, 1e-3, 2).into_iter().rev().map(|m| bits(&mut m.expect("stable"))).collect();
+    assert_eq!(one, back);
+}
+
+#[test]
+fn runs_sharing_a_settle_share_lanes_and_equal_single_runs() {
+    // One seed, four speeds: one settle (plain: a group of one), then four mills in lanes.
+    let configs: Vec<MillConfig> = [200.0, 300.0, 400.0, 500.0].map(|n| MillConfig { speed_rpm: n, ..paper() }).to_vec();
+    for (k, out) in run_batch(&configs, 0.02, 1e-3, 2).into_iter().enumerate() {
+        let mut out = out.expect("stable");
+        assert_eq!(out.lane_steps(), 80_000, "run {k}: the milling only");
+        assert_eq!(bits(&mut out), bits(&mut alone(&configs[k], 0.02, 1e-3, false)), "run {k}");
+    }
+}
+
+#[test]
+fn a_lane_that_fails_leaves_its_group_to_the_plain_path_with_its_own_error() {
+    // Run 1's balls may overlap by 1e-4 of their radius only: its first impact stops it. The
+    // group then runs each mill alone from the group's start.
+    let base = MillConfig { settle_seconds: 0.0, ..paper() };
+    let configs =
+        [base.clone(), MillConfig { max_overlap_fraction: 1e-4, seed: 2, ..base.clone() }, MillConfig { seed: 3, ..base.clone() }];
+    let mut mills: Vec<Mill> = configs.iter().map(|c| Mill::new(c.clone()).expect("valid")).collect();
+    let mut refs: Vec<&mut Mill> = mills.iter_mut().collect();
+    assert!(settle_in_lanes(&mut refs).iter().all(|r| r.is_ok()), "no settle: nothing can fail");
+    let outcomes = run_in_lanes(&mut refs, 0.01, 1e-3);
+    let Err(Error::Unstable { what, .. }) = &outcomes[1] else { panic!("run 1 fails: {:?}", outcomes[1]) };
+    assert!(what.contains("overlap"), "{what}");
+    let mut single = Mill::new(configs[1].clone()).expect("valid");
+    let single_error = single.run(0.01, 1e-3).expect_err("fails alone too");
+    assert_eq!(format!("{:?}", outcomes[1].as_ref().unwrap_err()), format!("{single_error:?}"));
+    for k in [0, 2] {
+        assert!(outcomes[k].is_ok());
+        assert_eq!(mills[k].lane_steps(), 0, "run {k} ran the plain path");
+        assert_eq!(bits(&mut mills[k]), bits(&mut alone(&configs[k], 0.01, 1e-3, false)), "run {k}");
+    }
+}
