@@ -33,8 +33,8 @@ use crate::walls::WALLS;
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdPartialOrd, SimdValue, WideF64x4};
 
-/// The lane type: four f64 lanes (AVX2's 256-bit registers; two SSE2 halves on the baseline
-/// x86-64 copy).
+/// The lane type: four f64 lanes (two SSE2 halves each op; simba's `AutoF64x4`, plain arrays
+/// that the compiler vectorises to AVX2 in the AVX2 copy, measured the same speed).
 pub type Lanes = WideF64x4;
 /// Mills per group.
 pub const LANES: usize = 4;
@@ -42,11 +42,11 @@ pub const LANES: usize = 4;
 /// neighbour list's own all-pairs build does up to this size.
 pub const MAX_LANE_BALLS: usize = 64;
 
-/// Whether batches may step groups of mills in lanes (default: yes). Results are bit-identical
-/// either way (tested); turning it off serves that test and comparisons of speed.
-static LANES_ALLOWED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+/// Whether batches step groups of mills in lanes (default: no, they are slower than the plain
+/// path today: docs/performance.md). Results are bit-identical either way (tested).
+static LANES_ALLOWED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
-/// Allow or forbid lanes in batches (process-wide).
+/// Allow or forbid lanes in batches (process-wide; default forbidden).
 pub fn allow_lanes(allowed: bool) {
     LANES_ALLOWED.store(allowed, std::sync::atomic::Ordering::Relaxed);
 }
@@ -105,6 +105,13 @@ fn gather3(v: [Vec3; LANES]) -> Vector3<Lanes> {
     Vector3::new(gather(v.map(|c| c.x)), gather(v.map(|c| c.y)), gather(v.map(|c| c.z)))
 }
 
+/// The lanes of a vector of lanes as four vectors.
+#[inline(always)]
+fn split3(v: &Vector3<Lanes>) -> [Vec3; LANES] {
+    let (x, y, z) = (v.x.into_arr(), v.y.into_arr(), v.z.into_arr());
+    std::array::from_fn(|l| Vec3::new(x[l], y[l], z[l]))
+}
+
 /// Lane `l` of a vector of lanes.
 #[inline(always)]
 fn lane3(v: &Vector3<Lanes>, l: usize) -> Vec3 {
@@ -130,15 +137,16 @@ fn lanes_of(bits: u64) -> impl Iterator<Item = usize> {
     (0..LANES).filter(move |l| bits & (1 << l) != 0)
 }
 
-/// A wall contact of the step: ball, wall, touching lanes, geometry, shear spring.
+/// A wall contact of the step, what its dissipation needs: ball, wall, touching lanes,
+/// geometry, dashpot forces.
 #[derive(Clone, Copy, Debug)]
 struct WallSlot {
     ball: usize,
     wall: usize,
     mask: <Lanes as SimdValue>::SimdBool,
     touch: WallTouch<Lanes>,
-    law: crate::contact::ContactForces<Lanes>,
-    extras: WallExtras<Lanes>,
+    dashpot_normal: Vector3<Lanes>,
+    dashpot_shear: Vector3<Lanes>,
 }
 
 /// The state of a group in lanes and the step's scratch.
@@ -152,6 +160,14 @@ struct Group {
     pair_history: Vec<[ContactHistory; LANES]>,
     /// Three per ball (cylinder, bottom, lid), one history per lane.
     wall_history: Vec<[ContactHistory; LANES]>,
+    /// Per pair and per wall slot, bit l set when lane l's history is active (a compact copy
+    /// of the flags: pairs and walls that touch in no lane cost a byte, not four histories).
+    pair_open: Vec<u8>,
+    wall_open: Vec<u8>,
+    /// The pairs closer than 2 r + skin in some lane at the last build, or touching (indices
+    /// into `pairs`, in order), and the positions then: a union of the lanes' Verlet lists.
+    listed: Vec<u32>,
+    reference: Vec<Vector3<Lanes>>,
     force: Vec<Vector3<Lanes>>,
     torque: Vec<Vector3<Lanes>>,
     v_mid: Vec<Vector3<Lanes>>,
@@ -186,7 +202,11 @@ impl Group {
                 pair_history[pair_index(n, slot.i as usize, slot.j as usize)][l] = h.clone();
             }
         }
-        let wall_history = (0..3 * n).map(|s| std::array::from_fn(|l| m(l).wall_history[s].clone())).collect();
+        let wall_history: Vec<[ContactHistory; LANES]> =
+            (0..3 * n).map(|s| std::array::from_fn(|l| m(l).wall_history[s].clone())).collect();
+        let open = |h: &[ContactHistory; LANES]| (0..LANES).map(|l| (h[l].active as u8) << l).sum();
+        let pair_open = pair_history.iter().map(open).collect();
+        let wall_open = wall_history.iter().map(open).collect();
         Self {
             n,
             x: per_ball(&|mill| &mill.x),
@@ -195,6 +215,10 @@ impl Group {
             pairs,
             pair_history,
             wall_history,
+            pair_open,
+            wall_open,
+            listed: Vec::new(),
+            reference: Vec::new(),
             force: Vec::new(),
             torque: Vec::new(),
             v_mid: vec![Vector3::zeros(); n],
@@ -245,6 +269,37 @@ impl Group {
     }
 }
 
+/// The skin of the lanes' pair list, as a share of the ball radius (1 mm for the paper's balls).
+const SKIN_FRACTION: f64 = 0.1;
+
+impl Group {
+    /// Rebuild the union pair list when some ball has moved more than half the skin since the
+    /// last build in some lane (always the first time). A pair left out is farther than 2 r +
+    /// skin apart at the build in every lane and not touching, and its balls have moved less
+    /// than skin / 2 each since: it cannot touch, so the lanes test the same touching pairs in
+    /// the same order as with all pairs.
+    fn update_list(&mut self, radius: f64) {
+        let skin = SKIN_FRACTION * radius;
+        let limit2 = splat::<Lanes>(0.25 * skin * skin);
+        // Negated, so that a NaN position rebuilds.
+        let moved = self.reference.len() != self.n
+            || self.x.iter().zip(&self.reference).any(|(x, x0)| (!(x - x0).norm_squared().simd_le(limit2)).any());
+        if !moved {
+            return;
+        }
+        let cutoff = 2.0 * radius + skin;
+        let cutoff2 = splat::<Lanes>(cutoff * cutoff);
+        self.listed.clear();
+        for (k, &(i, j)) in self.pairs.iter().enumerate() {
+            let d2 = (self.x[j as usize] - self.x[i as usize]).norm_squared();
+            if (!d2.simd_ge(cutoff2)).any() || self.pair_open[k] != 0 {
+                self.listed.push(k as u32);
+            }
+        }
+        self.reference.clone_from(&self.x);
+    }
+}
+
 /// Index of pair (i, j), i < j, among all pairs of `n` balls in (i, j) order.
 fn pair_index(n: usize, i: usize, j: usize) -> usize {
     i * n - i * (i + 1) / 2 + (j - i - 1)
@@ -253,8 +308,12 @@ fn pair_index(n: usize, i: usize, j: usize) -> usize {
 /// The per-lane settings of a group's steps.
 struct Settings {
     params: [StepParams; LANES],
+    motion: [crate::kinematics::BowlMotion; LANES],
     law_ball_ball: LinearContactLaw<Lanes>,
     law_ball_wall: LinearContactLaw<Lanes>,
+    /// The ball update's settings (the bowl's frame set at each step) and the weight -m g.
+    body: BodyParams<Lanes>,
+    weight: Lanes,
 }
 
 impl Settings {
@@ -268,9 +327,26 @@ impl Settings {
                 m.step_params(m.cfg.local_damping, 0.0)
             }
         });
+        let lanes_of_params = |f: &dyn Fn(&StepParams) -> f64| gather(params.each_ref().map(f));
+        let body = BodyParams {
+            dt: splat::<Lanes>(params[0].dt),
+            weight: lanes_of_params(&|p| p.mass * p.gravity),
+            alpha: lanes_of_params(&|p| p.alpha),
+            kick_v: lanes_of_params(&|p| (1.0 / p.mass) * p.dt),
+            kick_w: lanes_of_params(&|p| (1.0 / p.inertia) * p.dt),
+            spin_drag: lanes_of_params(&|p| p.drag_rate * p.inertia),
+            has_spin_drag: params.iter().any(|p| p.drag_rate > 0.0),
+            drag_factor: Lanes::splat(0.0),
+            charge_rate: Lanes::splat(0.0),
+            has_body_forces: false,
+            bowl: BowlFrame { centre: Vector3::zeros(), velocity: Vector3::zeros(), spin: Lanes::splat(0.0) },
+        };
         Self {
             law_ball_ball: law_lanes(params.map(|p| p.law_ball_ball)),
             law_ball_wall: law_lanes(params.map(|p| p.law_ball_wall)),
+            motion: std::array::from_fn(|l| mills[source(l, k)].motion),
+            weight: lanes_of_params(&|p| -p.mass * p.gravity),
+            body,
             params,
         }
     }
@@ -280,33 +356,16 @@ impl Settings {
 /// to its mill's ledger and records its events. On failure returns the failing lane.
 #[inline(always)]
 fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_index: i64) -> std::result::Result<(), usize> {
-    let k = mills.len();
-    for (l, p) in s.params.iter_mut().enumerate() {
-        let m = &*mills[source(l, k)];
-        p.t = step_index as f64 * p.dt;
-        p.bowl = m.motion.at(p.t);
-    }
     let p0 = s.params[0];
-    let (t, dt_f64) = (p0.t, p0.dt);
-    let lanes_of_params = |f: &dyn Fn(&StepParams) -> f64| gather(s.params.each_ref().map(f));
+    let t = step_index as f64 * p0.dt;
+    let bowl: [crate::kinematics::BowlState; LANES] = std::array::from_fn(|l| s.motion[l].at(t));
     let frame = BowlFrame {
-        centre: gather3(s.params.map(|p| p.bowl.centre)),
-        velocity: gather3(s.params.map(|p| p.bowl.velocity)),
-        spin: lanes_of_params(&|p| p.bowl.spin),
+        centre: gather3(bowl.map(|b| b.centre)),
+        velocity: gather3(bowl.map(|b| b.velocity)),
+        spin: gather(bowl.map(|b| b.spin)),
     };
-    let body = BodyParams {
-        dt: splat::<Lanes>(dt_f64),
-        weight: lanes_of_params(&|p| p.mass * p.gravity),
-        alpha: lanes_of_params(&|p| p.alpha),
-        kick_v: lanes_of_params(&|p| (1.0 / p.mass) * p.dt),
-        kick_w: lanes_of_params(&|p| (1.0 / p.inertia) * p.dt),
-        spin_drag: lanes_of_params(&|p| p.drag_rate * p.inertia),
-        has_spin_drag: s.params.iter().any(|p| p.drag_rate > 0.0),
-        drag_factor: Lanes::splat(0.0),
-        charge_rate: Lanes::splat(0.0),
-        has_body_forces: false,
-        bowl: frame,
-    };
+    s.body.bowl = frame;
+    let body = s.body;
     let dt = body.dt;
     let zero = Lanes::splat(0.0);
     let (radius, mass, max_overlap) = (p0.radius, p0.mass, p0.max_overlap);
@@ -314,6 +373,7 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
     let contact_distance = 2.0 * radius;
     let cd2 = splat::<Lanes>(contact_distance * contact_distance);
     let n = g.n;
+    g.update_list(radius);
     let Group {
         x,
         v,
@@ -321,6 +381,9 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
         pairs,
         pair_history,
         wall_history,
+        pair_open,
+        wall_open,
+        listed,
         force,
         torque,
         v_mid,
@@ -338,7 +401,7 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
     }
     pair_contacts.clear();
     walls.clear();
-    let weight = Vector3::new(zero, zero, lanes_of_params(&|p| -p.mass * p.gravity));
+    let weight = Vector3::new(zero, zero, s.weight);
     force.clear();
     force.resize(n, weight);
     torque.clear();
@@ -346,14 +409,21 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
     let mut sums = StepSums::<Lanes>::default();
 
     // Ball-ball contacts, all pairs in the pair list's order.
-    for (slot, (&(i, j), hist)) in pairs.iter().zip(pair_history.iter_mut()).enumerate() {
-        let (i, j) = (i as usize, j as usize);
+    for &slot in listed.iter() {
+        let slot = slot as usize;
+        let (i, j) = (pairs[slot].0 as usize, pairs[slot].1 as usize);
+        let open = &mut pair_open[slot];
         let d = x[j] - x[i];
         let dist2 = d.norm_squared();
         // Negated as in the single mill's test, so that a NaN distance counts as touching.
         let touching = !dist2.simd_ge(cd2);
         let touch_bits = touching.bitmask();
-        let open_bits: u64 = (0..LANES).map(|l| (hist[l].active as u64) << l).sum();
+        let open_bits = *open as u64;
+        if touch_bits | open_bits == 0 {
+            continue;
+        }
+        *open = touch_bits as u8;
+        let hist = &mut pair_history[slot];
         for l in lanes_of(open_bits & !touch_bits) {
             end_contact(&mut pair_events[l], &mut hist[l], ContactKind::BallBall, t, 0.5 * mass);
         }
@@ -372,11 +442,12 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
         }
         let mut shear = gather3(std::array::from_fn(|l| hist[l].shear));
         let o = s.law_ball_ball.apply(&mut shear, touch.overlap, &touch.normal, &touch.v_rel, dt);
+        let (shears, peaks, frictions) = (split3(&shear), o.normal_total.into_arr(), o.friction.into_arr());
         for l in lanes_of(touch_bits) {
             let h = &mut hist[l];
-            h.shear = lane3(&shear, l);
-            h.peak_force = h.peak_force.max(o.normal_total.extract(l));
-            h.dissipated += o.friction.extract(l);
+            h.shear = shears[l];
+            h.peak_force = h.peak_force.max(peaks[l]);
+            h.dissipated += frictions[l];
         }
         let pc = PairContact {
             slot: slot as u32,
@@ -398,12 +469,24 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
 
     // Ball-wall contacts, ball by ball, wall by wall.
     let geometry = p0.geometry;
+    let (reach2, height) = (splat::<Lanes>((geometry.radius - radius) * (geometry.radius - radius)), splat::<Lanes>(geometry.height));
     for i in 0..n {
+        // The bowl's pre-test (Bowl::may_touch) in lanes: a ball that may touch no wall in any
+        // lane and has no open wall contact is skipped.
+        let (px, py, rel_z) = (x[i].x - frame.centre.x, x[i].y - frame.centre.y, x[i].z - frame.centre.z);
+        let may_touch = !(px * px + py * py).simd_le(reach2) | !rel_z.simd_ge(r) | !(height - rel_z).simd_ge(r);
+        if !may_touch.any() && wall_open[3 * i..3 * i + 3].iter().all(|&o| o == 0) {
+            continue;
+        }
         for (wi, &wall) in WALLS.iter().enumerate() {
-            let hist = &mut wall_history[3 * i + wi];
             let (touching, cw) = geometry.contact_lanes(wall, &x[i], r, &frame);
             let touch_bits = touching.bitmask();
-            let open_bits: u64 = (0..LANES).map(|l| (hist[l].active as u64) << l).sum();
+            let open_bits = wall_open[3 * i + wi] as u64;
+            if touch_bits | open_bits == 0 {
+                continue;
+            }
+            wall_open[3 * i + wi] = touch_bits as u8;
+            let hist = &mut wall_history[3 * i + wi];
             for l in lanes_of(open_bits & !touch_bits) {
                 end_contact(&mut wall_events[l], &mut hist[l], ContactKind::BallWall, t, mass);
             }
@@ -422,18 +505,20 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
             }
             let mut shear = gather3(std::array::from_fn(|l| hist[l].shear));
             let law = s.law_ball_wall.apply(&mut shear, touch.overlap, &touch.normal, &touch.v_rel, dt);
+            let (shears, peaks, frictions) = (split3(&shear), law.normal_total.into_arr(), law.friction.into_arr());
             for l in lanes_of(touch_bits) {
                 let h = &mut hist[l];
-                h.shear = lane3(&shear, l);
-                h.peak_force = h.peak_force.max(law.normal_total.extract(l));
-                h.dissipated += law.friction.extract(l);
+                h.shear = shears[l];
+                h.peak_force = h.peak_force.max(peaks[l]);
+                h.dissipated += frictions[l];
             }
             let extras = WallExtras { work: [wall_work(&touch, &law, dt), zero], rolling: Vector3::zeros() };
-            walls.push(WallSlot { ball: i, wall: wi, mask: touching, touch, law, extras });
+            // Scattered at once: the walls' additions still come after the pairs', ball by
+            // ball, wall by wall, as in the single mill.
+            scatter_wall(i, touching, &touch, &law, &extras, force, torque, false, &mut sums);
+            let (dashpot_normal, dashpot_shear) = (law.dashpot_normal, law.dashpot_shear);
+            walls.push(WallSlot { ball: i, wall: wi, mask: touching, touch, dashpot_normal, dashpot_shear });
         }
-    }
-    for c in walls.iter() {
-        scatter_wall(c.ball, c.mask, &c.touch, &c.law, &c.extras, force, torque, false, &mut sums);
     }
 
     // The ball update and its energy terms.
@@ -450,27 +535,30 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
     for (mask, pc) in pair_contacts.iter() {
         let e = pair_dissipation(pc, v_mid, w_mid, dt);
         add_dissipation(&mut sums, *mask, e);
+        let e = e.map(|x| x.into_arr());
         let hist = &mut pair_history[pc.slot as usize];
         for l in lanes_of(mask.bitmask()) {
-            hist[l].dissipated += e[0].extract(l) + e[1].extract(l) + e[2].extract(l);
+            hist[l].dissipated += e[0][l] + e[1][l] + e[2][l];
         }
     }
     for c in walls.iter() {
-        let e = wall_dissipation(c.ball, &c.touch, &c.law, &c.extras.rolling, v_mid, w_mid, &omega_bowl, dt);
+        let e = wall_dissipation(c.ball, &c.touch, &c.dashpot_normal, &c.dashpot_shear, &Vector3::zeros(), v_mid, w_mid, &omega_bowl, dt);
         add_dissipation(&mut sums, c.mask, e);
+        let e = e.map(|x| x.into_arr());
         let hist = &mut wall_history[3 * c.ball + c.wall];
         for l in lanes_of(c.mask.bitmask()) {
-            hist[l].dissipated += e[0].extract(l) + e[1].extract(l) + e[2].extract(l);
+            hist[l].dissipated += e[0][l] + e[1][l] + e[2][l];
         }
     }
 
     // Each lane's sums into its mill's ledger, its events into its statistics.
+    let (energy, strain) = (sums.energy.0.map(|x| x.into_arr()), sums.strain.into_arr());
     for (l, mill) in mills.iter_mut().enumerate() {
         let ledger = &mut mill.ledger;
         for term in Term::ALL {
-            ledger.terms[term] += sums.energy[term].extract(l);
+            ledger.terms[term] += energy[term as usize][l];
         }
-        ledger.strain = sums.strain.extract(l);
+        ledger.strain = strain[l];
         pair_events[l].iter().chain(wall_events[l].iter()).for_each(|e| mill.impacts.record(*e));
     }
     Ok(())

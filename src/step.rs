@@ -805,7 +805,8 @@ pub(crate) fn pair_dissipation<T: Lane>(pc: &PairContact<T>, v_mid: &[Vector3<T>
 pub(crate) fn wall_dissipation<T: Lane>(
     a: usize,
     t: &WallTouch<T>,
-    o: &ContactForces<T>,
+    dashpot_normal: &Vector3<T>,
+    dashpot_shear: &Vector3<T>,
     rolling: &Vector3<T>,
     v_mid: &[Vector3<T>],
     w_mid: &[Vector3<T>],
@@ -814,8 +815,8 @@ pub(crate) fn wall_dissipation<T: Lane>(
 ) -> [T; 3] {
     let va = v_mid[a] + w_mid[a].cross(&t.lever_a);
     let v_rel = va - t.wall_velocity;
-    let e_n = -o.dashpot_normal.dot(&v_rel) * dt;
-    let e_s = -o.dashpot_shear.dot(&v_rel) * dt;
+    let e_n = -dashpot_normal.dot(&v_rel) * dt;
+    let e_s = -dashpot_shear.dot(&v_rel) * dt;
     let e_r = -rolling.dot(&(w_mid[a] - omega_bowl)) * dt;
     [e_n, e_s, e_r]
 }
@@ -950,7 +951,7 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
     }
     for ((((i, wi), t), o), e) in touches.iter().zip(laws.iter()).zip(extras.iter()) {
         let (i, wi) = (*i as usize, *wi as usize);
-        let [e_n, e_s, e_r] = wall_dissipation(i, t, o, &e.rolling, v_mid, w_mid, &omega_bowl, p.dt);
+        let [e_n, e_s, e_r] = wall_dissipation(i, t, &o.dashpot_normal, &o.dashpot_shear, &e.rolling, v_mid, w_mid, &omega_bowl, p.dt);
         sums.energy[Term::ViscousNormal] += e_n;
         sums.energy[Term::ViscousShear] += e_s;
         sums.energy[Term::Rolling] += e_r;
@@ -1076,7 +1077,17 @@ fn step_phased(
     drive(pool, views, |c, (hists, out): (&mut [ContactHistory], &mut Chunk<WallContactOut>)| {
         let base = 3 * c * ball_len;
         for wc in out.contacts.iter_mut() {
-            wc.dissipation = wall_dissipation(wc.ball as usize, &wc.touch, &wc.law, &wc.extras.rolling, v_mid, w_mid, &omega_bowl, p.dt);
+            wc.dissipation = wall_dissipation(
+                wc.ball as usize,
+                &wc.touch,
+                &wc.law.dashpot_normal,
+                &wc.law.dashpot_shear,
+                &wc.extras.rolling,
+                v_mid,
+                w_mid,
+                &omega_bowl,
+                p.dt,
+            );
             let [e_n, e_s, e_r] = wc.dissipation;
             hists[3 * wc.ball as usize + wc.wall as usize - base].dissipated += e_n + e_s + e_r;
         }

@@ -149,6 +149,14 @@ impl PyMill {
         self.inner.settle_steps_run()
     }
 
+    /// Steps this mill ran in the lanes of a batch group (``run_many``: mills of one shape
+    /// stepped four at a time in lockstep) rather than alone; the results are the same bit for
+    /// bit either way (a diagnostic).
+    #[getter]
+    fn lane_steps(&self) -> u64 {
+        self.inner.lane_steps()
+    }
+
     /// The settings in use, as a dict.
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         config_to_dict(py, self.inner.config())
@@ -356,6 +364,19 @@ fn allow_avx2(allowed: bool) {
     crate::allow_avx2(allowed)
 }
 
+/// Whether ``run_many`` steps mills of one shape in the lanes of one group (four in lockstep;
+/// bit-identical to running them alone; only faster).
+#[pyfunction]
+fn uses_lanes() -> bool {
+    crate::uses_lanes()
+}
+
+/// Allow (default) or forbid the lanes in ``run_many``, process-wide; for comparisons.
+#[pyfunction]
+fn allow_lanes(allowed: bool) {
+    crate::allow_lanes(allowed)
+}
+
 /// The default config (the paper's mill at 400 r/min) as a dict; ``dt`` is None: the
 /// recommended step of the config it runs in.
 #[pyfunction]
@@ -528,6 +549,8 @@ fn planetmill_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lattice_pile, m)?)?;
     m.add_function(wrap_pyfunction!(uses_avx2, m)?)?;
     m.add_function(wrap_pyfunction!(allow_avx2, m)?)?;
+    m.add_function(wrap_pyfunction!(uses_lanes, m)?)?;
+    m.add_function(wrap_pyfunction!(allow_lanes, m)?)?;
     let py = m.py();
     m.add("PlanetmillError", py.get_type::<PlanetmillError>())?;
     m.add("ConfigError", py.get_type::<ConfigError>())?;

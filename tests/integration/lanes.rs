@@ -9,7 +9,7 @@ use planetmill::config::{DashpotMode, MillConfig};
 use planetmill::error::Error;
 use planetmill::lanes::{run_in_lanes, settle_in_lanes};
 use planetmill::mill::Mill;
-use planetmill::{Term, uses_lanes};
+use planetmill::{Term, allow_lanes, uses_lanes};
 
 /// Everything a run leaves behind, as bit patterns (the contact histories through their debug
 /// text, which tells -0.0 from 0.0 and prints every f64 exactly). The neighbour list's rebuild
@@ -42,7 +42,10 @@ fn paper() -> MillConfig {
 
 #[test]
 fn every_lane_equals_its_single_run_bit_for_bit() {
-    assert!(uses_lanes(), "lanes are on by default");
+    // Off by default (slower than the plain path today); every test here turns them on, none
+    // off, so tests running at once see them on (results are the same bit for bit either way).
+    allow_lanes(true);
+    assert!(uses_lanes());
     let base = paper();
     // Speeds, damping, friction, stiffness, dashpots, gravity and seeds differ between lanes;
     // runs 0-3 and 6-7 share the default shape (a group of 4 and one of 2 padded to 4 lanes),
@@ -87,6 +90,7 @@ fn every_lane_equals_its_single_run_bit_for_bit() {
 
 #[test]
 fn lanes_give_the_same_results_for_every_thread_count_and_order() {
+    allow_lanes(true);
     let configs: Vec<MillConfig> = (0..5).map(|k| MillConfig { speed_rpm: 200.0 + 70.0 * k as f64, seed: 1 + k, ..paper() }).collect();
     let one: Vec<Vec<String>> = run_batch(&configs, 0.01, 1e-3, 1).into_iter().map(|m| bits(&mut m.expect("stable"))).collect();
     let two: Vec<Vec<String>> = run_batch(&configs, 0.01, 1e-3, 2).into_iter().map(|m| bits(&mut m.expect("stable"))).collect();
@@ -99,6 +103,7 @@ fn lanes_give_the_same_results_for_every_thread_count_and_order() {
 
 #[test]
 fn runs_sharing_a_settle_share_lanes_and_equal_single_runs() {
+    allow_lanes(true);
     // One seed, four speeds: one settle (plain: a group of one), then four mills in lanes.
     let configs: Vec<MillConfig> = [200.0, 300.0, 400.0, 500.0].map(|n| MillConfig { speed_rpm: n, ..paper() }).to_vec();
     for (k, out) in run_batch(&configs, 0.02, 1e-3, 2).into_iter().enumerate() {

@@ -1,0 +1,87 @@
+//! Timings of the lanes over mills (`planetmill::lanes`) on one thread: `PLANETMILL_LANES_K`
+//! (default 4) paper mills at 200-500 r/min (different seeds, dt 2.5e-7 s), settled 0.01 s and
+//! milled 0.01 s beforehand, then `PLANETMILL_PROFILE_STEPS` (default 100 000) steps of each,
+//! once in lanes (`run_in_lanes`, groups of 4) and once one mill after the other (`Mill::run`),
+//! in `PLANETMILL_ROUNDS` (default 5) interleaved rounds. Prints the medians in mill-steps per
+//! second and checks that both give the same ledgers bit for bit.
+//!
+//!     cargo build --release --example profile_lanes
+//!     target/release/examples/profile_lanes
+//!     valgrind --tool=callgrind --toggle-collect='*measure*' target/release/examples/profile_lanes
+
+use planetmill::lanes::run_in_lanes;
+use planetmill::{Mill, MillConfig};
+use std::hint::black_box;
+
+fn setting(name: &str, default: u64) -> u64 {
+    std::env::var(name).ok().map_or(default, |s| s.parse().unwrap_or_else(|_| panic!("{name} must be a whole number, got {s:?}")))
+}
+
+#[inline(never)]
+fn measure_lanes(mills: &mut [Mill], seconds: f64) {
+    for group in mills.chunks_mut(4) {
+        let mut refs: Vec<&mut Mill> = group.iter_mut().collect();
+        for r in run_in_lanes(black_box(&mut refs), seconds, 0.0) {
+            r.expect("stable");
+        }
+    }
+}
+
+#[inline(never)]
+fn measure_plain(mills: &mut [Mill], seconds: f64) {
+    for mill in mills.iter_mut() {
+        mill.run(black_box(seconds), 0.0).expect("stable");
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    if std::env::var("PLANETMILL_NO_AVX2").is_ok() {
+        planetmill::allow_avx2(false);
+    }
+    let k = setting("PLANETMILL_LANES_K", 4) as usize;
+    let steps = setting("PLANETMILL_PROFILE_STEPS", 100_000);
+    let rounds = setting("PLANETMILL_ROUNDS", 5);
+    let dt = 2.5e-7;
+    let start: Vec<Mill> = (0..k)
+        .map(|i| {
+            let speed = 200.0 + 300.0 * i as f64 / (k.max(2) - 1) as f64;
+            let cfg = MillConfig { speed_rpm: speed, seed: 1 + i as u64, settle_seconds: 0.01, dt: Some(dt), ..MillConfig::default() };
+            let mut mill = Mill::new(cfg).expect("valid");
+            mill.run(0.01, 0.0).expect("stable");
+            mill
+        })
+        .collect();
+    let seconds = steps as f64 * dt;
+    let (mut lanes, mut plain) = (Vec::new(), Vec::new());
+    let (mut in_lanes, mut alone) = (start.clone(), start.clone());
+    for _ in 0..rounds {
+        in_lanes = start.clone();
+        let t = std::time::Instant::now();
+        measure_lanes(&mut in_lanes, seconds);
+        lanes.push((k as u64 * steps) as f64 / t.elapsed().as_secs_f64());
+        alone = start.clone();
+        let t = std::time::Instant::now();
+        measure_plain(&mut alone, seconds);
+        plain.push((k as u64 * steps) as f64 / t.elapsed().as_secs_f64());
+    }
+    let same = in_lanes
+        .iter_mut()
+        .zip(alone.iter_mut())
+        .all(|(a, b)| a.ledger().values().map(f64::to_bits) == b.ledger().values().map(f64::to_bits));
+    let (l, p) = (median(lanes.clone()), median(plain.clone()));
+    let lane_steps: u64 = in_lanes.iter().map(|m| m.lane_steps()).sum();
+    assert_eq!(lane_steps, k as u64 / 4 * 4 * steps, "the groups of 4 ran in lanes");
+    println!(
+        "K={k}, {steps} steps each, {rounds} rounds: lanes {:.3} M mill-steps/s, one after the other {:.3} M (ratio {:.2}); rounds lanes {:?}, plain {:?}; ledgers equal bit for bit: {same}",
+        l / 1e6,
+        p / 1e6,
+        l / p,
+        lanes.iter().map(|x| (x / 1e4).round() / 1e2).collect::<Vec<_>>(),
+        plain.iter().map(|x| (x / 1e4).round() / 1e2).collect::<Vec<_>>(),
+    );
+}
