@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 from planetmill import MillConfig, _core
-from planetmill.simulate import simulate
+from planetmill.simulate import simulate, simulate_many
 
 DT = 2.5e-7
 
@@ -49,3 +49,47 @@ def test_a_run_that_settles_at_rest_reports_a_closed_energy_balance():
     assert result.summary["steps"] == round(0.02 / DT)
     assert result.summary["energy_residual"] < 1e-3
     assert json.dumps(result.summary)
+
+
+def _same(a, b) -> bool:
+    """Equal dicts of numbers and arrays, nested."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    return bool(np.array_equal(a, b))
+
+
+def _summary_text(summary: dict) -> str:
+    """A summary without its timings and the neighbour list's rebuild count (the lanes test all
+    pairs: a diagnostic), every float exactly, NaN equal to NaN."""
+    skip = ("wall_seconds", "steps_per_second", "neighbor_rebuilds")
+    return json.dumps({k: v for k, v in summary.items() if k not in skip}, sort_keys=True)
+
+
+def test_run_many_and_simulate_many_in_lanes_equal_single_runs():
+    # Lanes over mills (issue 15): mills of one shape step four in lockstep, each lane the
+    # single run's own arithmetic. Speeds, damping, friction and seeds differ; five runs make a
+    # group of four in lanes and one alone on the plain path.
+    base = MillConfig(dt=DT, settle_seconds=0.01)
+    configs = [base.with_(speed_rpm=200.0 + 80.0 * k, seed=1 + k, local_damping=0.1 * k, ball_friction=0.3 - 0.05 * k)
+               for k in range(5)]
+    seconds, interval = 0.01, 1e-3
+    _core.allow_lanes(True)
+    try:
+        mills = _core.run_many([c.core_dict() for c in configs], seconds, interval, 2)
+        results = simulate_many(configs, seconds=seconds, sample_interval=interval)
+    finally:
+        _core.allow_lanes(False)
+    assert [m.lane_steps for m in mills] == [round(0.02 / DT)] * 4 + [0]
+    for cfg, mill, result in zip(configs, mills, results):
+        single = _core.Mill(cfg.core_dict())
+        single.run(seconds, interval)
+        assert mill.ledger() == single.ledger()
+        for part in ("positions", "velocities", "spins"):
+            assert np.array_equal(getattr(mill, part)(), getattr(single, part)()), part
+        series, single_series = mill.series(), single.series()
+        assert all(np.array_equal(series[k], single_series[k]) for k in single_series)
+        assert _same(mill.impacts(), single.impacts())
+        # simulate_many's results are simulate's, but for the wall time.
+        alone = simulate(cfg, seconds=seconds, sample_interval=interval)
+        assert _summary_text(result.summary) == _summary_text(alone.summary)
+        assert abs(result.summary["energy_residual"]) < 1e-3
