@@ -24,6 +24,8 @@ PAPER_STEPS = 1_000_000
 #: (balls, steps measured): about a second of wall time each on one core.
 LARGE = [(100, 20_000), (1_000, 2_000), (10_000, 250), (50_000, 50)]
 BATCH_SIZES = [1, 4, 8]
+#: Batches also run with four lanes (``_core.allow_lanes``).
+LANE_BATCH_SIZES = [4, 8]
 LARGE_DT = 1.5e-7
 
 
@@ -124,14 +126,25 @@ def large_charges(n: int, steps: int) -> list[Case]:
     return cases
 
 
-def batch(k: int, seconds: float) -> list[Case]:
-    """K paper mills (different seeds) settled and milled by one ``run_many`` call."""
+def batch(k: int, seconds: float, lanes: int = 1, threads: int | None = None) -> list[Case]:
+    """K paper mills (different seeds) settled and milled by one ``run_many`` call; with
+    ``lanes=4`` mills of one shape step four at a time in lockstep (``_core.allow_lanes``, the
+    same results bit for bit). ``threads``: default 1 for K = 1, else all cores."""
     configs = [{"settle_seconds": 0.01, "seed": 1 + i} for i in range(k)]
     dt = _core.recommended_dt(configs[0])
     steps = k * round((0.01 + seconds) / dt)
-    threads = 1 if k == 1 else 0
-    row = {"case": f"batch of K={k} paper mills", "n": 15, "threads": 1 if k == 1 else os.cpu_count(), "steps": steps}
-    return [Case(row, lambda: _core.run_many(configs, seconds, 0.0, threads))]
+    if threads is None:
+        threads = 1 if k == 1 else 0
+    name = f"batch of K={k} paper mills" + (f", {lanes} lanes" if lanes > 1 else "") + (", 1 thread" if threads == 1 and k > 1 else "")
+    row = {"case": name, "n": 15, "threads": threads or os.cpu_count(), "steps": steps}
+
+    def run() -> None:
+        _core.allow_lanes(lanes > 1)
+        try:
+            _core.run_many(configs, seconds, 0.0, threads)
+        finally:
+            _core.allow_lanes(False)
+    return [Case(row, run)]
 
 
 #: The settings of the issue's user command (issue 15): ``planetmill simulate --speed 400
@@ -207,6 +220,11 @@ def main(argv: list[str] | None = None) -> None:
         cases.extend(large_charges(n, max(5, int(steps * scale))))
     for k in BATCH_SIZES:
         cases.extend(batch(k, 0.05 * scale))
+    # The batch path per lane width (issue 15): all cores, and one core (mill-steps per core).
+    for k in LANE_BATCH_SIZES:
+        cases.extend(batch(k, 0.05 * scale, lanes=4))
+    for lanes in (1, 4):
+        cases.extend(batch(8, 0.05 * scale, lanes=lanes, threads=1))
     if not args.no_user_path:
         cases.extend(user_path(0.3 * scale, 1.0 * scale))
     measure_in_rounds(cases, repeats)
@@ -218,9 +236,11 @@ def main(argv: list[str] | None = None) -> None:
         row["ns_per_ball_step"] = 1e9 / (row["steps_per_s"] * row["n"])
         row["cpu_ns_per_ball_step"] = 1e9 / (row["cpu_steps_per_s"] * row["n"])
         key = row["case"] if not row["case"].startswith("batch") else "batch"
+        if row["case"].startswith("batch") and row["case"].endswith("1 thread"):
+            key = "batch, 1 thread"  # against the first such row: the same mills one at a time
         if row["case"] in USER_ROWS:
             key = "user path"
-        if row["threads"] == 1 and not (key == "user path" and key in serial):
+        if row["threads"] == 1 and key not in serial:
             serial[key] = row["steps_per_s"]
         base = serial.get(key)
         row["speedup"] = row["steps_per_s"] / base if base else float("nan")
@@ -231,12 +251,12 @@ def main(argv: list[str] | None = None) -> None:
           f"median of {repeats} round(s) over all cases; AVX2 copy of the serial step: {'yes' if _core.uses_avx2() else 'no'}")
     print(f"core capacity (two one-thread processes at once / one alone): {capacity:.2f} "
           "(2.00: a second free core; speed-ups below cannot exceed this)")
-    header = (f"{'case':<30} {'steps/s':>12} {'ns/ball-step':>13} {'CPU ns/b-s':>11} {'threads':>8} "
+    header = (f"{'case':<44} {'steps/s':>12} {'ns/ball-step':>13} {'CPU ns/b-s':>11} {'threads':>8} "
               f"{'speed-up':>9} {'efficiency':>11}")
     print(header)
     print("-" * len(header))
     for row in rows:
-        print(f"{row['case']:<30} {row['steps_per_s']:>12.4g} {row['ns_per_ball_step']:>13.1f} "
+        print(f"{row['case']:<44} {row['steps_per_s']:>12.4g} {row['ns_per_ball_step']:>13.1f} "
               f"{row['cpu_ns_per_ball_step']:>11.1f} {row['threads']:>8d} {row['speedup']:>9.2f} {row['efficiency']:>11.2f}")
     print("(CPU ns/b-s: process CPU time, all threads, per ball-step; for one thread the steadier number)")
     print()

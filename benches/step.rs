@@ -1,6 +1,7 @@
 //! Criterion benchmarks of the kernel: the paper's 15-ball mill per step, large charges on 1 and
-//! 2 threads, and batches of paper mills. `cargo bench` (all), `cargo bench -- paper_mill` (one
-//! group). Throughput is reported in steps (paper mill, batch) or ball-steps (large charges).
+//! 2 threads, batches of paper mills, and the batch path per lane width. `cargo bench` (all),
+//! `cargo bench -- paper_mill` (one group). Throughput is reported in steps (paper mill, batch)
+//! or ball-steps (large charges).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use planetmill::packing::{lattice_pile, scaled_bowl};
@@ -67,5 +68,32 @@ fn bench_batch(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_paper_mill, bench_large_charges, bench_batch);
+/// The batch path per lane width: K paper mills (different seeds and speeds) settled 10 ms and
+/// milled 10 ms by one `run_batch` on one thread, mills one at a time (`lanes1`) or four in the
+/// lanes of one group (`lanes4`, `planetmill::lanes`; the same results bit for bit).
+fn bench_batch_lanes(c: &mut Criterion) {
+    let mut group = c.benchmark_group("batch_lanes");
+    group.sample_size(10).measurement_time(Duration::from_secs(10));
+    for k in [4usize, 8] {
+        let configs: Vec<MillConfig> = (0..k)
+            .map(|i| MillConfig { settle_seconds: 0.01, seed: 1 + i as u64, speed_rpm: 200.0 + 40.0 * i as f64, ..MillConfig::default() })
+            .collect();
+        let steps_each = (0.02 / configs[0].dt()).round() as u64;
+        group.throughput(Throughput::Elements(k as u64 * steps_each));
+        for width in [1usize, 4] {
+            group.bench_with_input(BenchmarkId::new(format!("lanes{width}"), k), &k, |b, _| {
+                planetmill::allow_lanes(width > 1);
+                b.iter(|| {
+                    for r in run_batch(black_box(&configs), 0.01, 0.0, 1) {
+                        r.unwrap();
+                    }
+                });
+                planetmill::allow_lanes(false);
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_paper_mill, bench_large_charges, bench_batch, bench_batch_lanes);
 criterion_main!(benches);
