@@ -2,9 +2,9 @@
 //!
 //! A group of up to [`LANES`] mills with the same ball count, ball, bowl, time step and code path
 //! of the contact law (their speeds, damping, friction, stiffness and seeds may differ) steps
-//! together. Walls and ball pairs are the same slots in every lane, so nothing is padded: all
-//! pairs i < j are tested in the order of the single mill's sorted pair list, all three walls of
-//! every ball, and a contact that touches in some lanes only is applied through masks (a select,
+//! together. Walls and ball pairs are the same slots in every lane, so nothing is padded: the
+//! pairs of a union of the lanes' Verlet lists are tested in the single mill's (i, j) order, all
+//! three walls of every ball near a wall in some lane, and a contact that touches in some lanes only is applied through masks (a select,
 //! not an added 0.0, which would turn a -0.0 into +0.0). The contact law, the contact geometry,
 //! the ball update and the ledger are the single mill's code ([`crate::step`],
 //! [`crate::contact`]), generic over the lane type, so that each lane does its own mill's IEEE
@@ -15,6 +15,9 @@
 //! air drag or charge damping, no settle that ends at rest, one thread. Everything else, and
 //! a group in which any lane fails (an overlap, a blow-up, the energy check), runs the plain
 //! path from the group's start, so that errors and results are the single runs' own.
+//!
+//! Batches use the lanes only after [`allow_lanes`]`(true)`: in the portable build they run at
+//! about 0.8x the plain path's mill-steps per second (docs/performance.md, with the reasons).
 
 use crate::contact::{LinearContactLaw, splat};
 use crate::energy::Term;

@@ -83,6 +83,9 @@ fn cylinder_lanes<T: Lane>(x: &Vector3<T>, r: T, bowl: &BowlFrame<T>, radius: T)
 #[inline(always)]
 fn plane_lanes<T: Lane>(distance: T, r: T, normal_z: f64) -> (T::SimdBool, WallContact<T>) {
     let touches = !distance.simd_ge(r);
+    if !touches.any() {
+        return (touches, WallContact { overlap: T::zero(), normal: Vector3::zeros() });
+    }
     (touches, WallContact { overlap: r - distance, normal: Vector3::new(T::zero(), T::zero(), T::splat(normal_z)) })
 }
 
