@@ -139,11 +139,12 @@ def batch(k: int, seconds: float, lanes: int = 1, threads: int | None = None) ->
     row = {"case": name, "n": 15, "threads": threads or os.cpu_count(), "steps": steps}
 
     def run() -> None:
+        before = _core.uses_lanes()
         _core.allow_lanes(lanes > 1)
         try:
             _core.run_many(configs, seconds, 0.0, threads)
         finally:
-            _core.allow_lanes(False)
+            _core.allow_lanes(before)
     return [Case(row, run)]
 
 

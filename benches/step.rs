@@ -82,13 +82,14 @@ fn bench_batch_lanes(c: &mut Criterion) {
         group.throughput(Throughput::Elements(k as u64 * steps_each));
         for width in [1usize, 4] {
             group.bench_with_input(BenchmarkId::new(format!("lanes{width}"), k), &k, |b, _| {
+                let before = planetmill::uses_lanes();
                 planetmill::allow_lanes(width > 1);
                 b.iter(|| {
                     for r in run_batch(black_box(&configs), 0.01, 0.0, 1) {
                         r.unwrap();
                     }
                 });
-                planetmill::allow_lanes(false);
+                planetmill::allow_lanes(before);
             });
         }
     }

@@ -16,8 +16,9 @@
 //! a group in which any lane fails (an overlap, a blow-up, the energy check), runs the plain
 //! path from the group's start, so that errors and results are the single runs' own.
 //!
-//! Batches use the lanes only after [`allow_lanes`]`(true)`: in the portable build they run at
-//! about 0.8x the plain path's mill-steps per second (docs/performance.md, with the reasons).
+//! Batches use the lanes by default only in a build for AVX CPUs (1.2x the plain path's
+//! mill-steps per second measured), or after [`allow_lanes`]`(true)`: in the portable build they
+//! run at about 0.8x (docs/performance.md, with the reasons).
 
 use crate::contact::{LinearContactLaw, splat};
 use crate::energy::Term;
@@ -45,11 +46,16 @@ pub const LANES: usize = 4;
 /// neighbour list's own all-pairs build does up to this size.
 pub const MAX_LANE_BALLS: usize = 64;
 
-/// Whether batches step groups of mills in lanes (default: no, they are slower than the plain
-/// path today: docs/performance.md). Results are bit-identical either way (tested).
-static LANES_ALLOWED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+/// Whether batches step groups of mills in lanes. Default: only in a build for CPUs with AVX
+/// (`RUSTFLAGS="-C target-cpu=native"` on such a CPU, say), where [`Lanes`] runs 256-bit
+/// instructions and the lanes measured 1.2x the plain path; the portable build runs them as
+/// two 128-bit halves, 0.8x (docs/performance.md). Results are bit-identical either way (tested).
+static LANES_ALLOWED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(LANES_PAY);
 
-/// Allow or forbid lanes in batches (process-wide; default forbidden).
+/// Whether this build's lanes are faster than the plain path (see `LANES_ALLOWED`).
+const LANES_PAY: bool = cfg!(target_feature = "avx");
+
+/// Allow or forbid lanes in batches (process-wide; default: allowed in builds for AVX CPUs only).
 pub fn allow_lanes(allowed: bool) {
     LANES_ALLOWED.store(allowed, std::sync::atomic::Ordering::Relaxed);
 }

@@ -365,13 +365,14 @@ fn allow_avx2(allowed: bool) {
 }
 
 /// Whether ``run_many`` steps mills of one shape in the lanes of one group (four in lockstep;
-/// bit-identical to running them alone; only faster).
+/// bit-identical to running them alone).
 #[pyfunction]
 fn uses_lanes() -> bool {
     crate::uses_lanes()
 }
 
-/// Allow (default) or forbid the lanes in ``run_many``, process-wide; for comparisons.
+/// Allow or forbid the lanes in ``run_many``, process-wide (default: allowed only in a build
+/// for AVX CPUs, where they are faster; the portable wheel's lanes are slower than the plain path).
 #[pyfunction]
 fn allow_lanes(allowed: bool) {
     crate::allow_lanes(allowed)

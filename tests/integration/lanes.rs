@@ -42,8 +42,9 @@ fn paper() -> MillConfig {
 
 #[test]
 fn every_lane_equals_its_single_run_bit_for_bit() {
-    // Off by default (slower than the plain path today); every test here turns them on, none
-    // off, so tests running at once see them on (results are the same bit for bit either way).
+    // Off by default in the portable build (slower than the plain path there); every test here
+    // turns them on, none off, so tests running at once see them on (results are the same bit
+    // for bit either way).
     allow_lanes(true);
     assert!(uses_lanes());
     let base = paper();
