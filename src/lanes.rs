@@ -177,6 +177,8 @@ struct Group {
     /// into `pairs`, in order), and the positions then: a union of the lanes' Verlet lists.
     listed: Vec<u32>,
     reference: Vec<Vector3<Lanes>>,
+    /// Builds of `listed` so far.
+    rebuilds: u64,
     force: Vec<Vector3<Lanes>>,
     torque: Vec<Vector3<Lanes>>,
     v_mid: Vec<Vector3<Lanes>>,
@@ -228,6 +230,7 @@ impl Group {
             wall_open,
             listed: Vec::new(),
             reference: Vec::new(),
+            rebuilds: 0,
             force: Vec::new(),
             torque: Vec::new(),
             v_mid: vec![Vector3::zeros(); n],
@@ -266,6 +269,8 @@ impl Group {
             }
             let mut list = NeighborList::default();
             list.rebuild(&mill.x, mill.radius, mill.cfg.neighbor_skin);
+            // The diagnostic count goes on: the mill's builds, the group's, this one.
+            list.rebuilds = mill.neighbors.rebuilds + self.rebuilds + 1;
             for k in 0..list.pairs.len() {
                 let slot = list.pairs[k];
                 let h = &self.pair_history[pair_index(self.n, slot.i as usize, slot.j as usize)][l];
@@ -306,6 +311,7 @@ impl Group {
             }
         }
         self.reference.clone_from(&self.x);
+        self.rebuilds += 1;
     }
 }
 
