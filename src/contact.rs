@@ -95,12 +95,6 @@ impl LinearContactLaw {
     pub fn with_variants(self, coulomb_normal: CoulombNormal, shear_history: ShearHistory) -> Self {
         Self { coulomb_normal, shear_history, ..self }
     }
-
-    /// Whether `self` and `other` take the same code path (mode and variants), so that they
-    /// can run in the lanes of one law.
-    pub fn same_path(&self, other: &Self) -> bool {
-        self.mode == other.mode && self.coulomb_normal == other.coulomb_normal && self.shear_history == other.shear_history
-    }
 }
 
 /// What one contact did in one step (`T` = f64, or one value per lane).
