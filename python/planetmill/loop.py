@@ -262,7 +262,7 @@ class Surface:
     def __init__(self, x: np.ndarray, y: np.ndarray, sd: np.ndarray, degrees: Sequence[int]):
         self.degrees = list(degrees)
         self.positive = bool(np.all(y > 0))
-        a = self._features(x)
+        a = _features(np.atleast_2d(x), self.degrees)
         if self.positive:
             target = np.log(y)
             sd_target = np.maximum(sd / y, SURFACE_FLOOR)
@@ -277,17 +277,11 @@ class Surface:
         raw = a @ fit.coef - target
         self.scatter = float(np.sqrt(raw @ raw / fit.dof)) if fit.dof > 0 else 0.0
 
-    def _features(self, x: np.ndarray) -> np.ndarray:
-        return _features(np.atleast_2d(x), self.degrees)
-
     def __call__(self, x: np.ndarray) -> tuple[float, float]:
-        f = self._features(np.asarray(x, dtype=float))[0]
-        value = float(f @ self.coef)
-        sd = math.sqrt(max(0.0, float(f @ self.cov @ f)) + self.scatter**2)
-        if self.positive:
-            y = math.exp(min(value, 700.0))
-            return y, y * max(sd, SURFACE_FLOOR)
-        return value, max(sd, SURFACE_FLOOR * abs(value))
+        """Value and error at the scaled parameters ``x`` (through a stack of one surface: the
+        formula is written once, in ``SurfaceStack``)."""
+        y, sd = SurfaceStack([self])(x)
+        return float(y[0]), float(sd[0])
 
 
 def _features(x: np.ndarray, degrees: Sequence[int]) -> np.ndarray:
@@ -618,10 +612,8 @@ class Model:
     def predict(self, x: np.ndarray, speed: float, out: str) -> tuple[float, float]:
         """Model output at scaled parameters ``x`` (free kernel parameters in [0, 1], drive-train
         terms in W at the reference speed)."""
-        y, sd = self.family.surfaces[(speed, out)](self.kernel_x(x))
-        if out == "power_w":
-            y += self.loss(x, speed)
-        return y, sd
+        y, sd = self.predict_many(x, [(speed, out)])
+        return float(y[0]), float(sd[0])
 
     def predict_many(self, x: np.ndarray, keys: Sequence[tuple[float, str]]) -> tuple[np.ndarray, np.ndarray]:
         """``predict`` at every (speed, output) of ``keys`` at once, as arrays; for the rows of

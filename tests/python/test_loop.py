@@ -209,10 +209,14 @@ def test_independent_code_with_its_own_rolling_friction_names_it(store):
 
 
 def test_a_surface_stack_predicts_what_each_surface_predicts():
-    """The fits evaluate all (speed, output) surfaces of a family at once (SurfaceStack): the
-    same values and errors as each surface alone, for log-fitted and signed surfaces."""
+    """The fits evaluate all (speed, output) surfaces of a family at once (SurfaceStack): each
+    value and error is the surface's definition written out by hand here (1, x_i, x_i^2 up to
+    each degree, the pairs' products; exp of it for a log-fitted surface, its sd from the
+    coefficients' covariance and the scatter, floored), for log-fitted and signed surfaces."""
+    import itertools
+
     import numpy as np
-    from planetmill.loop import Surface, SurfaceStack
+    from planetmill.loop import SURFACE_FLOOR, Surface, SurfaceStack
 
     rng = np.random.default_rng(3)
     x = rng.uniform(0, 1, (24, 3))
@@ -221,9 +225,19 @@ def test_a_surface_stack_predicts_what_each_surface_predicts():
     stack = SurfaceStack(surfaces)
     assert stack.positive.tolist() == [True, False, True, False]
     for point in rng.uniform(-0.2, 1.2, (20, 3)):
+        terms = [1.0, point[0], point[0] ** 2, point[1], point[1] ** 2, point[2]] + [a * b for a, b in itertools.combinations(point, 2)]
         y, sd = stack(point)
-        one = np.array([s(point) for s in surfaces])
-        assert y == pytest.approx(one[:, 0], rel=1e-12, abs=1e-14) and sd == pytest.approx(one[:, 1], rel=1e-12, abs=1e-14)
+        for k, s in enumerate(surfaces):
+            value = float(np.dot(terms, s.coef))
+            spread = math.sqrt(float(np.dot(terms, s.cov @ terms)) + s.scatter**2)
+            if s.positive:
+                want = (math.exp(value), math.exp(value) * max(spread, SURFACE_FLOOR))
+            else:
+                want = (value, max(spread, SURFACE_FLOOR * abs(value)))
+            assert (y[k], sd[k]) == pytest.approx(want, rel=1e-12, abs=1e-14)
+            assert s(point) == pytest.approx(want, rel=1e-12, abs=1e-14)
+        rows_y, rows_sd = stack(np.vstack([point, point]))
+        assert rows_y.shape == (2, 4) and rows_y[1] == pytest.approx(y, rel=1e-14) and rows_sd[0] == pytest.approx(sd, rel=1e-14)
 
 
 def test_the_fits_jacobian_is_the_forward_difference_inside_the_bounds():
