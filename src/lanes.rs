@@ -20,7 +20,7 @@
 //! mill-steps per second measured), or after [`allow_lanes`]`(true)`: in the portable build they
 //! run at about 0.8x (docs/performance.md, with the reasons).
 
-use crate::contact::{LinearContactLaw, splat};
+use crate::contact::{ContactForces, LinearContactLaw, splat};
 use crate::energy::Term;
 use crate::error::Result;
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent};
@@ -144,6 +144,39 @@ fn law_lanes(laws: [LinearContactLaw; LANES]) -> LinearContactLaw<Lanes> {
 /// The lanes whose bit is set in `bits`.
 fn lanes_of(bits: u64) -> impl Iterator<Item = usize> {
     (0..LANES).filter(move |l| bits & (1 << l) != 0)
+}
+
+/// One contact slot's law over its lanes (a ball pair or a ball and a wall): the lanes where the
+/// contact starts open its history, the law runs on the lanes' stored shear, and every touching
+/// lane's history takes its new shear, peak force and friction. The single mill does the same
+/// per contact in `step::pair_touch` / `wall_touch` (the start) and `pair_finish` /
+/// `wall_finish` (the rest).
+#[allow(clippy::too_many_arguments)]
+fn law_in_lanes(
+    law: &LinearContactLaw<Lanes>,
+    hist: &mut [ContactHistory; LANES],
+    touch_bits: u64,
+    open_bits: u64,
+    t: f64,
+    overlap: Lanes,
+    normal: &Vector3<Lanes>,
+    v_rel: &Vector3<Lanes>,
+    dt: Lanes,
+) -> ContactForces<Lanes> {
+    let approach = v_rel.dot(normal);
+    for l in lanes_of(touch_bits & !open_bits) {
+        start_contact(&mut hist[l], t, approach.extract(l));
+    }
+    let mut shear = gather3(std::array::from_fn(|l| hist[l].shear));
+    let forces = law.apply(&mut shear, overlap, normal, v_rel, dt);
+    let (shears, peaks, frictions) = (split3(&shear), forces.normal_total.into_arr(), forces.friction.into_arr());
+    for l in lanes_of(touch_bits) {
+        let h = &mut hist[l];
+        h.shear = shears[l];
+        h.peak_force = h.peak_force.max(peaks[l]);
+        h.dissipated += frictions[l];
+    }
+    forces
 }
 
 /// A wall contact of the step, what its dissipation needs: ball, wall, touching lanes,
@@ -451,19 +484,7 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
                 return Err(l);
             }
         }
-        let approach = touch.v_rel.dot(&touch.normal);
-        for l in lanes_of(touch_bits & !open_bits) {
-            start_contact(&mut hist[l], t, approach.extract(l));
-        }
-        let mut shear = gather3(std::array::from_fn(|l| hist[l].shear));
-        let o = s.law_ball_ball.apply(&mut shear, touch.overlap, &touch.normal, &touch.v_rel, dt);
-        let (shears, peaks, frictions) = (split3(&shear), o.normal_total.into_arr(), o.friction.into_arr());
-        for l in lanes_of(touch_bits) {
-            let h = &mut hist[l];
-            h.shear = shears[l];
-            h.peak_force = h.peak_force.max(peaks[l]);
-            h.dissipated += frictions[l];
-        }
+        let o = law_in_lanes(&s.law_ball_ball, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
         let pc = PairContact {
             slot: slot as u32,
             a: i as u32,
@@ -514,19 +535,7 @@ fn step_group(g: &mut Group, s: &mut Settings, mills: &mut [&mut Mill], step_ind
                 }
             }
             let touch = wall_geometry(&cw, r, &x[i], &v[i], &w[i], &frame);
-            let approach = touch.v_rel.dot(&cw.normal);
-            for l in lanes_of(touch_bits & !open_bits) {
-                start_contact(&mut hist[l], t, approach.extract(l));
-            }
-            let mut shear = gather3(std::array::from_fn(|l| hist[l].shear));
-            let law = s.law_ball_wall.apply(&mut shear, touch.overlap, &touch.normal, &touch.v_rel, dt);
-            let (shears, peaks, frictions) = (split3(&shear), law.normal_total.into_arr(), law.friction.into_arr());
-            for l in lanes_of(touch_bits) {
-                let h = &mut hist[l];
-                h.shear = shears[l];
-                h.peak_force = h.peak_force.max(peaks[l]);
-                h.dissipated += frictions[l];
-            }
+            let law = law_in_lanes(&s.law_ball_wall, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
             let extras = WallExtras { work: [wall_work(&touch, &law, dt), zero], rolling: Vector3::zeros() };
             // Scattered at once: the walls' additions still come after the pairs', ball by
             // ball, wall by wall, as in the single mill.
