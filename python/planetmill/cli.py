@@ -47,8 +47,17 @@ class Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = NEGATIVE_NUMBER
 
-#: Modules that add a subcommand: each has ``add_subcommand(subparsers, add_model_options)``.
-SUBCOMMAND_MODULES: list[str] = ["planetmill.sweep", "planetmill.report", "planetmill.study", "planetmill.loop", "planetmill.config_doc"]
+#: The subcommands other modules add, by name, and the module of each (it has
+#: ``add_subcommand(subparsers, add_model_options)``, which adds that name). Only the module of
+#: the command being run is imported: the loop's, the report's and the study's pull in scipy
+#: and matplotlib (~1.4 s), which ``simulate`` would otherwise pay before its first step.
+SUBCOMMANDS: dict[str, str] = {
+    "sweep": "planetmill.sweep",
+    "reproduce": "planetmill.report",
+    "study": "planetmill.study",
+    "loop": "planetmill.loop",
+    "config-reference": "planetmill.config_doc",
+}
 
 
 def add_model_options(p: argparse.ArgumentParser, seconds: bool = True, speed: bool = True) -> None:
@@ -370,7 +379,9 @@ def write_vtk(result: SimulationResult, out_dir: str | Path, every_seconds: floa
     return write_result(SimpleNamespace(series=series, config=result.config), out_dir)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The whole command line, or, when ``argv`` names a command, a parser whose only other
+    module imported is that command's (the same options and the same behaviour for it)."""
     parser = Parser(
         prog="planetmill", description="Discrete-element simulation of a planetary ball mill (PFC linear model)."
     )
@@ -387,14 +398,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vtk-every", type=float, default=0.01, metavar="S", help="milled seconds between VTK frames (default 0.01)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (it is shown on stderr when that is a terminal)")
     p.set_defaults(func=cmd_simulate)
-    for name in SUBCOMMAND_MODULES:
-        module = importlib.import_module(name)
-        module.add_subcommand(sub, add_model_options)
+    command = next((a for a in (argv or []) if not a.startswith("-")), None)
+    wanted = [SUBCOMMANDS[command]] if command in SUBCOMMANDS else [] if command == "simulate" else list(SUBCOMMANDS.values())
+    for name in dict.fromkeys(wanted):
+        importlib.import_module(name).add_subcommand(sub, add_model_options)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func
     try:

@@ -16,7 +16,7 @@ import numpy as np
 from . import _core
 from .config import MillConfig
 from .exceptions import ConfigError, PlanetmillError
-from .steady import summary_fields
+from .steady import preload, summary_fields
 
 #: Default milled time of one run [s].
 DEFAULT_SECONDS = 2.0
@@ -280,6 +280,7 @@ def simulate(
     ['dashpot_mode', 'dt', 'energy_residual']
     """
     cfg = (config or MillConfig()).resolved()
+    preload()  # the summary's pymbar, imported while the kernel steps
     if start is not None:
         if settled is not None:
             raise ConfigError("invalid run: give a settled charge or a milled start, not both")
@@ -328,6 +329,7 @@ def simulate_many(
     charge (bit-identical to settling each; a speed sweep of 0.1 s runs is ~3x faster)."""
     resolved = [c.resolved() for c in configs]
     flags = {"record_balls": record_balls, "keep_impact_log": keep_impact_log}
+    preload()
     mills = _core.run_many([{**c.core_dict(), **flags} for c in resolved], seconds, sample_interval, threads)
     out = []
     for cfg, m in zip(resolved, mills):

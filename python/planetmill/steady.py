@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +45,19 @@ def _timeseries() -> Any:
     from pymbar import timeseries
 
     return timeseries
+
+
+_preloading: threading.Thread | None = None
+
+
+def preload() -> None:
+    """Start importing pymbar in a background thread (once a process), so that the summary of a
+    run does not wait ~1 s for it after the last step: the kernel releases the GIL while it steps,
+    so the import runs beside it. A later ``_timeseries()`` waits on the import's own lock."""
+    global _preloading
+    if _preloading is None and "pymbar.timeseries" not in sys.modules:
+        _preloading = threading.Thread(target=_timeseries, name="planetmill-preload-pymbar", daemon=True)
+        _preloading.start()
 
 #: At most this many candidate starts are tried (every N // MAX_ORIGINS-th sample).
 MAX_ORIGINS = 100

@@ -1,5 +1,6 @@
-"""The settle that ends at rest (``settle_rest_speed``, capped by ``settle_seconds``), as the
-binding, the config file and the command line carry it (issue 15)."""
+"""Throughput of the user's path (issue 15): the settle that ends at rest (``settle_rest_speed``,
+capped by ``settle_seconds``), as the binding, the config file and the command line carry it,
+and what a command imports before its first step."""
 
 import json
 import subprocess
@@ -94,3 +95,34 @@ def test_run_many_and_simulate_many_in_lanes_equal_single_runs():
         alone = simulate(cfg, seconds=seconds, sample_interval=interval)
         assert _summary_text(result.summary) == _summary_text(alone.summary)
         assert abs(result.summary["energy_residual"]) < 1e-3
+
+
+def test_simulate_imports_no_other_command_and_pymbar_beside_the_kernel():
+    # `planetmill simulate` builds only its own parser (the loop's, the report's and the
+    # study's modules pull in scipy and matplotlib, ~1.4 s), and pymbar, which its summary
+    # needs, is imported by a thread while the kernel steps. Fresh interpreter: nothing cached.
+    code = (
+        "import sys, io, contextlib\n"
+        "from planetmill import cli, steady\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+        "    rc = cli.main(['simulate', '--settle', '0.01', '--seconds', '0.01', '--json'])\n"
+        "mods = ['planetmill.loop', 'planetmill.report', 'planetmill.study', 'planetmill.sweep', 'matplotlib']\n"
+        "print(rc, [m for m in mods if m in sys.modules], steady._preloading is not None)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split("\n")[0] == "0 [] True"
+
+
+def test_each_command_builds_its_own_parser_and_help_lists_all():
+    from planetmill import cli
+
+    def commands(argv):
+        sub = next(a for a in cli.build_parser(argv)._actions if a.dest == "command")
+        return set(sub.choices)
+
+    everything = {"simulate", *cli.SUBCOMMANDS}
+    assert commands([]) == commands(["--help"]) == commands(["simulte"]) == everything
+    assert commands(["simulate", "--speed", "300"]) == {"simulate"}
+    for name in cli.SUBCOMMANDS:  # each module adds the command it is listed for
+        assert commands([name, "--help"]) == {"simulate", name}
