@@ -295,7 +295,12 @@ impl Mill {
     /// Run the settle phase (if not done yet) and start milling: the bowl is at rest at its start
     /// position, gravity acts and local damping is raised to at least [`SETTLE_LOCAL_DAMPING`].
     pub fn settle(&mut self) -> Result<()> {
-        self.in_pool(Self::settle_here)
+        let start = std::time::Instant::now();
+        let outcome = self.in_pool(Self::settle_here);
+        // Counted here, so that a settle called on its own (as `simulate` does before its
+        // progress chunks) is in `wall_seconds` as one inside `run` is.
+        self.wall_seconds += start.elapsed().as_secs_f64();
+        outcome
     }
 
     /// Run `f` inside the thread pool (if any): the phases of each step then fork and join
@@ -462,9 +467,7 @@ impl Mill {
         if n == 0 {
             return self.run_steps(0, every).map(|_| false);
         }
-        let start = std::time::Instant::now();
         self.settle()?;
-        self.wall_seconds += start.elapsed().as_secs_f64();
         let mut done = 0;
         while done < n {
             let mut chunk = CHECK_STEPS;
@@ -507,10 +510,7 @@ impl Mill {
         if self.milling {
             return Err(Error::State("settle_for_transfer needs a mill that has not settled yet".into()));
         }
-        let start = std::time::Instant::now();
-        let outcome = self.settle();
-        self.wall_seconds += start.elapsed().as_secs_f64();
-        outcome
+        self.settle()
     }
 
     /// The mill of `cfg` continuing from a charge settled by the mill of `source` in another

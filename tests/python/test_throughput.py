@@ -126,3 +126,15 @@ def test_each_command_builds_its_own_parser_and_help_lists_all():
     assert commands(["simulate", "--speed", "300"]) == {"simulate"}
     for name in cli.SUBCOMMANDS:  # each module adds the command it is listed for
         assert commands([name, "--help"]) == {"simulate", name}
+
+
+def test_a_settle_called_on_its_own_is_in_the_wall_time():
+    # `simulate` with progress (every `planetmill simulate`) settles before its milling
+    # chunks; the summary's wall_seconds and steps_per_second must count that settle.
+    mill = _core.Mill(MillConfig(settle_seconds=0.02, dt=DT).core_dict())
+    assert mill.wall_seconds == 0.0
+    mill.settle()
+    settled = mill.wall_seconds
+    assert settled > 0.0
+    mill.run_steps(1000, 0)
+    assert mill.wall_seconds > settled
