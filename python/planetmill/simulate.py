@@ -72,11 +72,14 @@ def summarize(
     wall_seconds: float,
     ledger: dict[str, float],
     premilled_seconds: float = 0.0,
+    settle_steps: int | None = None,
 ) -> dict[str, Any]:
     """The summary figures of a run (the keys of ``planetmill simulate --json``).
     ``premilled_seconds``: the milled time [s] of the charge the run continued from (``start``
     of :func:`simulate`); its series then starts at that time, and its settle steps were made
-    by the charge, counted in ``steps_per_second`` as its wall time is in ``wall_seconds``."""
+    by the charge, counted in ``steps_per_second`` as its wall time is in ``wall_seconds``.
+    ``settle_steps``: the steps the settle ran (fewer than ``settle_seconds / dt`` when it ended
+    at rest, ``settle_rest_speed``); default ``settle_seconds / dt``."""
     t = series["time"]
     seconds = float(t[-1] - t[0]) if len(t) else 0.0
     dt = float(config.dt) if config.dt is not None else float("nan")
@@ -119,7 +122,8 @@ def summarize(
         "energy_residual": abs(ledger["residual"]) / abs(wall_work) if wall_work != 0 else float("nan"),
         "wall_seconds": wall_seconds,
         # Wall time covers the settle phase (and a premilled start) too, so count their steps.
-        "steps_per_second": (steps + round((config.settle_seconds + premilled_seconds) / dt)) / wall_seconds
+        "steps_per_second": (steps + (round(config.settle_seconds / dt) if settle_steps is None else settle_steps)
+                             + round(premilled_seconds / dt)) / wall_seconds
         if wall_seconds > 0
         else float("nan"),
     }
@@ -139,7 +143,9 @@ def result_of(
     series = dict(mill.series()) if series is None else series
     ledger = dict(mill.ledger())
     if start is None:
-        summary = summarize(config, series, mill.wall_seconds, ledger)
+        # A mill continued from a charge settled in another process counts no settle steps of
+        # its own, though its wall time holds that settle's: then the config's count.
+        summary = summarize(config, series, mill.wall_seconds, ledger, settle_steps=mill.settle_steps_run or None)
     else:
         summary = summarize(config, series, mill.wall_seconds + start.wall_seconds, ledger, start.start.seconds)
     summary["neighbor_rebuilds"] = mill.neighbor_rebuilds

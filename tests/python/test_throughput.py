@@ -138,3 +138,12 @@ def test_a_settle_called_on_its_own_is_in_the_wall_time():
     assert settled > 0.0
     mill.run_steps(1000, 0)
     assert mill.wall_seconds > settled
+
+
+def test_steps_per_second_counts_the_steps_an_early_settle_ran():
+    # A settle that ends at rest ran fewer steps than settle_seconds / dt: steps_per_second
+    # counts the steps run, so wall_seconds * steps_per_second is every step of the run.
+    cfg = MillConfig(n_balls=3, dt=DT, settle_seconds=0.3, settle_rest_speed=1e-3, settle_rest_seconds=0.005)
+    r = simulate(cfg, 0.002)
+    steps = round(0.005 / DT) + round(0.002 / DT)
+    assert abs(r.summary["steps_per_second"] * r.summary["wall_seconds"] - steps) < 1e-6 * steps
