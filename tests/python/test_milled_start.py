@@ -112,3 +112,24 @@ def test_a_continued_run_with_progress_is_the_same_run(monkeypatch):
     for name in b.series:
         assert np.array_equal(a.series[name], b.series[name]), name
     assert len(seen) > 3 and seen[-1] == pytest.approx(0.0123, abs=a.summary["dt"])
+
+
+def test_a_dask_cluster_continues_the_shared_charge_as_one_process_does(tmp_path):
+    # On Dask the milled charge is a task the runs of its group depend on: the same numbers
+    # as the serial sweep, and the store filled for both.
+    distributed = pytest.importorskip("dask.distributed")
+    configs = [BASE.with_(viscous_normal=v, viscous_shear=v) for v in (0.2, 0.9)] + [BASE.with_(speed_rpm=200.0)]
+    starts = [START, START, None]
+    serial = run_sweep(configs, SECONDS, starts=starts, workers=1, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        store = tmp_path / "d.sqlite"
+        on_dask = run_sweep(configs, SECONDS, starts=starts, scheduler=cluster.scheduler_address, store=store,
+                            progress=False)
+    for a, b in zip(on_dask, serial):
+        assert comparable(a.summary) == comparable(b.summary)
+        for name in b.series:
+            assert np.array_equal(a.series[name], b.series[name]), name
+    assert [r.summary["premilled_seconds"] for r in on_dask] == [PREMILLED, PREMILLED, 0.0]
+    again = run_sweep(configs, SECONDS, starts=starts, store=store, workers=1, progress=False)
+    assert all(r.reused for r in again)
