@@ -758,8 +758,9 @@ def fit_model(model: Model, data: Measured, err: Errors = Errors(), start: np.nd
     birge = chi2 / (n - k) if n > k and chi2 / (n - k) > 1 else 1.0
     cov = np.linalg.pinv(best.jac.T @ best.jac) * birge
     sd_scaled = np.sqrt(np.clip(np.diag(cov), 0, None))
-    predicted = {o: np.array([model.predict(best.x, float(s), o)[0] for s in data.speeds]) for o in DIAGNOSTICS}
-    predicted_sd = {o: np.array([model.predict(best.x, float(s), o)[1] for s in data.speeds]) for o in DIAGNOSTICS}
+    at_best = {o: [model.predict(best.x, float(s), o) for s in data.speeds] for o in DIAGNOSTICS}
+    predicted = {o: np.array([y for y, _ in v]) for o, v in at_best.items()}
+    predicted_sd = {o: np.array([sd for _, sd in v]) for o, v in at_best.items()}
     values = model.unscale(best.x)
     ci = [profile_interval(residuals, best.x, chi2, i, lo, hi, birge, model) for i in range(k)] if profile else []
     return Fit(
