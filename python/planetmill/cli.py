@@ -399,8 +399,13 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar (it is shown on stderr when that is a terminal)")
     p.set_defaults(func=cmd_simulate)
     command = next((a for a in (argv or []) if not a.startswith("-")), None)
-    wanted = [SUBCOMMANDS[command]] if command in SUBCOMMANDS else [] if command == "simulate" else list(SUBCOMMANDS.values())
-    for name in dict.fromkeys(wanted):
+    if command in SUBCOMMANDS:
+        modules = [SUBCOMMANDS[command]]
+    elif command == "simulate":
+        modules = []
+    else:  # help, no command, or a typo: every command, so that the message lists them all
+        modules = list(SUBCOMMANDS.values())
+    for name in modules:
         importlib.import_module(name).add_subcommand(sub, add_model_options)
     return parser
 
