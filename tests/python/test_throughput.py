@@ -9,6 +9,7 @@ import sys
 import numpy as np
 from planetmill import MillConfig, _core
 from planetmill.simulate import simulate, simulate_many
+from planetmill.sweep import comparable
 
 DT = 2.5e-7
 
@@ -60,10 +61,9 @@ def _same(a, b) -> bool:
 
 
 def _summary_text(summary: dict) -> str:
-    """A summary without its timings and the neighbour list's rebuild count (the lanes test all
-    pairs: a diagnostic), every float exactly, NaN equal to NaN."""
-    skip = ("wall_seconds", "steps_per_second", "neighbor_rebuilds")
-    return json.dumps({k: v for k, v in summary.items() if k not in skip}, sort_keys=True)
+    """A summary without its timings and the neighbour list's rebuild count (``comparable``;
+    the lanes build a union list: a diagnostic), every float exactly, NaN equal to NaN."""
+    return json.dumps(comparable(summary), sort_keys=True)
 
 
 def test_run_many_and_simulate_many_in_lanes_equal_single_runs():
