@@ -1,0 +1,94 @@
+"""``planetmill loop``: its options and the command."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import Any
+
+from ..exceptions import ConfigError
+from ..measured import load_measured
+from .defaults import ASSUMED_SD, DESIGN_SECONDS, MAX_REPLICAS, MODEL_ERROR, PRECISION, PREMILL_SECONDS
+from .effects import BASE_PARAMS, EFFECT_NAMES
+from .figures import write_figures
+from .report import format_report
+
+
+def cmd_loop(args: argparse.Namespace) -> int:
+    from ..cli import config_from_args, print_json
+
+    # The package's run_loop, looked up when the command runs (tests replace it there).
+    from . import run_loop
+
+    if args.base and args.config:
+        raise ConfigError("invalid option: give --base or --config, not both")
+    if args.base:
+        args.config = args.base
+    if args.seconds is None:
+        args.seconds = DESIGN_SECONDS
+    if args.premill is not None and not (math.isfinite(args.premill) and args.premill >= 0):
+        raise ConfigError(f"invalid option: --premill = {args.premill}: a number of seconds >= 0")
+    # Each design run takes the time step its own damping needs, unless one was asked for.
+    base, seconds = config_from_args(args, resolve=False)
+    if args.assumed_sd_pct is not None and not (args.assumed_sd_pct > 0 and math.isfinite(args.assumed_sd_pct)):
+        raise ConfigError(f"invalid option: --assumed-sd-pct = {args.assumed_sd_pct}: a number > 0")
+    if args.model_error_pct is not None and not (args.model_error_pct >= 0 and math.isfinite(args.model_error_pct)):
+        raise ConfigError(f"invalid option: --model-error-pct = {args.model_error_pct}: a number >= 0")
+    if args.precision is not None and not (args.precision > 0 and math.isfinite(args.precision)):
+        raise ConfigError(f"invalid option: --precision = {args.precision}: a number > 0")
+    if args.max_replicas is not None and args.max_replicas < 1:
+        raise ConfigError(f"invalid option: --max-replicas = {args.max_replicas}: a whole number >= 1")
+    if args.max_effects is not None and args.max_effects < 1:
+        raise ConfigError(f"invalid option: --max-effects = {args.max_effects}: a whole number >= 1")
+    data = load_measured(args.measured)
+    result = run_loop(
+        data,
+        base,
+        free=args.free or ["viscous"],
+        candidates=args.candidates or EFFECT_NAMES[1:],
+        seconds=seconds,
+        premill_seconds=PREMILL_SECONDS if args.premill is None else args.premill,
+        assumed_sd=(args.assumed_sd_pct or 100 * ASSUMED_SD) / 100,
+        model_error=(100 * MODEL_ERROR if args.model_error_pct is None else args.model_error_pct) / 100,
+        precision=PRECISION if args.precision is None else args.precision,
+        max_replicas=MAX_REPLICAS if args.max_replicas is None else args.max_replicas,
+        max_effects=2 if args.max_effects is None else args.max_effects,
+        store=args.store,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.json,
+    )
+    if args.out:
+        write_figures(result, args.out)
+    if args.json:
+        print_json(result.to_json())
+    else:
+        print(format_report(result))
+    return 0
+
+
+def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> None:
+    """Register ``planetmill loop``."""
+    p = subparsers.add_parser("loop", help="find the effect the model lacks from measured data")
+    p.add_argument("--measured", metavar="FILE.csv", help="measured data (default: the paper's power)")
+    p.add_argument("--base", metavar="CONFIG.toml", help="base model settings (as --config)")
+    p.add_argument("--free", nargs="+", metavar="NAME", choices=list(BASE_PARAMS), help="base parameters the fit may move (default: viscous)")
+    p.add_argument("--candidates", nargs="+", metavar="EFFECT", choices=list(EFFECT_NAMES[1:]), help="candidate effects (default: all)")
+    p.add_argument("--assumed-sd-pct", type=float, metavar="PCT", help="measurement error where the data give none (default 3)")
+    p.add_argument("--model-error-pct", type=float, metavar="PCT", help=f"model error in the likelihood, %% of each measured value (default {100 * MODEL_ERROR:g})")
+    p.add_argument("--precision", type=float, metavar="F", help=f"replicate a design point until its steady SEM < F x the measurement sd (default {PRECISION:.2g})")
+    p.add_argument("--max-replicas", type=int, metavar="N", help=f"at most N runs (seeds) per design point (default {MAX_REPLICAS})")
+    p.add_argument("--max-effects", type=int, metavar="N", help="accept at most N effects by forward selection (default 2)")
+    p.add_argument("--store", metavar="FILE", help="results store (SQLite) to reuse runs")
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address")
+    p.add_argument("--out", metavar="DIR", help="write the figures here")
+    p.add_argument("--premill", type=float, metavar="S",
+                   help=f"each design run continues the base model's charge milled this long at its speed [s] "
+                        f"(default {PREMILL_SECONDS:g}; 0: start from rest)")
+    add_model_options(p, speed=False, seconds=False)
+    model = next(g for g in p._action_groups if g.title == "model options")
+    model.add_argument("--seconds", type=float, metavar="S",
+                       help=f"milled time of each design run [s], after its premilled start (default {DESIGN_SECONDS:g})")
+    p.set_defaults(func=cmd_loop)

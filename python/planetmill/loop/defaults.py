@@ -1,0 +1,34 @@
+"""The loop's default settings and rule constants (docs/loop.md has the reasons for each)."""
+
+from __future__ import annotations
+
+#: Default measurement uncertainty where the data give none, relative [-].
+ASSUMED_SD = 0.03
+#: Default model error, relative [-]: see docs/loop.md ('Model error') for the measurements behind it.
+MODEL_ERROR = 0.03
+#: A design point is replicated until its steady SEM is below this fraction of the measurement's sd.
+PRECISION = 1.0 / 3.0
+#: At most this many runs (placement seeds) per design point.
+MAX_REPLICAS = 2
+#: Milled time [s] of the charge every design run continues (``MilledStart``): the base model at
+#: the run's speed, seed and ball count, past its start-up (docs/loop.md, 'Design runs').
+PREMILL_SECONDS = 0.5
+#: Default milled time of one design run [s], after its premilled start.
+DESIGN_SECONDS = 1.0
+#: Floor of a response surface's relative uncertainty [-].
+SURFACE_FLOOR = 0.01
+#: AICc must drop by more than this for an effect to be accepted; candidates within it of the
+#: best are indistinguishable (Burnham & Anderson's rule of thumb).
+AICC_MARGIN = 2.0
+#: Level of the test that the effect's parameter is not 'off'.
+ALPHA = 0.05
+#: A design range is extended at most this many times per family.
+MAX_EXTENSIONS = 3
+#: A fit within this fraction of its design span from a bound 'sits on' it.
+ON_BOUND = 0.03
+#: At most this many levels of a new effect in the block of a joint design (issue 16).
+BLOCK_LEVELS = 3
+#: The mill's speed range for a proposed measurement [r/min] (Pulverisette 6: 100-650).
+MILL_SPEED_RANGE = (100.0, 650.0)
+#: Relative error of a kinetic energy from high-speed video of the balls, where the data do not say.
+VIDEO_SD = 0.05

@@ -1,0 +1,101 @@
+"""The loop's text report."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import Any
+
+from .result import LoopResult
+
+
+def format_report(result: LoopResult) -> str:
+    """A readable account of the loop."""
+    j = result.to_json()
+    lines = [f"planetmill loop on {result.data.source}: {len(result.data.speeds)} speeds, observables {', '.join(result.data.observables)}"]
+    lines.append(f"base model: free {', '.join(result.settings['free'])}; " + ", ".join(
+        f"{k} = {v['value']:.4g} +- {v['sd']:.2g}" for k, v in j["base_params"].items()))
+    sig = result.signature
+    lines.append("residual of the base model (measured - model) per speed:")
+    for s, r, sd, rel in zip(sig["speeds_rpm"], sig["power_residual_w"], sig["power_residual_sd_w"], sig["relative_residual_pct"]):
+        lines.append(f"  {s:6.0f} r/min  {r:+9.2f} +- {sd:6.2f} W  ({rel:+6.1f} %)")
+    if sig.get("growth_exponent") is not None:
+        lines.append(f"  {sig['sign']}; the residual grows as speed^{sig['growth_exponent']:.2f}")
+    else:
+        lines.append(f"  the residual {sig['sign']}")
+    if sig["correlation_with_model_terms"]:
+        top = max(sig["correlation_with_model_terms"].items(), key=lambda kv: abs(kv[1]))
+        lines.append(f"  it tracks {top[0]} of the model most closely (r = {top[1]:+.2f})")
+    lines.append("")
+    lines.append(f"  {'candidate':<20} {'error %':>8} {'LOO %':>8} {'AICc':>10}  parameters")
+    for row in j["candidates"]:
+        ps = ", ".join(f"{k} = {v['value']:.4g} +- {v['sd']:.2g}" for k, v in row["params"].items())
+        aicc = f"{row['aicc']:.2f}" if math.isfinite(row["aicc"]) else "n/a"
+        lines.append(f"  {row['effect']:<20} {row['error_pct']:8.2f} {row['loo_error_pct']:8.2f} {aicc:>10}  {ps}")
+    lines.append("")
+    lines.append(f"compared: steady values; model error {j['model_error_pct']:g} % in the likelihood")
+    for row in j["candidates"][1:]:
+        verdict = "supported" if row["supported"] else "not supported: " + "; ".join(row["not_supported_because"])
+        lines.append(f"  {row['effect']:<20} p = {row['lr_p_value']:.3g}  {verdict}")
+        for note in row["notes"]:
+            lines.append(f"  {'':<20} note: {note}")
+    for hit in j["bounds_hit"]:
+        ext = "; extended " + ", ".join(f"{e['from']:g} -> {e['to']:g}" for e in hit["extended"]) if hit["extended"] else ""
+        lines.append(f"  bound hit: {hit['effect']}: {hit['param']} = {hit['value']:.4g} on its {hit['side']} bound {hit['bound']:g}"
+                     f" ({'physical' if hit['physical_bound'] else 'design'}){ext}")
+    lines.append("")
+    lines.append(f"effect chosen: {j['effect']}")
+    for k, v in j["effect_params"].items():
+        lines.append(f"  {k} = {v['value']:.4g}{' ' + v['unit'] if v['unit'] else ''} (sd {v['sd']:.2g}; 95 % {v['ci95'][0]:.4g} .. {v['ci95'][1]:.4g})")
+    for note in j["effect_notes"]:
+        lines.append(f"  note: {note}")
+    if j["best_unsupported"]:
+        b = j["best_unsupported"]
+        lines.append(f"  best candidate {b['effect']} is not supported: " + "; ".join(b["why"]))
+    for item in j["indistinguishable"]:
+        lines.append(f"  indistinguishable from {item['effects'][1]} (dAICc {item['aicc_difference']:.2f}); tell them apart by {item['measurement_that_tells_them_apart']}")
+    lines.extend(format_steps(j))
+    if j.get("still_missing"):
+        lines.append(f"  {j['still_missing']}")
+    nm = j["next_measurement"]
+    if nm:
+        preds = ", ".join(f"{k} {v['value']:.4g} +- {v['sd']:.2g}" for k, v in nm["predicted"].items())
+        lines.append(f"next measurement: {nm['what']} at {nm['condition']}: {preds} "
+                     f"({nm['separation_sigma']:.1f} sigma apart with a {nm['measurement_sd_pct']:.0f} % measurement)")
+    lines.append(
+        f"error before {j['error_before_pct']:.2f} %, after {j['error_after_pct']:.2f} %; "
+        f"leave-one-speed-out before {j['loo_error_before_pct']:.2f} %, after {j['loo_error_after_pct']:.2f} %"
+    )
+    st = result.settings
+    start = f"each after the base model's charge milled {st['premill_seconds']:g} s" if st.get("premill_seconds") else "each from rest"
+    lines.append(f"({st['design_runs']} design runs of {st['seconds']:g} s ({start}), up to {st['max_replicas']} seeds a point, "
+                 f"{st['design_points_short_of_precision']} of {len(j['design_points'])} points short of SEM < {st['precision']:.2g} x sd; "
+                 f"dt {', '.join(f'{d:.3g}' for d in st['dt'])} s; largest energy residual {st['max_energy_residual']:.2e})")
+    return "\n".join(lines)
+
+
+def format_steps(j: dict[str, Any]) -> list[str]:
+    """The forward selection, a step per line: what was added, the errors before and after that
+    step (fitted and leave-one-speed-out), AICc and the parameters with their 95 % intervals."""
+    steps = j.get("steps") or []
+    if len(steps) < 2:
+        return []
+    lines = ["forward selection (issue 16), one effect added per step:"]
+    for k, (prev, st) in enumerate(itertools.pairwise(steps), start=1):
+        ps = ", ".join(f"{name} = {v['value']:.4g} ({v['ci95'][0]:.4g} .. {v['ci95'][1]:.4g})" for name, v in st["params"].items())
+        lines.append(f"  step {k}: + {st['added']}: error {prev['error_pct']:.2f} -> {st['error_pct']:.2f} %, "
+                     f"LOO {prev['loo_error_pct']:.2f} -> {st['loo_error_pct']:.2f} %, AICc {prev['aicc']:.2f} -> {st['aicc']:.2f}; {ps}")
+        if st.get("reason"):
+            lines.append(f"          {st['reason']}")
+        for b in st.get("base_on_bound", []):
+            lines.append(f"          {b['param']} = {b['value']:.4g} on its {b['side']} bound: {b['note']}")
+    tried = steps[-1].get("next_tried") or []
+    if tried:
+        lines.append("  then tried on top, none added:" if not any(t.get("supported") for t in tried) else "  then tried on top:")
+        for t in tried:
+            if not t["tried"]:
+                lines.append(f"    {t['effect']:<20} not tried: {t['why']}")
+            else:
+                verdict = "supported" if t["supported"] else "not supported: " + "; ".join(t["not_supported_because"])
+                lines.append(f"    {t['effect']:<20} p = {t['lr_p_value']:.3g}, AICc {t['aicc']:.2f}: {verdict}")
+    return lines

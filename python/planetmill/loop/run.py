@@ -1,0 +1,254 @@
+"""The loop: validate the settings, run the designs, score every candidate, grow ranges where
+fits sit on bounds that are not physical, judge, select, and propose the next measurement."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from ..config import MillConfig
+from ..exceptions import ConfigError
+from ..measured import Measured, load_measured
+from .defaults import (
+    AICC_MARGIN,
+    ALPHA,
+    ASSUMED_SD,
+    DESIGN_SECONDS,
+    MAX_EXTENSIONS,
+    MAX_REPLICAS,
+    MODEL_ERROR,
+    PRECISION,
+    PREMILL_SECONDS,
+)
+from .design import Family, _targets, build_families, extend_family, joint_family
+from .effects import BASE_PARAMS, EFFECT_NAMES, KERNEL_EFFECTS, LOSS_EFFECTS
+from .error_model import Errors
+from .fits import Model
+from .next_measurement import next_measurement
+from .result import LoopResult
+from .selection import (
+    Candidate,
+    _bound_hits,
+    _choose,
+    _drive_best,
+    _next_effect,
+    _reference,
+    _step,
+    judge,
+    score,
+    signature,
+    telling_measurement,
+)
+
+
+def run_loop(
+    data: Measured | None = None,
+    base: MillConfig | None = None,
+    free: Sequence[str] = ("viscous",),
+    candidates: Sequence[str] = EFFECT_NAMES[1:],
+    seconds: float = DESIGN_SECONDS,
+    *,
+    premill_seconds: float = PREMILL_SECONDS,
+    assumed_sd: float = ASSUMED_SD,
+    model_error: float = MODEL_ERROR,
+    precision: float = PRECISION,
+    max_replicas: int = MAX_REPLICAS,
+    max_effects: int = 2,
+    extend_ranges: bool = True,
+    propose: bool = True,
+    store: Any = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> LoopResult:
+    """The loop of issues 4, 12 and 16 on ``data`` (default: the paper's power) with the base
+    model ``base`` (default: the paper's, L_d = 0.4) and its free parameters ``free`` (default:
+    V_dn = V_ds). See the module doc and docs/loop.md."""
+    data = data if data is not None else load_measured()
+    base = base or MillConfig()
+    free = list(free)
+    for name in free:
+        if name not in BASE_PARAMS:
+            raise ConfigError(f"invalid option: --free {name}: allowed: {', '.join(BASE_PARAMS)}")
+    if not free:
+        raise ConfigError("invalid option: --free: name at least one base parameter")
+    for c in candidates:
+        if c not in EFFECT_NAMES[1:]:
+            raise ConfigError(f"invalid option: candidate {c!r}: allowed: {', '.join(EFFECT_NAMES[1:])}")
+    if not (math.isfinite(model_error) and model_error >= 0):
+        raise ConfigError(f"invalid option: --model-error-pct = {100 * model_error:g}: a number >= 0")
+    if not (math.isfinite(precision) and precision > 0):
+        raise ConfigError(f"invalid option: --precision = {precision:g}: a number > 0")
+    if isinstance(max_replicas, bool) or not isinstance(max_replicas, int) or max_replicas < 1:
+        raise ConfigError(f"invalid option: --max-replicas = {max_replicas!r}: a whole number >= 1")
+    if not (math.isfinite(premill_seconds) and premill_seconds >= 0):
+        raise ConfigError(f"invalid option: --premill = {premill_seconds:g}: a number of seconds >= 0")
+    n_data = len(data.speeds) * len(data.observables)
+    if n_data - len(free) - 1 <= 0:
+        raise ConfigError(
+            f"invalid data: {n_data} data points cannot score {len(free)} free base parameter(s); give more speeds or observables"
+        )
+    err = Errors(assumed_sd, model_error)
+    speeds = [float(s) for s in data.speeds]
+    targets = _targets(data, assumed_sd, precision)
+    sweep_kw = {"store": store, "workers": workers, "scheduler": scheduler, "progress": progress}
+    families = build_families(base, free, speeds, candidates, seconds, targets=targets, max_replicas=max_replicas,
+                              premill_seconds=premill_seconds, **sweep_kw)
+    sweep_kw["premill"] = (base, premill_seconds)
+    k_base = len(free)
+
+    def score_all() -> tuple[Candidate, dict[str, Candidate]]:
+        base_cand = score(Model(families["none"]), data, err)
+        out: dict[str, Candidate] = {}
+        for effect in candidates:
+            if effect in LOSS_EFFECTS:
+                best = _drive_best(families["none"], data, err, k_base)
+                if best is not None:
+                    out[effect] = best
+            else:
+                out[effect] = score(Model(families[effect]), data, err)
+        return base_cand, out
+
+    base_cand, scored = score_all()
+    # Ranges that follow the data: a kernel parameter on a design bound that is not physical
+    # gets levels beyond it, and the family is refitted.
+    if extend_ranges:
+        for _ in range(MAX_EXTENSIONS):
+            grown = False
+            for name, cand in [("none", base_cand)] + [(e, c) for e, c in scored.items() if e in KERNEL_EFFECTS]:
+                fam = families[name]
+                for i, side in _bound_hits(cand):
+                    p = fam.params[i]
+                    limit = p.physical[1] if side == "upper" else p.physical[0]
+                    at = p.bounds[1] if side == "upper" else p.bounds[0]
+                    if abs(at - limit) > 1e-12:
+                        extend_family(fam, i, side, base, speeds, seconds, targets, max_replicas, sweep_kw)
+                        fam.extensions.append({"param": p.name, "side": side, "from": at, "to": fam.params[i].bounds[1 if side == "upper" else 0]})
+                        grown = True
+            if not grown:
+                break
+            base_cand, scored = score_all()
+    bounds_hit = []
+    for name, cand in [("none", base_cand)] + list(scored.items()):
+        assert cand.model is not None
+        fam = cand.model.family
+        on_bound = _bound_hits(cand)
+        # A parameter whose range was extended hit its bound on the way, wherever it ended.
+        for i, p in enumerate(fam.params):
+            ext = [e for e in fam.extensions if e["param"] == p.name]
+            if ext and name not in LOSS_EFFECTS and i not in [j for j, _ in on_bound]:
+                bounds_hit.append({
+                    "effect": name, "param": p.name, "side": ext[-1]["side"], "bound": ext[0]["from"],
+                    "value": float(cand.model.kernel_values(cand.fit.x)[i]), "physical_bound": False, "extended": ext,
+                    "still_on_bound": False,
+                })
+        for i, side in on_bound:
+            p = fam.params[i]
+            at = p.bounds[1] if side == "upper" else p.bounds[0]
+            limit = p.physical[1] if side == "upper" else p.physical[0]
+            bounds_hit.append({
+                "effect": name, "param": p.name, "side": side, "bound": at, "value": float(cand.fit.values[i]),
+                "physical_bound": abs(at - limit) <= 1e-12,
+                "extended": [e for e in fam.extensions if e["param"] == p.name],
+                "still_on_bound": True,
+            })
+    for cand in scored.values():
+        judge(cand, _reference(cand, base_cand, data, err), data)
+    scored_list = [scored[e] for e in candidates if e in scored]
+    chosen = _choose(scored_list)
+    scorable = [c for c in scored_list if math.isfinite(c.fit.aicc)]
+    best_unsupported = None
+    if chosen is None and scorable:
+        best_unsupported = min(scorable, key=lambda c: c.fit.aicc)
+    indistinguishable: list[dict[str, Any]] = []
+    rivals: list[Candidate] = []
+    if chosen is not None:
+        for other in scorable:
+            if other is not chosen and other.fit.aicc - chosen.fit.aicc <= AICC_MARGIN:
+                indistinguishable.append({
+                    "effects": [chosen.effect, other.effect],
+                    "aicc_difference": other.fit.aicc - chosen.fit.aicc,
+                    "other_supported": other.supported,
+                    "measurement_that_tells_them_apart": telling_measurement(chosen, other, data),
+                })
+        close = [c for c in scorable if c is not chosen and c.fit.aicc - chosen.fit.aicc <= AICC_MARGIN]
+        if close:
+            rivals = [chosen, min(close, key=lambda c: c.fit.aicc)]
+    elif best_unsupported is not None and best_unsupported.fit.aicc <= base_cand.fit.aicc + AICC_MARGIN:
+        rivals = [base_cand, best_unsupported]
+    # Forward selection (issue 16): every remaining candidate on top of the accepted ones.
+    def joint(current: Candidate, effect: str) -> Family | None:
+        own = scored.get(effect)
+        hint = dict(zip(own.fit.names, own.fit.values.tolist())) if own is not None else None
+        return joint_family(current, effect, families, base, speeds, seconds, targets, max_replicas, sweep_kw, hint)
+
+    def grow(cand: Candidate) -> Candidate:
+        """Extend the design where the fit sits on a bound that is not physical, and refit."""
+        for _ in range(MAX_EXTENSIONS if extend_ranges else 0):
+            model = cand.model
+            assert model is not None
+            fam = model.family
+            hits = [(i, side) for i, side in _bound_hits(cand)
+                    if abs((fam.params[i].bounds[1] if side == "upper" else fam.params[i].bounds[0])
+                           - (fam.params[i].physical[1] if side == "upper" else fam.params[i].physical[0])) > 1e-12]
+            if not hits:
+                break
+            for i, side in hits:
+                at = fam.params[i].bounds[1 if side == "upper" else 0]
+                extend_family(fam, i, side, base, speeds, seconds, targets, max_replicas, sweep_kw)
+                fam.extensions.append({"param": fam.params[i].name, "side": side, "from": at,
+                                       "to": fam.params[i].bounds[1 if side == "upper" else 0]})
+            cand = score(Model(fam, model.drive_terms, model.pinned, order=model.effects, tied=model.tied_names), data, err)
+        return cand
+
+    steps = [_step(base_cand, "none", data)]
+    final = chosen
+    if chosen is not None:
+        steps.append(_step(chosen, chosen.effect, data, base_cand, k_base))
+        # A base parameter pushed onto a bound by the accepted effects says the model still
+        # lacks something: the selection then takes the next step even past max_effects.
+        while final is not None and (len(final.fit.effects) < max_effects or steps[-1]["base_on_bound"]):
+            nxt, tried = _next_effect(final, families, candidates, data, err, joint, grow)
+            steps[-1]["next_tried"] = tried
+            if nxt is None:
+                break
+            final = nxt
+            steps.append(_step(nxt, nxt.fit.effects[-1], data, base_cand, k_base))
+            if steps[-2]["base_on_bound"]:
+                steps[-1]["reason"] = "tried because " + "; ".join(
+                    f"{b['param']} = {b['value']:.4g} was pushed onto its {b['side']} bound" for b in steps[-2]["base_on_bound"])
+    base_on_bound = list(steps[-1].get("base_on_bound", []))
+    still_missing = None
+    if base_on_bound:
+        still_missing = ("the model is still missing something: " + "; ".join(
+            f"{b['param']} = {b['value']:.4g} sits on its {b['side']} bound, where the base fit did not put it" for b in base_on_bound)
+            + "; no further candidate is supported")
+    nm = next_measurement(rivals, data, base, seconds, err, sweep_kw) if propose and rivals else None
+    all_families = [f for name, f in families.items() if name not in LOSS_EFFECTS]  # a loss shares the base's points
+    records = [r for f in all_families for r in f.records]
+    design_rows = [pt.row(f, targets[pt.speed]) for f in all_families for pt in f.points]
+    settings = {
+        "seconds": seconds,
+        "premill_seconds": premill_seconds,
+        "free": free,
+        "candidates": list(candidates),
+        "assumed_sd_pct": 100 * assumed_sd,
+        "model_error_pct": 100 * model_error,
+        "precision": precision,
+        "max_replicas": max_replicas,
+        "max_effects": max_effects,
+        "aicc_margin": AICC_MARGIN,
+        "alpha": ALPHA,
+        "design_runs": len({r.key for r in records}),
+        "design_points_short_of_precision": sum(1 for r in design_rows if not r["precision_reached"]),
+        "dt": sorted({r.config.dt for r in records}),
+        "max_energy_residual": max(r.summary["energy_residual"] for r in records),
+        "source": data.source,
+        "base_config": {k: v for k, v in base.core_dict().items() if k != "dt"},
+    }
+    return LoopResult(
+        data, base_cand, scored_list, chosen, indistinguishable, signature(base_cand, data, err), settings,
+        bounds_hit=bounds_hit, next_measurement=nm, design_points=design_rows, best_unsupported=best_unsupported,
+        steps=steps, final=final, base_on_bound=base_on_bound, still_missing=still_missing,
+    )

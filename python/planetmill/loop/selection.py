@@ -1,0 +1,325 @@
+"""Selection: each candidate scored, judged against its reference by the acceptance rules, the
+residual's signature, and forward selection of one effect after another (issue 16)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from ..measured import Measured
+from .defaults import AICC_MARGIN, ALPHA, ON_BOUND
+from .design import Family
+from .effects import DRIVE_TERMS, DRIVE_TRAIN, EFFECTS, KERNEL_EFFECTS, LOSS_EFFECTS, SIGNATURES
+from .error_model import DEFAULT_ERRORS, Errors, _sigma
+from .fits import Fit, Model, fit_model, loo_errors, relative_errors
+from .observables import SUMMARY_OF
+
+
+@dataclass
+class Candidate:
+    """A scored candidate and the verdict on it."""
+
+    fit: Fit
+    errors: np.ndarray
+    loo: np.ndarray
+    model: Model | None = None
+    lr: float = math.nan
+    lr_p_value: float = math.nan
+    supported: bool = False
+    why_not: list[str] = field(default_factory=list)
+    plausible: bool = True
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def effect(self) -> str:
+        return self.fit.effect
+
+    @property
+    def loo_se(self) -> float:
+        n = len(self.loo)
+        return float(np.std(self.loo, ddof=1) / math.sqrt(n)) if n > 1 else math.inf
+
+    def row(self) -> dict[str, Any]:
+        return {
+            "effect": self.effect,
+            "effects": list(self.fit.effects),
+            "error_pct": 100 * float(self.errors.mean()),
+            "loo_error_pct": 100 * float(self.loo.mean()),
+            "loo_error_se_pct": 100 * self.loo_se,
+            "aicc": self.fit.aicc,
+            "chi2": self.fit.chi2,
+            "k": self.fit.k,
+            "n": self.fit.n,
+            "params": params_dict(self.fit),
+            "lr_statistic": self.lr,
+            "lr_p_value": self.lr_p_value,
+            "supported": self.supported,
+            "not_supported_because": self.why_not,
+            "plausible": self.plausible,
+            "notes": self.notes,
+        }
+
+
+def params_dict(fit: Fit) -> dict[str, dict[str, Any]]:
+    """Fitted parameters with their standard deviation and 95 % interval (profile likelihood,
+    inside the physical range; +-1.96 sd clipped to it where no profile was made)."""
+    out = {}
+    for i, (name, unit, v, sd) in enumerate(zip(fit.names, fit.units, fit.values, fit.sd)):
+        ci = list(fit.ci95[i]) if i < len(fit.ci95) else [float(v - 1.96 * sd), float(v + 1.96 * sd)]
+        out[name] = {"value": float(v), "sd": float(sd), "ci95": [float(ci[0]), float(ci[1])], "unit": unit}
+    return out
+
+
+def _drive_subsets(n: int, k_base: int) -> list[tuple[str, ...]]:
+    terms = list(DRIVE_TERMS)
+    out: list[tuple[str, ...]] = []
+    for size in range(1, len(terms) + 1):
+        if n - (k_base + size) - 1 <= 0:
+            break
+        out.extend(itertools.combinations(terms, size))
+    return out
+
+
+def score(model: Model, data: Measured, err: Errors) -> Candidate:
+    fit = fit_model(model, data, err)
+    return Candidate(fit=fit, errors=relative_errors(fit, data), loo=loo_errors(model, data, err, fit), model=model)
+
+
+def chi_bar_square_sf(lr: float, boundary: int, interior: int = 0) -> float:
+    """P(LR > lr) for ``boundary`` parameters whose 'off' value is on the edge of their range
+    and ``interior`` ones inside it (Self & Liang 1987, case of independent parameters: a
+    binomial mixture of chi^2 with interior + j degrees of freedom, j = 0..boundary)."""
+    if lr <= 0:
+        return 1.0
+    total = 0.0
+    for j in range(boundary + 1):
+        w = math.comb(boundary, j) / 2**boundary
+        dof = interior + j
+        total += w * (float(stats.chi2.sf(lr, dof)) if dof > 0 else 0.0)
+    return total
+
+
+def judge(cand: Candidate, ref: Candidate, data: Measured) -> None:
+    """The acceptance rules of issue 12 against the reference model ``ref`` (the base model, or
+    the model of the effects accepted so far), and the physical reading of the fit."""
+    model = cand.model
+    assert model is not None
+    by_name = {p.name: p for p in model.family.params}
+    new = [(i, name) for i, name in enumerate(cand.fit.names) if name not in ref.fit.names]
+    # Drive-train terms and kernel effects whose 'off' is the bottom of their range sit on a bound.
+    def on_bound(name: str) -> bool:
+        param = by_name.get(name)
+        return param is None or (param.off is not None and param.off <= param.physical[0])
+
+    boundary = sum(1 for _, name in new if on_bound(name))
+    interior = len(new) - boundary
+    cand.lr = max(0.0, ref.fit.chi2 - cand.fit.chi2)
+    cand.lr_p_value = chi_bar_square_sf(cand.lr, boundary, interior)
+    why = []
+    if not cand.lr_p_value < ALPHA:
+        why.append(f"its parameters do not exclude 'off' at 95 % (likelihood ratio {cand.lr:.2f}, p = {cand.lr_p_value:.3f})")
+    if not (math.isfinite(cand.fit.aicc) and cand.fit.aicc < ref.fit.aicc - AICC_MARGIN):
+        why.append(f"AICc {cand.fit.aicc:.2f} is not more than {AICC_MARGIN:g} below {ref.fit.aicc:.2f}")
+    gain = float(ref.loo.mean() - cand.loo.mean())
+    if not gain > cand.loo_se:
+        why.append(f"leave-one-out error {100 * cand.loo.mean():.2f} % is not lower than {100 * ref.loo.mean():.2f} % "
+                   f"by more than its standard error {100 * cand.loo_se:.2f} %")
+    cand.why_not = why
+    cand.supported = not why
+    notes = []
+    for i, name in new:
+        p = by_name.get(name)
+        if p is None or p.plausible is None:
+            continue
+        v = float(cand.fit.values[i])
+        if not p.plausible[0] <= v <= p.plausible[1]:
+            cand.plausible = False
+            notes.append(f"{p.name} = {v:.4g} is outside the range of {p.reading} ({p.plausible[0]:g}..{p.plausible[1]:g}): "
+                         "read it as a catch-all absorbing model error, not as that effect")
+    if model.drive_terms:
+        loss = np.array([model.loss(cand.fit.x, float(s)) for s in data.speeds])
+        if np.any(loss >= data.columns["power_w"]):
+            cand.plausible = False
+            notes.append("the drive-train loss exceeds the measured power: not a loss")
+    cand.notes = notes
+
+
+def signature(base: Candidate, data: Measured, err: Errors = DEFAULT_ERRORS) -> dict[str, Any]:
+    """How the base model's power residual grows with speed and which energy terms it tracks."""
+    measured = data.columns["power_w"]
+    resid = measured - base.fit.predicted["power_w"]
+    sd = np.array([math.hypot(_sigma(data, "power_w", i, err.assumed_sd, err.model_error), base.fit.predicted_sd["power_w"][i])
+                   for i in range(len(resid))])
+    out: dict[str, Any] = {
+        "speeds_rpm": data.speeds.tolist(),
+        "power_residual_w": resid.tolist(),
+        "power_residual_sd_w": sd.tolist(),
+        "relative_residual_pct": (100 * resid / measured).tolist(),
+    }
+    if np.all(resid > 0) or np.all(resid < 0):
+        slope, _ = np.polyfit(np.log(data.speeds), np.log(np.abs(resid)), 1)
+        out["growth_exponent"] = float(slope)
+        out["sign"] = "model below measurement" if resid[0] > 0 else "model above measurement"
+    else:
+        out["growth_exponent"] = None
+        out["sign"] = "changes sign with speed"
+    tracks = {}
+    for term in ("friction_power_w", "viscous_power_w", "local_damping_power_w", "kinetic_rel_per_ball_j", "power_w"):
+        model_term = base.fit.predicted[term]
+        if np.all(np.isfinite(model_term)) and np.std(model_term) > 0 and np.std(resid) > 0 and len(resid) > 2:
+            tracks[term] = float(np.corrcoef(model_term, resid)[0, 1])
+    out["correlation_with_model_terms"] = tracks
+    for col in data.observables[1:]:
+        r = data.columns[col] - base.fit.predicted[SUMMARY_OF[col]]
+        out[f"{col}_residual"] = r.tolist()
+    return out
+
+
+def telling_measurement(a: Candidate, b: Candidate, data: Measured) -> str:
+    """The model output that differs most, in units of its uncertainty, between two fits."""
+    best = (0.0, "", 0.0, 0.0, 0.0)
+    # Quantities a lab or another code can measure; the motor power alone cannot tell them apart.
+    for out in ("kinetic_per_ball_j", "kinetic_rel_per_ball_j", "friction_power_w"):
+        for i, s in enumerate(data.speeds):
+            ya, yb = a.fit.predicted[out][i], b.fit.predicted[out][i]
+            sd = math.hypot(a.fit.predicted_sd[out][i], b.fit.predicted_sd[out][i]) or 1e-12
+            z = abs(ya - yb) / sd
+            if z > best[0]:
+                best = (z, out, float(s), float(ya), float(yb))
+    z, out, s, ya, yb = best
+    if not out:
+        return f"no model output separates them; {a.effect}: {SIGNATURES.get(a.effect, '')}; {b.effect}: {SIGNATURES.get(b.effect, '')}"
+    return f"{out} at {s:g} r/min: {a.effect} predicts {ya:.4g}, {b.effect} {yb:.4g} ({z:.1f} sd apart)"
+
+
+def _speed_key(s: float) -> str:
+    return f"{s:g}"
+
+
+def _bound_hits(cand: Candidate) -> list[tuple[int, str]]:
+    """Kernel parameters of a fit sitting on a design bound: (index, 'upper' | 'lower')."""
+    model = cand.model
+    assert model is not None
+    out = []
+    for j, i in enumerate(model.free_index):
+        if cand.fit.x[j] >= 1.0 - ON_BOUND:
+            out.append((i, "upper"))
+        elif cand.fit.x[j] <= ON_BOUND:
+            out.append((i, "lower"))
+    return out
+
+
+def _drive_best(family: Family, data: Measured, err: Errors, k_base: int, like: Model | None = None) -> Candidate | None:
+    """The drive-train loss (the subset of terms with the lowest AICc) on top of ``family``, or
+    on top of the model ``like`` (its pins and effects kept, the loss added last)."""
+    n = len(data.speeds) * len(data.observables)
+
+    def model(terms: tuple[str, ...]) -> Model:
+        if like is None:
+            return Model(family, terms)
+        return Model(family, terms, like.pinned, order=[*like.effects, DRIVE_TRAIN.name], tied=like.tied_names)
+
+    options = [score(model(terms), data, err) for terms in _drive_subsets(n, k_base)]
+    options = [o for o in options if math.isfinite(o.fit.aicc)]
+    return min(options, key=lambda o: o.fit.aicc) if options else None
+
+
+def _reference(cand: Candidate, base_cand: Candidate, data: Measured, err: Errors) -> Candidate:
+    """The model a candidate is tested against: its own family with the effect held 'off' (so
+    that the test compares nested models on the same surfaces), or the base model."""
+    off = cand.model.off() if cand.model is not None else None
+    return score(off, data, err) if off is not None else base_cand
+
+
+def _choose(cands: Sequence[Candidate]) -> Candidate | None:
+    """The supported candidate with the lowest AICc, physically plausible ones first."""
+    ok = [c for c in cands if c.supported]
+    if not ok:
+        return None
+    plausible = [c for c in ok if c.plausible]
+    return min(plausible or ok, key=lambda c: c.fit.aicc)
+
+
+def _step(cand: Candidate, added: str, data: Measured, base_cand: Candidate | None = None, k_base: int = 0) -> dict[str, Any]:
+    """One forward-selection step: the effect added, the model's errors (fitted and leave-one-
+    speed-out, overall and per speed), AICc, parameters, predictions, and the base parameters
+    this model pushed onto a bound where the base fit was not (``base_on_bound``)."""
+    speeds = list(map(_speed_key, data.speeds))
+    pushed = []
+    if base_cand is not None:
+        before = set(_bound_hits(base_cand))
+        for i, side in _bound_hits(cand):
+            if i < k_base and (i, side) not in before:
+                pushed.append({"param": cand.fit.names[i], "side": side, "value": float(cand.fit.values[i]),
+                               "note": "pushed onto a bound by the accepted effects: something may still be missing"})
+    return {
+        "added": added,
+        "effects": list(cand.fit.effects),
+        "error_pct": 100 * float(cand.errors.mean()),
+        "loo_error_pct": 100 * float(cand.loo.mean()),
+        "aicc": cand.fit.aicc,
+        "params": params_dict(cand.fit),
+        "error_by_speed_pct": dict(zip(speeds, (100 * cand.errors).tolist())),
+        "loo_error_by_speed_pct": dict(zip(speeds, (100 * cand.loo).tolist())),
+        "predicted": {o: cand.fit.predicted[SUMMARY_OF[o]].tolist() for o in data.observables},
+        "predicted_sd": {o: cand.fit.predicted_sd[SUMMARY_OF[o]].tolist() for o in data.observables},
+        "lr_p_value": cand.lr_p_value,
+        "base_on_bound": pushed,
+    }
+
+
+def _next_effect(
+    current: Candidate,
+    families: dict[str, Family],
+    candidates: Sequence[str],
+    data: Measured,
+    err: Errors,
+    joint: Callable[[Candidate, str], Family | None],
+    grow: Callable[[Candidate], Candidate],
+) -> tuple[Candidate | None, list[dict[str, Any]]]:
+    """Forward selection: each remaining candidate on top of the model ``current``, judged by
+    the same three rules against the nested model with that candidate 'off' on the same
+    surfaces. A drive-train loss goes on top of any family; a kernel effect on top of a kernel
+    effect needs their joint family (``joint``: built and run on first use); ``grow`` extends a
+    candidate's design range where its fit sits on a bound that is not physical. Returns the
+    supported candidate with the lowest AICc (or None) and a row per candidate tried."""
+    assert current.model is not None
+    have = set(current.fit.effects)
+    cur = current.model
+    options: list[Candidate] = []
+    tried: list[dict[str, Any]] = []
+    for effect in candidates:
+        if effect in have:
+            continue
+        ref = current
+        if effect in LOSS_EFFECTS:
+            cand = _drive_best(cur.family, data, err, len(cur.free_index), like=cur)
+            if cand is None:
+                tried.append({"effect": effect, "tried": False, "why": "too few data points for another loss term"})
+                continue
+        elif effect in KERNEL_EFFECTS:
+            kernel = [e for e in current.fit.effects if e in KERNEL_EFFECTS]
+            fam = families.get(effect) if not kernel else joint(current, effect)
+            if fam is None:
+                why = next(EFFECTS[e].no_joint_design for e in [*kernel, effect] if EFFECTS[e].no_joint_design)
+                tried.append({"effect": effect, "tried": False, "why": why})
+                continue
+            cand = grow(score(Model(fam, cur.drive_terms, order=[*current.fit.effects, effect]), data, err))
+            assert cand.model is not None
+            off = cand.model.off(effect)
+            ref = score(off, data, err) if off is not None else current
+        else:
+            continue
+        judge(cand, ref, data)
+        options.append(cand)
+        tried.append({"effect": effect, "tried": True, "supported": cand.supported, "lr_p_value": cand.lr_p_value,
+                      "aicc": cand.fit.aicc, "error_pct": 100 * float(cand.errors.mean()),
+                      "loo_error_pct": 100 * float(cand.loo.mean()), "not_supported_because": cand.why_not,
+                      "plausible": cand.plausible, "notes": cand.notes, "params": params_dict(cand.fit)})
+    return _choose(options), tried
