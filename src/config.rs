@@ -501,8 +501,11 @@ pub const MAX_BALLS: usize = 10_000_000;
 /// placement grid alone would not fit in memory.
 pub const MAX_BOWL_TO_BALL: f64 = 1000.0;
 
-/// Largest default time step [s]: the energy-residual study in docs/validation.md.
-pub const ACCURATE_DT: f64 = 2.5e-7;
+/// Largest default time step [s]. The time-step study (docs/validation.md, 'The time step chosen
+/// on evidence'): the observables agree with a step 40x finer up to 0.45 of the critical step,
+/// but a mill without dashpots (V = 0) leaves an energy residual that grows as dt^2, 7e-3 of the
+/// wall work at 6.4e-7 s (L_d = 0); at 4e-7 s it stays under 0.5 % in every case studied.
+pub const ACCURATE_DT: f64 = 4.0e-7;
 
 /// Refuse a simulated duration or interval [s] that is not a finite number >= 0, naming `field`
 /// (the one check of `seconds` and `sample_interval`; the binding and every run use it).
