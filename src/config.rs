@@ -1,7 +1,41 @@
 //! The model's settings: the mill, the balls, the contact law, damping, time step and the optional
 //! extra effects. Defaults reproduce the seed paper (Guzman et al., Table 1 and 2) at 400 r/min.
 
+use crate::contact::HertzMindlinLaw;
+use crate::contact::damping::HertzDamping;
+use crate::contact::material::HertzPair;
 use crate::error::{Error, Result};
+
+pub use crate::contact::material::{dashpot_coefficient, series_stiffness};
+
+/// Which contact law the mill runs (docs/model.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ContactLawKind {
+    /// PFC's linear spring-dashpot law with slip (the paper's; the default).
+    Linear,
+    /// Hertz–Mindlin from the entities' materials (EDEM's default, LIGGGHTS'
+    /// `model hertz tangential history`).
+    HertzMindlin,
+}
+
+impl ContactLawKind {
+    /// Parse `"linear"` or `"hertz_mindlin"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "linear" => Ok(Self::Linear),
+            "hertz_mindlin" => Ok(Self::HertzMindlin),
+            _ => Err(Error::config("contact_law", name, "one of 'linear', 'hertz_mindlin'")),
+        }
+    }
+
+    /// The name used in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Linear => "linear",
+            Self::HertzMindlin => "hertz_mindlin",
+        }
+    }
+}
 
 /// How the manufacturer's speed ratio 1 : -1.82 is read (SPEC §2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -279,6 +313,8 @@ named_setting! {
     KinematicsReading => "'paper' or 'disc-relative'",
     CoulombNormal => "'spring' or 'total'",
     ShearHistory => "'rotate' or 'project'",
+    ContactLawKind => "'linear' or 'hertz_mindlin'",
+    HertzDamping => "'exact' or 'liggghts'",
 }
 
 impl Setting for DashpotMode {
@@ -311,6 +347,10 @@ pub enum Range {
     Count,
     /// The time step: > 0 and at most [`MillConfig::critical_dt`]; unset: the recommended step.
     Step,
+    /// A Poisson's ratio: 0 <= x < 0.5.
+    Poisson,
+    /// A coefficient of restitution: 0 < e <= 1.
+    Restitution,
 }
 
 impl Range {
@@ -326,6 +366,8 @@ impl Range {
             },
             Range::Count => format!("1 to {MAX_BALLS}, filling at most 55 % of the bowl volume"),
             Range::Step => "> 0 and <= critical_dt (the stability limit); unset: recommended_dt".into(),
+            Range::Poisson => "0 <= x < 0.5".into(),
+            Range::Restitution => "0 < e <= 1".into(),
         }
     }
 
@@ -339,6 +381,10 @@ impl Range {
             Range::NonNegative => "a number >= 0".to_string(),
             Range::Fraction if (0.0..1.0).contains(&v) => return Ok(()),
             Range::Fraction => format!("0 <= {field} < 1"),
+            Range::Poisson if (0.0..0.5).contains(&v) => return Ok(()),
+            Range::Poisson => format!("0 <= {field} < 0.5"),
+            Range::Restitution if v > 0.0 && v <= 1.0 => return Ok(()),
+            Range::Restitution => format!("0 < {field} <= 1"),
         };
         Err(Error::config(field, v, &allowed))
     }
@@ -463,6 +509,30 @@ config_fields! {
     coulomb_normal: CoulombNormal = CoulombNormal::Spring, "", Any;
     /// Stored shear force on a turning normal: 'rotate' (magnitude kept, PFC) or 'project' (projected only, LIGGGHTS).
     shear_history: ShearHistory = ShearHistory::Rotate, "", Any;
+    /// Contact law: 'linear' (PFC's, the paper's: ball_kn ... viscous_shear) or 'hertz_mindlin' (from the materials: *_young, *_poisson, *_restitution).
+    contact_law: ContactLawKind = ContactLawKind::Linear, "", Any;
+    /// Young's modulus of the balls (hertz_mindlin; agate, docs/model.md).
+    ball_young: f64 = 70e9, "Pa", Positive;
+    /// Poisson's ratio of the balls (hertz_mindlin).
+    ball_poisson: f64 = 0.17, "", Poisson;
+    /// Restitution of a ball-ball impact (hertz_mindlin; the dashpot is chosen to give it at every impact speed).
+    ball_restitution: f64 = 0.8, "", Restitution;
+    /// Young's modulus of the bowl's cylinder and bottom (hertz_mindlin).
+    wall_young: f64 = 70e9, "Pa", Positive;
+    /// Poisson's ratio of the bowl's cylinder and bottom (hertz_mindlin).
+    wall_poisson: f64 = 0.17, "", Poisson;
+    /// Restitution of a ball's impact on the cylinder or the bottom (hertz_mindlin).
+    wall_restitution: f64 = 0.8, "", Restitution;
+    /// Young's modulus of the lid (hertz_mindlin).
+    lid_young: f64 = 70e9, "Pa", Positive;
+    /// Poisson's ratio of the lid (hertz_mindlin).
+    lid_poisson: f64 = 0.17, "", Poisson;
+    /// Restitution of a ball's impact on the lid (hertz_mindlin).
+    lid_restitution: f64 = 0.8, "", Restitution;
+    /// Hertz dashpot from the restitution: 'exact' (gives the requested e) or 'liggghts' (LIGGGHTS' and EDEM's formula, exact for a linear spring only).
+    hertz_damping: HertzDamping = HertzDamping::Exact, "", Any;
+    /// Largest impact speed the Hertz time step is sized for (hertz_mindlin: the overlap it reaches sets the stiffness).
+    hertz_impact_speed: f64 = 10.0, "m/s", Positive;
     /// Gravitational acceleration along -z, the bowl axis.
     gravity: f64 = 9.81, "m/s^2", NonNegative;
     /// Time step; unset: the recommended step for these settings (MillConfig::recommended_dt).
@@ -504,20 +574,22 @@ pub const MAX_BOWL_TO_BALL: f64 = 1000.0;
 /// Largest default time step [s]: the energy-residual study in docs/validation.md.
 pub const ACCURATE_DT: f64 = 2.5e-7;
 
+/// The leapfrog's stability limit for an oscillator of angular frequency `w` [rad/s] and damping
+/// ratio `zeta`: 2 / w (sqrt(1 + zeta^2) - zeta) [s]. A huge damping ratio makes it inf - inf:
+/// no step is stable then (0).
+fn stable_step(w: f64, zeta: f64) -> f64 {
+    let dt = 2.0 / w * ((1.0 + zeta * zeta).sqrt() - zeta);
+    if dt.is_finite() { dt } else { 0.0 }
+}
+
+/// Steps in the shortest Hertz contact (at `hertz_impact_speed`) of the recommended step: the
+/// study in docs/validation.md.
+pub const HERTZ_STEPS_PER_CONTACT: f64 = 50.0;
+
 /// Refuse a simulated duration or interval [s] that is not a finite number >= 0, naming `field`
 /// (the one check of `seconds` and `sample_interval`; the binding and every run use it).
 pub fn check_duration(field: &str, seconds: f64) -> Result<()> {
     Range::NonNegative.check(field, seconds)
-}
-
-/// PFC combines the stiffnesses of two entities in series: k = kA kB / (kA + kB) (SPEC §4).
-pub fn series_stiffness(k_a: f64, k_b: f64) -> f64 {
-    k_a * k_b / (k_a + k_b)
-}
-
-/// Critical-damping dashpot coefficient c = 2 beta sqrt(m_c k) [N s/m] (PFC viscous damping).
-pub fn dashpot_coefficient(beta: f64, reduced_mass: f64, stiffness: f64) -> f64 {
-    2.0 * beta * (reduced_mass * stiffness).sqrt()
 }
 
 impl MillConfig {
@@ -558,13 +630,22 @@ impl MillConfig {
         self.liner_friction.unwrap_or(self.ball_friction.min(self.wall_friction))
     }
 
-    /// Largest stable time step of the leapfrog for the stiffest single contact mode [s].
+    /// Largest stable time step of the leapfrog for the stiffest single contact mode [s]
+    /// (the linear law's, or Hertz–Mindlin's at its largest overlap: see below).
+    pub fn critical_dt(&self) -> f64 {
+        match self.contact_law {
+            ContactLawKind::Linear => self.linear_critical_dt(),
+            ContactLawKind::HertzMindlin => self.hertz_critical_dt(),
+        }
+    }
+
+    /// The linear law's limit.
     ///
     /// The stiffest mode is the tangential spring of a stuck ball-ball contact, whose effective
     /// mass is m/7 (two solid spheres, each m * 2/7 in series): w_max = sqrt(7 k / m). With a
     /// dashpot of damping ratio zeta the explicit limit is 2 / w_max (sqrt(1 + zeta^2) - zeta).
     /// Several simultaneous contacts lower it further, so this is a necessary bound only.
-    pub fn critical_dt(&self) -> f64 {
+    fn linear_critical_dt(&self) -> f64 {
         let m = self.ball_mass();
         let k_bb = series_stiffness(self.ball_kn, self.ball_kn).max(series_stiffness(self.ball_ks, self.ball_ks));
         let k_bw = series_stiffness(self.ball_kn, self.wall_kn).max(series_stiffness(self.ball_ks, self.wall_ks));
@@ -576,19 +657,59 @@ impl MillConfig {
         let beta_bw = self.liner_viscous.unwrap_or(beta_bb);
         let zeta_bw = beta_bw * (3.5f64).sqrt();
         let w_bw = (3.5 * k_bw / m).sqrt();
-        // A huge damping ratio makes sqrt(1 + z^2) - z inf - inf: no step is stable then.
-        let limit = |w: f64, zeta: f64| {
-            let dt = 2.0 / w * ((1.0 + zeta * zeta).sqrt() - zeta);
-            if dt.is_finite() { dt } else { 0.0 }
-        };
-        limit(w_bb, zeta_bb).min(limit(w_bw, zeta_bw))
+        stable_step(w_bb, zeta_bb).min(stable_step(w_bw, zeta_bw))
+    }
+
+    /// The Hertz–Mindlin law's limit: the stiffnesses grow as sqrt(delta), so the step is
+    /// sized at the largest overlap an impact at `hertz_impact_speed` reaches, delta_max =
+    /// (15 m* v^2 / (16 Y* sqrt(R*)))^(2/5), in every kind of contact: the normal mode (tangent
+    /// stiffness dF/d delta = 2 Y* sqrt(R* delta) on m*) and the stuck shear mode (k_t on m/7
+    /// between balls, 2m/7 against a wall), each with its dashpot's damping ratio.
+    fn hertz_critical_dt(&self) -> f64 {
+        let m = self.ball_mass();
+        let pairs = HertzPair::of(self);
+        let no_tension = self.dashpot_mode.limits_tension();
+        let mut dt = f64::INFINITY;
+        for (p, mode_mass) in [(pairs.ball_ball, m / 7.0), (pairs.ball_wall, 2.0 * m / 7.0), (pairs.ball_lid, 2.0 * m / 7.0)] {
+            let delta = p.largest_overlap(self.hertz_impact_speed);
+            // An unreachable restitution is validate's error; the step is then moot.
+            let a_n = p.damping(self.hertz_damping, no_tension).unwrap_or(0.0);
+            let law = HertzMindlinLaw::of_pair(&p, a_n, self);
+            let root = (p.r_eff * delta).sqrt();
+            let (k_normal, k_shear) = (2.0 * p.y_eff * root, 8.0 * p.g_eff * root);
+            // c_n = a_n sqrt(m* k_n) with the secant k_n = 2/3 of the tangent stiffness.
+            let zeta_n = a_n / (2.0 * 1.5f64.sqrt());
+            let zeta_s = law.damping.shear / (2.0 * mode_mass.sqrt());
+            dt = dt.min(stable_step((k_normal / p.m_eff).sqrt(), zeta_n)).min(stable_step((k_shear / mode_mass).sqrt(), zeta_s));
+        }
+        dt
+    }
+
+    /// Rayleigh time of the balls [s], pi r sqrt(rho / G) / (0.1631 nu + 0.8766) with
+    /// G = E / 2 (1 + nu): the time a Rayleigh wave takes across a ball, the step rule of EDEM
+    /// (docs/validation.md compares it with [`MillConfig::critical_dt`]).
+    pub fn rayleigh_time(&self) -> f64 {
+        let g = self.ball_young / (2.0 * (1.0 + self.ball_poisson));
+        std::f64::consts::PI * self.ball_radius * (self.ball_density / g).sqrt() / (0.1631 * self.ball_poisson + 0.8766)
     }
 
     /// The default time step for these settings [s]: 0.3 of [`MillConfig::critical_dt`] (the
     /// margin covers balls with several stuck, damped contacts at once), and at most
     /// [`ACCURATE_DT`], the step that keeps the energy residual well under 0.1 % of the wall work.
+    /// For Hertz–Mindlin the accuracy bound is [`HERTZ_STEPS_PER_CONTACT`] steps in the shortest
+    /// contact, that of an impact at `hertz_impact_speed` (the study in docs/validation.md).
     pub fn recommended_dt(&self) -> f64 {
-        (0.3 * self.critical_dt()).min(ACCURATE_DT)
+        match self.contact_law {
+            ContactLawKind::Linear => (0.3 * self.critical_dt()).min(ACCURATE_DT),
+            ContactLawKind::HertzMindlin => {
+                let pairs = HertzPair::of(self);
+                let shortest = [pairs.ball_ball, pairs.ball_wall, pairs.ball_lid]
+                    .iter()
+                    .map(|p| p.contact_time(self.hertz_impact_speed))
+                    .fold(f64::INFINITY, f64::min);
+                (0.3 * self.critical_dt()).min(shortest / HERTZ_STEPS_PER_CONTACT)
+            }
+        }
     }
 
     /// Refuse every setting outside its allowed range, naming the field.
@@ -628,6 +749,10 @@ impl MillConfig {
                     100.0 * ball_volume / bowl_volume
                 ),
             ));
+        }
+        if self.contact_law == ContactLawKind::HertzMindlin {
+            // The dashpots of the requested restitutions (an unreachable one is named).
+            crate::contact::material::hertz_mindlin_laws(self)?;
         }
         let (dt, dt_max) = (self.dt(), self.critical_dt());
         if !(dt > 0.0 && dt <= dt_max) {

@@ -20,7 +20,9 @@
 //! mill-steps per second measured), or after [`allow_lanes`]`(true)`: in the portable build they
 //! run at about 0.8x (docs/performance.md, with the reasons).
 
-use crate::contact::{ContactForces, LinearContactLaw, splat};
+use crate::contact::{
+    ConstantShear, ContactForces, ContactLaw, ContactLaws, FixedDashpots, LinearContactLaw, LinearSpring, PairLaws, splat,
+};
 use crate::energy::Term;
 use crate::error::Result;
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent};
@@ -80,7 +82,7 @@ pub struct LaneShape {
 
 /// The lane shape of `mill` (see [`LaneShape`]), or `None` if it must run the plain path.
 pub fn lane_shape(mill: &Mill) -> Option<LaneShape> {
-    let p = mill.step_params(mill.cfg.local_damping, 0.0);
+    let p = mill.step_params(mill.cfg.local_damping, 0.0, linear_laws(mill)?);
     let supported = mill.x.len() <= MAX_LANE_BALLS
         && p.rolling_friction == 0.0
         && !p.has_body_forces()
@@ -89,7 +91,7 @@ pub fn lane_shape(mill: &Mill) -> Option<LaneShape> {
     if !supported {
         return None;
     }
-    let (bb, bw) = (&p.law_ball_ball, &p.law_ball_wall);
+    let (bb, bw) = (&p.laws.ball_ball, &p.laws.ball_wall);
     Some(LaneShape {
         n_balls: mill.x.len(),
         sizes: [p.radius, p.mass, p.inertia, p.geometry.radius, p.geometry.height, p.dt, p.max_overlap].map(f64::to_bits),
@@ -100,6 +102,15 @@ pub fn lane_shape(mill: &Mill) -> Option<LaneShape> {
             bb.mode, bb.coulomb_normal, bb.shear_history, bw.mode, bw.coulomb_normal, bw.shear_history
         ),
     })
+}
+
+/// The linear laws of `mill`, or `None` for another law (the lanes run the linear law only;
+/// its lid law is its wall law, so the lanes apply that at every wall).
+fn linear_laws(mill: &Mill) -> Option<PairLaws<LinearContactLaw>> {
+    match mill.laws {
+        ContactLaws::Linear(laws) => Some(laws),
+        ContactLaws::HertzMindlin(_) => None,
+    }
 }
 
 /// Four f64 values as lanes.
@@ -129,11 +140,10 @@ fn lane3(v: &Vector3<Lanes>, l: usize) -> Vec3 {
 
 /// The four laws of a group as one law over lanes (their code paths are equal: [`LaneShape`]).
 fn law_lanes(laws: [LinearContactLaw; LANES]) -> LinearContactLaw<Lanes> {
-    LinearContactLaw {
-        kn: gather(laws.map(|l| l.kn)),
-        ks: gather(laws.map(|l| l.ks)),
-        cn: gather(laws.map(|l| l.cn)),
-        cs: gather(laws.map(|l| l.cs)),
+    ContactLaw {
+        normal: LinearSpring { kn: gather(laws.map(|l| l.normal.kn)) },
+        damping: FixedDashpots { cn: gather(laws.map(|l| l.damping.cn)), cs: gather(laws.map(|l| l.damping.cs)) },
+        tangential: ConstantShear { ks: gather(laws.map(|l| l.tangential.ks)) },
         mu: gather(laws.map(|l| l.mu)),
         mode: laws[0].mode,
         coulomb_normal: laws[0].coulomb_normal,
@@ -369,10 +379,11 @@ impl Settings {
         let k = mills.len();
         let params: [StepParams; LANES] = std::array::from_fn(|l| {
             let m = &*mills[source(l, k)];
+            let laws = linear_laws(m).expect("mills of a lane shape run the linear law");
             if settle {
-                m.step_params(m.cfg.local_damping.max(SETTLE_LOCAL_DAMPING), SETTLE_DRAG_RATE)
+                m.step_params(m.cfg.local_damping.max(SETTLE_LOCAL_DAMPING), SETTLE_DRAG_RATE, laws)
             } else {
-                m.step_params(m.cfg.local_damping, 0.0)
+                m.step_params(m.cfg.local_damping, 0.0, laws)
             }
         });
         let lanes_of_params = |f: &dyn Fn(&StepParams) -> f64| gather(params.each_ref().map(f));
@@ -390,8 +401,8 @@ impl Settings {
             bowl: BowlFrame { centre: Vector3::zeros(), velocity: Vector3::zeros(), spin: Lanes::splat(0.0) },
         };
         Self {
-            law_ball_ball: law_lanes(params.map(|p| p.law_ball_ball)),
-            law_ball_wall: law_lanes(params.map(|p| p.law_ball_wall)),
+            law_ball_ball: law_lanes(params.map(|p| p.laws.ball_ball)),
+            law_ball_wall: law_lanes(params.map(|p| p.laws.ball_wall)),
             motion: std::array::from_fn(|l| mills[source(l, k)].motion),
             weight: lanes_of_params(&|p| -p.mass * p.gravity),
             body,

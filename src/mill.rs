@@ -5,7 +5,7 @@
 //! -> dashpot and rolling dissipation at the mid-step velocities -> ledger.
 
 use crate::config::{MillConfig, check_duration};
-use crate::contact::LinearContactLaw;
+use crate::contact::{ContactLaws, Law, PairLaws};
 use crate::energy::{EnergyLedger, Term};
 use crate::error::{Error, Result};
 use crate::impacts::{ContactHistory, ImpactStats};
@@ -62,8 +62,8 @@ pub struct Mill {
     pub(crate) radius: f64,
     pub(crate) mass: f64,
     pub(crate) inertia: f64,
-    pub(crate) law_ball_ball: LinearContactLaw,
-    pub(crate) law_ball_wall: LinearContactLaw,
+    /// The contact laws of the run, picked once from `contact_law` (the material step).
+    pub(crate) laws: ContactLaws,
     pub(crate) step_index: i64,
     pub(crate) milling: bool,
     pub(crate) x: Vec<Vec3>,
@@ -129,34 +129,8 @@ impl Mill {
         let mass = cfg.ball_mass();
         let inertia = cfg.ball_inertia();
         let r = cfg.ball_radius;
-        let (beta_wn, beta_ws) = match cfg.liner_viscous {
-            Some(b) => (b, b),
-            None => (cfg.viscous_normal, cfg.viscous_shear),
-        };
-        let law_ball_ball = LinearContactLaw::new(
-            cfg.ball_kn,
-            cfg.ball_kn,
-            cfg.ball_ks,
-            cfg.ball_ks,
-            cfg.ball_friction,
-            cfg.viscous_normal,
-            cfg.viscous_shear,
-            0.5 * mass,
-            cfg.dashpot_mode,
-        )
-        .with_variants(cfg.coulomb_normal, cfg.shear_history);
-        let law_ball_wall = LinearContactLaw::new(
-            cfg.ball_kn,
-            cfg.wall_kn,
-            cfg.ball_ks,
-            cfg.wall_ks,
-            cfg.ball_wall_friction(),
-            beta_wn,
-            beta_ws,
-            mass,
-            cfg.dashpot_mode,
-        )
-        .with_variants(cfg.coulomb_normal, cfg.shear_history);
+        // A validated config has reachable restitutions: the laws build.
+        let laws = ContactLaws::of(&cfg).expect("the contact laws of a validated config");
         let n = positions.len();
         let settle_steps = (cfg.settle_seconds / cfg.dt()).round() as i64;
         let motion = BowlMotion::new(&cfg);
@@ -169,8 +143,7 @@ impl Mill {
             radius: r,
             mass,
             inertia,
-            law_ball_ball,
-            law_ball_wall,
+            laws,
             step_index: -settle_steps,
             milling: false,
             v: vec![Vec3::zeros(); n],
@@ -318,7 +291,15 @@ impl Mill {
         if self.milling {
             return Ok(());
         }
-        let mut params = self.step_params(self.cfg.local_damping.max(SETTLE_LOCAL_DAMPING), SETTLE_DRAG_RATE);
+        // The law is matched once here; the settle loop is compiled for each.
+        match self.laws {
+            ContactLaws::Linear(laws) => self.settle_with(laws),
+            ContactLaws::HertzMindlin(laws) => self.settle_with(laws),
+        }
+    }
+
+    fn settle_with<L: Law>(&mut self, laws: PairLaws<L>) -> Result<()> {
+        let mut params = self.step_params(self.cfg.local_damping.max(SETTLE_LOCAL_DAMPING), SETTLE_DRAG_RATE, laws);
         let rest_speed = self.cfg.settle_rest_speed;
         if rest_speed > 0.0 {
             // Steps the charge must stay below the rest speed for (at least one).
@@ -405,7 +386,17 @@ impl Mill {
     fn run_steps_here(&mut self, n_steps: u64, sample_every: u64) -> Result<()> {
         let start = std::time::Instant::now();
         self.settle_here()?;
-        let mut params = self.step_params(self.cfg.local_damping, 0.0);
+        let outcome = match self.laws {
+            ContactLaws::Linear(laws) => self.mill_with(laws, n_steps, sample_every),
+            ContactLaws::HertzMindlin(laws) => self.mill_with(laws, n_steps, sample_every),
+        };
+        self.wall_seconds += start.elapsed().as_secs_f64();
+        outcome
+    }
+
+    /// `n_steps` milling steps with the laws `laws`, sampling every `sample_every` steps.
+    fn mill_with<L: Law>(&mut self, laws: PairLaws<L>, n_steps: u64, sample_every: u64) -> Result<()> {
+        let mut params = self.step_params(self.cfg.local_damping, 0.0, laws);
         let mut outcome = Ok(());
         for _ in 0..n_steps {
             if let Err(e) = self.step(&mut params) {
@@ -424,7 +415,6 @@ impl Mill {
         if outcome.is_ok() && sample_every > 0 && n_steps > 0 && !(self.step_index as u64).is_multiple_of(sample_every) {
             self.sample();
         }
-        self.wall_seconds += start.elapsed().as_secs_f64();
         outcome
     }
 
@@ -606,10 +596,10 @@ impl Mill {
             + self.workspace.heap_bytes()
     }
 
-    /// The settings of the steps with local damping `alpha` and a drag of rate `drag_rate`
-    /// [1/s] on the balls' rotation (settle phase only); [`Mill::step`] sets the time and the
-    /// bowl's position of each step.
-    pub(crate) fn step_params(&self, alpha: f64, drag_rate: f64) -> StepParams {
+    /// The settings of the steps with local damping `alpha`, a drag of rate `drag_rate` [1/s]
+    /// on the balls' rotation (settle phase only) and the contact laws `laws`; [`Mill::step`]
+    /// sets the time and the bowl's position of each step.
+    pub(crate) fn step_params<L>(&self, alpha: f64, drag_rate: f64, laws: PairLaws<L>) -> StepParams<L> {
         let r = self.radius;
         StepParams {
             dt: self.cfg.dt(),
@@ -621,8 +611,7 @@ impl Mill {
             inertia: self.inertia,
             max_overlap: self.cfg.max_overlap_fraction * r,
             rolling_friction: self.cfg.rolling_friction,
-            law_ball_ball: self.law_ball_ball,
-            law_ball_wall: self.law_ball_wall,
+            laws,
             gravity: self.cfg.gravity,
             alpha,
             drag_rate,
@@ -632,7 +621,7 @@ impl Mill {
     }
 
     /// One step of the whole charge with `params` from [`Mill::step_params`].
-    fn step(&mut self, params: &mut StepParams) -> Result<()> {
+    fn step<L: Law>(&mut self, params: &mut StepParams<L>) -> Result<()> {
         let (dt, r) = (self.cfg.dt(), self.radius);
         params.t = self.time();
         params.bowl = self.motion.at(params.t);

@@ -18,21 +18,21 @@
 //! ball update runs in cache-sized blocks over flat components), which is cheaper; each ball
 //! receives the same additions in the same order either way.
 
-use crate::contact::{ContactForces, Lane, LinearContactLaw, rolling_torque, splat};
+use crate::contact::{ContactForces, Lane, Law, LinearContactLaw, PairLaws, rolling_torque, splat};
 use crate::energy::{Term, Terms};
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
 use crate::integrator::local_damping_component;
 use crate::kinematics::{BowlFrame, BowlState};
 use crate::math::Vec3;
 use crate::neighbors::{NeighborList, PairSlot};
-use crate::walls::{Bowl, WALLS, WallContact};
+use crate::walls::{Bowl, WALLS, Wall, WallContact};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use simba::simd::{SimdBool, SimdValue};
 
 /// The settings of one step.
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct StepParams {
+pub(crate) struct StepParams<L = LinearContactLaw> {
     pub dt: f64,
     pub t: f64,
     pub bowl: BowlState,
@@ -42,8 +42,8 @@ pub(crate) struct StepParams {
     pub inertia: f64,
     pub max_overlap: f64,
     pub rolling_friction: f64,
-    pub law_ball_ball: LinearContactLaw,
-    pub law_ball_wall: LinearContactLaw,
+    /// The contact laws of the run (ball-ball, ball-wall, ball-lid).
+    pub laws: PairLaws<L>,
     pub gravity: f64,
     pub alpha: f64,
     pub drag_rate: f64,
@@ -51,7 +51,13 @@ pub(crate) struct StepParams {
     pub charge_rate: f64,
 }
 
-impl StepParams {
+impl<L> StepParams<L> {
+    /// The law of a ball's contact with wall `wi` (an index into [`WALLS`]).
+    #[inline(always)]
+    pub fn wall_law(&self, wi: usize) -> &L {
+        if wi == Wall::Lid as usize { &self.laws.ball_lid } else { &self.laws.ball_wall }
+    }
+
     /// Whether air drag or charge damping act on the balls (the one place this is decided).
     #[inline(always)]
     pub fn has_body_forces(&self) -> bool {
@@ -157,7 +163,7 @@ fn first_failure<C>(chunks: &mut [Chunk<C>]) -> Result<(), (usize, String)> {
 /// Whether ball `x` needs its wall tests this step: a wall contact of it is open (and must be
 /// seen to end), or it is close enough to touch a wall.
 #[inline(always)]
-fn needs_wall_tests(p: &StepParams, x: &Vec3, open: u8) -> bool {
+fn needs_wall_tests<L: Law>(p: &StepParams<L>, x: &Vec3, open: u8) -> bool {
     open != 0 || p.geometry.may_touch(x, p.radius, &p.bowl)
 }
 
@@ -294,8 +300,8 @@ pub(crate) fn pair_geometry<T: Lane>(
 /// A listed pair up to the contact law: ends a finished contact (its event), starts a new one,
 /// and returns the geometry, or `None` when the balls do not touch.
 #[inline(always)]
-fn pair_touch(
-    p: &StepParams,
+fn pair_touch<L: Law>(
+    p: &StepParams<L>,
     x: &[Vec3],
     v: &[Vec3],
     w: &[Vec3],
@@ -331,8 +337,8 @@ fn pair_touch(
 /// A ball-ball contact after the contact law `o`: its history, the rolling torque, and the
 /// record of the step.
 #[inline(always)]
-fn pair_finish(
-    p: &StepParams,
+fn pair_finish<L: Law>(
+    p: &StepParams<L>,
     w: &[Vec3],
     slot: &PairSlot,
     k: usize,
@@ -366,8 +372,8 @@ fn pair_finish(
 /// One listed pair in one step: its contact, or `None` when the balls do not touch.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn pair_contact(
-    p: &StepParams,
+fn pair_contact<L: Law>(
+    p: &StepParams<L>,
     x: &[Vec3],
     v: &[Vec3],
     w: &[Vec3],
@@ -377,7 +383,7 @@ fn pair_contact(
     events: &mut Vec<ImpactEvent>,
 ) -> Result<Option<PairContact>, (usize, String)> {
     let Some(t) = pair_touch(p, x, v, w, slot, hist, events)? else { return Ok(None) };
-    let o = p.law_ball_ball.apply(&mut hist.shear, t.overlap, &t.normal, &t.v_rel, p.dt);
+    let o = p.laws.ball_ball.apply(&mut hist.shear, t.overlap, &t.normal, &t.v_rel, p.dt);
     Ok(Some(pair_finish(p, w, slot, k, &t, &o, hist)))
 }
 
@@ -418,8 +424,8 @@ pub(crate) fn wall_work<T: Lane>(t: &WallTouch<T>, o: &ContactForces<T>, dt: T) 
 /// new one, and returns the geometry, or `None` when the ball does not touch the wall.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn wall_touch(
-    p: &StepParams,
+fn wall_touch<L: Law>(
+    p: &StepParams<L>,
     x: &[Vec3],
     v: &[Vec3],
     w: &[Vec3],
@@ -454,7 +460,7 @@ fn wall_touch(
 /// A ball-wall contact after the contact law `o`: its history, the wall's work and the
 /// rolling torque.
 #[inline(always)]
-fn wall_finish(p: &StepParams, w: &[Vec3], i: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallExtras {
+fn wall_finish<L: Law>(p: &StepParams<L>, w: &[Vec3], i: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallExtras {
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
     let mut work = [wall_work(t, o, p.dt), 0.0];
@@ -471,8 +477,8 @@ fn wall_finish(p: &StepParams, w: &[Vec3], i: usize, t: &WallTouch, o: &ContactF
 /// One ball-wall contact of one step, or `None` when the ball does not touch the wall.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn wall_contact(
-    p: &StepParams,
+fn wall_contact<L: Law>(
+    p: &StepParams<L>,
     x: &[Vec3],
     v: &[Vec3],
     w: &[Vec3],
@@ -483,7 +489,7 @@ fn wall_contact(
     events: &mut Vec<ImpactEvent>,
 ) -> Result<Option<WallContactOut>, (usize, String)> {
     let Some(touch) = wall_touch(p, x, v, w, i, wi, hist, open, events)? else { return Ok(None) };
-    let law = p.law_ball_wall.apply(&mut hist.shear, touch.overlap, &touch.normal, &touch.v_rel, p.dt);
+    let law = p.wall_law(wi).apply(&mut hist.shear, touch.overlap, &touch.normal, &touch.v_rel, p.dt);
     let extras = wall_finish(p, w, i, &touch, &law, hist);
     Ok(Some(WallContactOut { ball: i as u32, wall: wi as u32, touch, law, extras, dissipation: [0.0; 3] }))
 }
@@ -582,7 +588,7 @@ pub(crate) struct BodyParams<T: Lane = f64> {
 impl BodyParams {
     /// The ball update's settings of one mill's step.
     #[inline(always)]
-    pub(crate) fn of(p: &StepParams) -> Self {
+    pub(crate) fn of<L: Law>(p: &StepParams<L>) -> Self {
         Self {
             dt: p.dt,
             weight: p.mass * p.gravity,
@@ -695,7 +701,7 @@ fn advance_block<T: Lane>(p: &BodyParams<T>, b: BallRun<'_, T>, scratch: &mut Bo
 }
 
 /// The balls' energy terms into the step's sums, in ball order, and the largest speed.
-fn add_ball_terms(p: &StepParams, terms: &[BallTerms], sums: &mut StepSums) {
+fn add_ball_terms<L: Law>(p: &StepParams<L>, terms: &[BallTerms], sums: &mut StepSums) {
     sums.max_speed = terms.iter().fold(0.0f64, |m, t| m.max(t.speed2)).sqrt();
     add_ball_energy(p.has_body_forces(), terms, sums);
 }
@@ -832,8 +838,8 @@ pub(crate) fn add_dissipation<T: Lane>(sums: &mut StepSums<T>, mask: T::SimdBool
 /// One step; `chunks` = 1 runs the fused serial loop, more share the phases on the pool. On
 /// failure returns (ball, what) of the first failure in the plain loop's order (the state is
 /// then not to be continued).
-pub(crate) fn step(
-    p: &StepParams,
+pub(crate) fn step<L: Law>(
+    p: &StepParams<L>,
     s: Balls<'_>,
     ws: &mut Workspace,
     pool: Option<&rayon::ThreadPool>,
@@ -869,7 +875,7 @@ pub fn uses_avx2() -> bool {
 }
 
 /// The plain loop, dispatched to the AVX2 copy when the CPU has it.
-fn step_fused(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+fn step_fused<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     #[cfg(target_arch = "x86_64")]
     if uses_avx2() {
         // SAFETY: the CPU supports AVX2, checked just above.
@@ -880,13 +886,13 @@ fn step_fused(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn step_fused_avx2(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+fn step_fused_avx2<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     fused_loop(p, s, ws)
 }
 
 /// The plain loop: contacts scatter into per-ball force and torque sums as they are found.
 #[inline(always)]
-fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     let n = s.x.len();
     let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, laws, extras, terms, .. } = ws;
     touches.clear();
@@ -925,7 +931,10 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
         // between contacts, which keeps several in flight at once; then the contacts in order.
         laws.clear();
         laws.extend(
-            touches.iter().zip(shears.iter_mut()).map(|((_, t), shear)| p.law_ball_wall.apply(shear, t.overlap, &t.normal, &t.v_rel, p.dt)),
+            touches
+                .iter()
+                .zip(shears.iter_mut())
+                .map(|(((_, wi), t), shear)| p.wall_law(*wi as usize).apply(shear, t.overlap, &t.normal, &t.v_rel, p.dt)),
         );
         extras.clear();
         for ((((i, wi), t), shear), o) in touches.iter().zip(shears.iter()).zip(laws.iter()) {
@@ -962,8 +971,8 @@ fn fused_loop(p: &StepParams, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSu
 }
 
 /// The phases on the pool, each over chunks of pairs or balls.
-fn step_phased(
-    p: &StepParams,
+fn step_phased<L: Law>(
+    p: &StepParams<L>,
     s: Balls<'_>,
     ws: &mut Workspace,
     pool: &rayon::ThreadPool,
@@ -1137,8 +1146,7 @@ mod tests {
             inertia: 1e-4,
             max_overlap: 0.005,
             rolling_friction: 0.0,
-            law_ball_ball: law,
-            law_ball_wall: law,
+            laws: PairLaws { ball_ball: law, ball_wall: law, ball_lid: law },
             gravity: G,
             alpha,
             drag_rate: 0.0,
@@ -1148,7 +1156,7 @@ mod tests {
     }
 
     /// Balls under their weight only, updated by `advance_balls`; returns (x, v, terms).
-    fn update(p: &StepParams, x0: &[Vec3], v0: &[Vec3]) -> (Vec<Vec3>, Vec<Vec3>, Vec<BallTerms>, Result<(), usize>) {
+    fn update<L: Law>(p: &StepParams<L>, x0: &[Vec3], v0: &[Vec3]) -> (Vec<Vec3>, Vec<Vec3>, Vec<BallTerms>, Result<(), usize>) {
         let n = x0.len();
         let (mut x, mut v, mut w) = (x0.to_vec(), v0.to_vec(), vec![Vec3::zeros(); n]);
         let mut force = vec![Vec3::new(0.0, 0.0, -M * G); n];

@@ -39,14 +39,14 @@ proptest! {
     ) {
         let mut shear = stored;
         let out = law.apply(&mut shear, overlap, &n, &v_rel, dt);
-        let cap = law.mu * law.kn * overlap;
+        let cap = law.mu * law.normal.kn * overlap;
         prop_assert!(shear.norm() <= cap * (1.0 + 1e-12) + 1e-300, "|F_s| {} > mu F_n {}", shear.norm(), cap);
         prop_assert!(shear.dot(&n).abs() <= 1e-9 * (shear.norm() + 1e-300) + 1e-300, "the shear spring must lie in the tangent plane");
         prop_assert!(out.friction >= 0.0);
         if out.sliding {
             prop_assert!((shear.norm() - cap).abs() <= 1e-9 * cap + 1e-300);
         }
-        prop_assert_eq!(out.normal_spring, law.kn * overlap);
+        prop_assert_eq!(out.normal_spring, law.normal.kn * overlap);
     }
 
     /// Seen from B (normal, relative velocity and shear history reversed) the contact gives the

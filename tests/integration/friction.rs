@@ -13,7 +13,7 @@ fn pull(t_over_mu_n: f64) -> (f64, f64, f64, Vec<f64>) {
     let m = 0.0111;
     let overlap = 1e-6;
     let normal = Vec3::new(0.0, 0.0, -1.0); // from the block towards the plane below it
-    let mu_n = 0.3 * law.kn * overlap;
+    let mu_n = 0.3 * law.normal.kn * overlap;
     let pull = t_over_mu_n * mu_n;
     let dt = 1e-8;
     let (mut x, mut v, mut shear) = (0.0f64, 0.0f64, Vec3::zeros());
@@ -32,7 +32,7 @@ fn pull(t_over_mu_n: f64) -> (f64, f64, f64, Vec<f64>) {
     velocities.push(v);
     // Slip = the displacement the contact has seen (the last position update comes after the
     // last force evaluation) minus the spring's elastic stretch.
-    let slip = (x - v * dt) - shear.norm() / law.ks;
+    let slip = (x - v * dt) - shear.norm() / law.tangential.ks;
     (slip, x_max, friction, velocities)
 }
 

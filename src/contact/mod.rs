@@ -1,11 +1,30 @@
-//! The PFC linear contact model with slip and viscous dashpots (SPEC §4-5), and the optional
-//! constant-directional-torque rolling resistance (SPEC §8).
+//! Contact laws, composed of sub-models (as LAMMPS' granular sub-models, LIGGGHTS'
+//! `ContactModel<Style>` or Yade's Ip2 / Law2 split): a [`normal`] spring, [`damping`] dashpots,
+//! a [`tangential`] spring with its history and Coulomb cap, [`rolling`] resistance, and the
+//! [`material`] step that turns per-entity materials into the parameters of each kind of
+//! contact once per run. Every part is generic over [`Lane`] (one mill, or four in lanes).
+//!
+//! The laws are compositions of the parts ([`ContactLaw`]): PFC's linear law (SPEC §4-5, the
+//! paper's) is [`LinearContactLaw`], Hertz–Mindlin is [`HertzMindlinLaw`]. A mill picks its law
+//! once per run ([`material::ContactLaws`]), and the step is compiled once for each.
 //!
 //! Convention: a contact joins entity A (always a ball) and entity B (a ball or a wall). `n` is
 //! the unit normal from A towards B, `v_rel` the velocity of A relative to B at the contact
 //! point, so the approach speed is `v_rel . n` (> 0 while closing). Forces are those on A.
 
-use crate::config::{CoulombNormal, DashpotMode, ShearHistory, dashpot_coefficient, series_stiffness};
+pub mod damping;
+pub mod material;
+pub mod normal;
+pub mod rolling;
+pub mod tangential;
+
+pub use damping::{Damping, FixedDashpots, HertzDamping, StiffnessDashpots};
+pub use material::{ContactLaws, PairLaws, dashpot_coefficient, series_stiffness};
+pub use normal::{HertzSpring, LinearSpring, NormalSpring};
+pub use rolling::rolling_torque;
+pub use tangential::{ConstantShear, MindlinShear, ShearSpring};
+
+use crate::config::{CoulombNormal, DashpotMode, ShearHistory};
 use crate::math::Vec3;
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdRealField, SimdValue, WideF64x4};
@@ -41,19 +60,18 @@ pub fn splat<T: Lane>(x: f64) -> T {
     T::splat(x)
 }
 
-/// Contact law of one kind of contact (ball-ball or ball-wall), with the entity properties
-/// already combined; `T` = f64 for one mill, or one value per lane (mill) of a batch.
+/// A contact law of one kind of contact (ball-ball, ball-wall, ball-lid), with the entities'
+/// properties already combined: a normal spring `N`, dashpots `D` and a tangential spring `S`,
+/// the friction cap and PFC's dashpot mode; `T` = f64 for one mill, or one value per lane.
 #[derive(Clone, Copy, Debug)]
-pub struct LinearContactLaw<T = f64> {
-    /// Contact normal stiffness k_n = kA kB / (kA + kB) [N/m].
-    pub kn: T,
-    /// Contact shear stiffness k_s [N/m].
-    pub ks: T,
-    /// Normal dashpot coefficient c_n = 2 V_dn sqrt(m_c k_n) [N s/m].
-    pub cn: T,
-    /// Shear dashpot coefficient c_s = 2 V_ds sqrt(m_c k_s) [N s/m].
-    pub cs: T,
-    /// Friction coefficient (the smaller of the two entities').
+pub struct ContactLaw<N, D, S, T = f64> {
+    /// The normal spring.
+    pub normal: N,
+    /// The dashpots.
+    pub damping: D,
+    /// The tangential spring.
+    pub tangential: S,
+    /// Friction coefficient of the pair.
     pub mu: T,
     /// PFC dashpot mode.
     pub mode: DashpotMode,
@@ -62,6 +80,12 @@ pub struct LinearContactLaw<T = f64> {
     /// How the stored shear force follows a turning normal (default: rotated, magnitude kept).
     pub shear_history: ShearHistory,
 }
+
+/// PFC's linear law (SPEC §4-5, the paper's): constant k_n and k_s, critical-ratio dashpots.
+pub type LinearContactLaw<T = f64> = ContactLaw<LinearSpring<T>, FixedDashpots<T>, ConstantShear<T>, T>;
+/// Hertz–Mindlin: k_n = 4/3 Y* sqrt(R* delta), k_t = 8 G* sqrt(R* delta), dashpots that follow
+/// the stiffness and give the requested restitution.
+pub type HertzMindlinLaw<T = f64> = ContactLaw<HertzSpring<T>, StiffnessDashpots<T>, MindlinShear<T>, T>;
 
 impl LinearContactLaw {
     /// Combine per-entity values: stiffness in series, dashpots on the reduced mass `m_c`.
@@ -79,21 +103,39 @@ impl LinearContactLaw {
     ) -> Self {
         let kn = series_stiffness(kn_a, kn_b);
         let ks = series_stiffness(ks_a, ks_b);
-        Self {
-            kn,
-            ks,
-            cn: dashpot_coefficient(beta_n, reduced_mass, kn),
-            cs: dashpot_coefficient(beta_s, reduced_mass, ks),
-            mu,
-            mode,
-            coulomb_normal: CoulombNormal::Spring,
-            shear_history: ShearHistory::Rotate,
-        }
+        let damping =
+            FixedDashpots { cn: dashpot_coefficient(beta_n, reduced_mass, kn), cs: dashpot_coefficient(beta_s, reduced_mass, ks) };
+        ContactLaw::of_parts(LinearSpring { kn }, damping, ConstantShear { ks }, mu, mode)
+    }
+}
+
+impl<N, D, S> ContactLaw<N, D, S> {
+    /// The law of these parts, friction `mu` and dashpot mode, with PFC's variants.
+    pub fn of_parts(normal: N, damping: D, tangential: S, mu: f64, mode: DashpotMode) -> Self {
+        Self { normal, damping, tangential, mu, mode, coulomb_normal: CoulombNormal::Spring, shear_history: ShearHistory::Rotate }
     }
 
     /// The same law with LIGGGHTS' variants where asked for (docs/peer.md).
     pub fn with_variants(self, coulomb_normal: CoulombNormal, shear_history: ShearHistory) -> Self {
         Self { coulomb_normal, shear_history, ..self }
+    }
+}
+
+/// What the step needs of a contact law (one mill, f64): the law's [`ContactLaw::apply`].
+pub trait Law: Copy + Send + Sync + std::fmt::Debug {
+    /// Advance one contact by one step (see [`ContactLaw::apply`]).
+    fn apply(&self, shear: &mut Vec3, overlap: f64, n: &Vec3, v_rel: &Vec3, dt: f64) -> ContactForces;
+}
+
+impl<N, D, S> Law for ContactLaw<N, D, S>
+where
+    N: NormalSpring<f64> + Send + Sync + std::fmt::Debug,
+    D: Damping<f64> + Send + Sync + std::fmt::Debug,
+    S: ShearSpring<f64> + Send + Sync + std::fmt::Debug,
+{
+    #[inline(always)]
+    fn apply(&self, shear: &mut Vec3, overlap: f64, n: &Vec3, v_rel: &Vec3, dt: f64) -> ContactForces {
+        ContactLaw::apply(self, shear, overlap, n, v_rel, dt)
     }
 }
 
@@ -112,7 +154,7 @@ pub struct ContactForces<T: Lane = f64> {
     pub normal_total: T,
     /// Whether the shear spring sits on the Coulomb limit.
     pub sliding: T::SimdBool,
-    /// Strain energy stored after the step, F_n^2 / 2 k_n + |F_s|^2 / 2 k_s [J].
+    /// Strain energy stored after the step, the normal spring's + |F_s|^2 / 2 k_t [J].
     pub strain_energy: T,
     /// Energy dissipated by slip in this step [J] (PFC's definition, SPEC §7).
     pub friction: T,
@@ -133,14 +175,14 @@ impl Default for ContactForces {
     }
 }
 
-impl<T: Lane> LinearContactLaw<T> {
+impl<T: Lane, N: NormalSpring<T>, D: Damping<T>, S: ShearSpring<T>> ContactLaw<N, D, S, T> {
     /// Advance one contact by one step.
     ///
-    /// `shear` is the contact's shear spring force on A (its history); it is first rotated onto
+    /// `shear` is the contact's shear spring force on A (its history); it is first carried onto
     /// the current tangent plane (keeping its magnitude; with [`ShearHistory::Project`] only
-    /// projected, as LIGGGHTS), then incremented by -k_s v_t dt and capped at mu F_n (spring
+    /// projected, as LIGGGHTS), then incremented by -k_t v_t dt and capped at mu F_n (spring
     /// part of the normal force, as PFC does; with [`CoulombNormal::Total`] mu |spring +
-    /// dashpot|, as LIGGGHTS).
+    /// dashpot|, as LIGGGHTS). The stiffnesses and dashpots are the parts' at this overlap.
     ///
     /// Over lanes, every branch is a select, and a branch's work is done only when some lane
     /// takes it (for f64 these are the plain branches).
@@ -149,46 +191,28 @@ impl<T: Lane> LinearContactLaw<T> {
         let zero = T::zero();
         let v_n = v_rel.dot(n);
         let v_t = v_rel - n * v_n;
+        let fs_old = tangential::carried_shear(shear, n, self.shear_history);
 
-        // Rotate the stored shear force onto the new tangent plane, preserving its magnitude.
-        let old_magnitude2 = shear.norm_squared();
-        let mut fs_old = *shear - n * shear.dot(n);
-        let projected2 = fs_old.norm_squared();
-        if self.shear_history == ShearHistory::Rotate {
-            let turned = projected2.simd_gt(zero) & projected2.simd_ne(old_magnitude2);
-            if turned.any() {
-                fs_old = (fs_old * (old_magnitude2 / projected2).simd_sqrt()).select(turned, fs_old);
-            }
-        }
-
-        let fn_spring = self.kn * overlap;
-        let mut fn_dashpot = self.cn * v_n;
+        let kn = self.normal.stiffness(overlap);
+        let kt = self.tangential.stiffness(overlap);
+        let (cn, cs) = self.damping.coefficients(kn, kt);
+        let fn_spring = kn * overlap;
+        let mut fn_dashpot = cn * v_n;
         if self.mode.limits_tension() {
             let tension = (fn_spring + fn_dashpot).simd_lt(zero);
             fn_dashpot = (-fn_spring).select(tension, fn_dashpot);
         }
         let normal_total = fn_spring + fn_dashpot;
-        let mut fs = fs_old - v_t * (self.ks * dt);
         let limit = self.mu
             * match self.coulomb_normal {
                 CoulombNormal::Spring => fn_spring,
                 CoulombNormal::Total => normal_total.simd_abs(),
             };
-        let fs2 = fs.norm_squared();
-        let sliding = fs2.simd_gt(limit * limit);
-        let mut friction = zero;
-        if sliding.any() {
-            let scale = (limit / fs2.simd_sqrt()).select(fs2.simd_gt(zero), zero);
-            let capped = fs * scale;
-            // Slip increment = total shear displacement increment minus the elastic one.
-            let slip = v_t * dt + (capped - fs_old) / self.ks;
-            let slip_work = (splat::<T>(-0.5) * (fs_old + capped).dot(&slip)).max_exact(zero);
-            fs = capped.select(sliding, fs);
-            friction = slip_work.select(sliding, zero);
-        }
+        let spring = tangential::shear_step(fs_old, &v_t, kt, limit, dt);
+        let (fs, sliding) = (spring.force, spring.sliding);
         *shear = fs;
 
-        let dashpot = v_t * (-self.cs);
+        let dashpot = v_t * (-cs);
         let fs_dashpot =
             if self.mode.drops_shear_while_sliding() && sliding.any() { Vector3::zeros().select(sliding, dashpot) } else { dashpot };
         let dashpot_normal = n * (-fn_dashpot);
@@ -200,26 +224,10 @@ impl<T: Lane> LinearContactLaw<T> {
             normal_spring: fn_spring,
             normal_total,
             sliding,
-            strain_energy: half * fn_spring * fn_spring / self.kn + half * fs.norm_squared() / self.ks,
-            friction,
+            strain_energy: self.normal.energy(fn_spring, kn, overlap) + half * fs.norm_squared() / kt,
+            friction: spring.friction,
         }
     }
-}
-
-/// Rolling resistance, constant directional torque (LIGGGHTS `rolling_friction cdt`):
-/// M_r = -mu_r R* F_n omega_rel / |omega_rel| on A, with R* the effective rolling radius.
-///
-/// The torque is capped at I* |omega_rel| / dt (I* the reduced moment of inertia) so that it
-/// stops the relative rotation instead of reversing it within one step, the usual cure for
-/// the model's chatter at rest.
-#[inline]
-pub fn rolling_torque(mu_r: f64, r_eff: f64, fn_spring: f64, omega_rel: &Vec3, inertia_red: f64, dt: f64) -> Vec3 {
-    let w = omega_rel.norm();
-    if w == 0.0 || mu_r == 0.0 {
-        return Vec3::zeros();
-    }
-    let magnitude = (mu_r * r_eff * fn_spring).min(inertia_red * w / dt);
-    omega_rel * (-magnitude / w)
 }
 
 #[cfg(test)]
@@ -233,8 +241,8 @@ mod tests {
     #[test]
     fn combined_stiffness_and_dashpot() {
         let l = law(0.5, DashpotMode::Full);
-        assert_eq!(l.kn, 1.4e9);
-        assert!((l.cn - 2.0 * 0.5 * (0.00555f64 * 1.4e9).sqrt()).abs() < 1e-9);
+        assert_eq!(l.normal.kn, 1.4e9);
+        assert!((l.damping.cn - 2.0 * 0.5 * (0.00555f64 * 1.4e9).sqrt()).abs() < 1e-9);
     }
 
     #[test]
@@ -244,7 +252,7 @@ mod tests {
         let v = Vec3::new(0.0, 0.0, 1.0); // closing at 1 m/s
         let mut s = Vec3::zeros();
         let out = l.apply(&mut s, 1e-6, &n, &v, 1e-7);
-        assert!((out.normal_total - (1.4e9 * 1e-6 + l.cn * 1.0)).abs() < 1e-6);
+        assert!((out.normal_total - (1.4e9 * 1e-6 + l.damping.cn * 1.0)).abs() < 1e-6);
         assert!((out.force.z + out.normal_total).abs() < 1e-9);
         // The same contact seen from B (normal and relative velocity reversed) gives -F.
         let mut s_b = Vec3::zeros();
@@ -279,18 +287,18 @@ mod tests {
         let limit = 0.3 * 1.4e9 * overlap;
         let dt = 1e-7;
         // Tangential speed whose one-step increment is just below / above the limit.
-        let v_stick = limit / (l.ks * dt) * 0.999;
-        let v_slip = limit / (l.ks * dt) * 1.5;
+        let v_stick = limit / (l.tangential.ks * dt) * 0.999;
+        let v_slip = limit / (l.tangential.ks * dt) * 1.5;
         let mut s = Vec3::zeros();
         let out = l.apply(&mut s, overlap, &n, &Vec3::new(v_stick, 0.0, 0.0), dt);
         assert!(!out.sliding && out.friction == 0.0);
-        assert!((s.x + v_stick * l.ks * dt).abs() < 1e-9);
+        assert!((s.x + v_stick * l.tangential.ks * dt).abs() < 1e-9);
         let mut s = Vec3::zeros();
         let out = l.apply(&mut s, overlap, &n, &Vec3::new(v_slip, 0.0, 0.0), dt);
         assert!(out.sliding);
         assert!((s.norm() - limit).abs() < 1e-9 * limit);
         // Slip = v dt - limit / ks; dissipation = mean force (limit / 2) * slip.
-        let expected = 0.5 * limit * (v_slip * dt - limit / l.ks);
+        let expected = 0.5 * limit * (v_slip * dt - limit / l.tangential.ks);
         assert!((out.friction - expected).abs() < 1e-9 * expected);
     }
 
@@ -303,14 +311,5 @@ mod tests {
         assert!(s.dot(&tilted).abs() < 1e-9);
         assert!((s.norm() - 100.0).abs() < 1e-9);
         assert!(!out.sliding);
-    }
-
-    #[test]
-    fn rolling_torque_opposes_relative_spin_and_is_capped() {
-        let w = Vec3::new(0.0, 3.0, 4.0);
-        let m = rolling_torque(0.01, 0.005, 100.0, &w, 1.0, 1e-7);
-        assert!((m + w / 5.0 * 0.01 * 0.005 * 100.0).norm() < 1e-15);
-        let capped = rolling_torque(0.01, 0.005, 100.0, &w, 1e-12, 1e-7);
-        assert!((capped.norm() - 1e-12 * 5.0 / 1e-7).abs() < 1e-15);
     }
 }

@@ -1,0 +1,181 @@
+//! Contact dashpots: the normal and shear coefficients c_n, c_s [N s/m] of a contact, given
+//! its normal and tangential stiffness at the current overlap. The dashpot modes (SPEC §5: the
+//! tension limit, the shear dashpot off while sliding) act on their forces in the law itself.
+//!
+//! - [`FixedDashpots`]: PFC's critical-ratio dashpots on a constant stiffness,
+//!   c = 2 beta sqrt(m_c k), fixed once per contact kind (the linear law).
+//! - [`StiffnessDashpots`]: c = a sqrt(m* k(delta)), a dashpot that follows the stiffness (the
+//!   Hertz law). With k_n ~ delta^(1/2) it makes the restitution independent of the impact
+//!   speed; [`hertz_damping_exact`] chooses `a` so that it equals the requested one, and
+//!   [`hertz_damping_liggghts`] is LIGGGHTS' and EDEM's choice, exact only for a linear spring.
+
+use super::Lane;
+use crate::error::{Error, Result};
+use std::f64::consts::PI;
+
+/// Dashpot coefficients of a contact at its current stiffnesses.
+pub trait Damping<T: Lane>: Copy {
+    /// (c_n, c_s) [N s/m] at normal stiffness `kn` and tangential stiffness `kt` [N/m].
+    fn coefficients(&self, kn: T, kt: T) -> (T, T);
+}
+
+/// Dashpots of fixed coefficients (PFC's linear law: c = 2 beta sqrt(m_c k), computed once).
+#[derive(Clone, Copy, Debug)]
+pub struct FixedDashpots<T = f64> {
+    /// Normal dashpot coefficient c_n [N s/m].
+    pub cn: T,
+    /// Shear dashpot coefficient c_s [N s/m].
+    pub cs: T,
+}
+
+impl<T: Lane> Damping<T> for FixedDashpots<T> {
+    #[inline(always)]
+    fn coefficients(&self, _kn: T, _kt: T) -> (T, T) {
+        (self.cn, self.cs)
+    }
+}
+
+/// Dashpots that follow the stiffness: c_n = a_n sqrt(m* k_n), c_s = a_s sqrt(m* k_t), stored
+/// as a sqrt(m*) (one square root a coefficient per contact and step).
+#[derive(Clone, Copy, Debug)]
+pub struct StiffnessDashpots<T = f64> {
+    /// a_n sqrt(m*) [sqrt(kg)].
+    pub normal: T,
+    /// a_s sqrt(m*) [sqrt(kg)].
+    pub shear: T,
+}
+
+impl StiffnessDashpots {
+    /// The dashpots of dimensionless coefficients `a_n`, `a_s` on the reduced mass `m` [kg].
+    pub fn new(a_n: f64, a_s: f64, reduced_mass: f64) -> Self {
+        let root = reduced_mass.sqrt();
+        Self { normal: a_n * root, shear: a_s * root }
+    }
+}
+
+impl<T: Lane> Damping<T> for StiffnessDashpots<T> {
+    #[inline(always)]
+    fn coefficients(&self, kn: T, kt: T) -> (T, T) {
+        (self.normal * kn.simd_sqrt(), self.shear * kt.simd_sqrt())
+    }
+}
+
+/// How a Hertz contact's dashpot follows from the requested restitution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HertzDamping {
+    /// The coefficient whose damped Hertz impact rebounds at exactly the requested e (solved
+    /// once per run, [`hertz_damping_exact`]; the default).
+    Exact,
+    /// LIGGGHTS' and EDEM's formula, exact for a linear spring only ([`hertz_damping_liggghts`]).
+    Liggghts,
+}
+
+impl HertzDamping {
+    /// Parse `"exact"` or `"liggghts"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "exact" => Ok(Self::Exact),
+            "liggghts" => Ok(Self::Liggghts),
+            _ => Err(Error::config("hertz_damping", name, "one of 'exact', 'liggghts'")),
+        }
+    }
+
+    /// The name used in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Exact => "exact",
+            Self::Liggghts => "liggghts",
+        }
+    }
+
+    /// The normal coefficient a_n of c_n = a_n sqrt(m* k_n) for restitution `e` (`no_tension`:
+    /// the dashpot may not pull, dashpot modes 1 and 3).
+    pub fn normal_coefficient(self, e: f64, no_tension: bool) -> Result<f64> {
+        match self {
+            Self::Exact => hertz_damping_exact(e, no_tension),
+            Self::Liggghts => Ok(hertz_damping_liggghts(e)),
+        }
+    }
+}
+
+/// S_n / k_n of the LIGGGHTS form: S_n = 2 Y* sqrt(R* delta) = 3/2 k_n.
+const S_OVER_KN: f64 = 1.5;
+
+/// LIGGGHTS' `model hertz` coefficient: gamma_n = -2 sqrt(5/6) beta sqrt(S_n m*) with
+/// beta = ln e / sqrt(ln^2 e + pi^2) and S_n = 3/2 k_n, i.e. a_n = -2 sqrt(5/6) beta sqrt(3/2).
+pub fn hertz_damping_liggghts(e: f64) -> f64 {
+    let ln_e = e.ln();
+    let beta = ln_e / (ln_e * ln_e + PI * PI).sqrt();
+    -2.0 * (5.0f64 / 6.0).sqrt() * beta * S_OVER_KN.sqrt()
+}
+
+/// Restitution of a head-on Hertz impact with the dashpot c_n = a sqrt(m* k_n): the overlap
+/// obeys m* delta'' = -K delta^(3/2) - a sqrt(m* K) delta^(1/4) delta', which in the units
+/// delta_0 = overlap scale, t_0 = time scale where delta'(0) = 1 and K = m* reads
+/// u'' = -u^(3/2) - a u^(1/4) u', u(0) = 0, u'(0) = 1: e depends on `a` alone, not on the speed or
+/// the material (hence a speed-independent restitution). Integrated by RK4 to u = 0; with
+/// `no_tension` the total force is kept >= 0 and the surfaces part where it vanishes.
+pub fn hertz_restitution(a: f64, no_tension: bool) -> f64 {
+    // 40 000 steps over the undamped contact (u'' = -u^(3/2) lasts 3.218 in these units): the
+    // restitution converges to ~1e-9 (unit test).
+    let h = 8e-5;
+    let accel = |u: f64, du: f64| {
+        let u = u.max(0.0);
+        let total = u * u.sqrt() + a * u.sqrt().sqrt() * du;
+        if no_tension { -total.max(0.0) } else { -total }
+    };
+    let (mut u, mut du) = (0.0f64, 1.0f64);
+    for _ in 0..20_000_000 {
+        let (k1u, k1v) = (du, accel(u, du));
+        let (k2u, k2v) = (du + 0.5 * h * k1v, accel(u + 0.5 * h * k1u, du + 0.5 * h * k1v));
+        let (k3u, k3v) = (du + 0.5 * h * k2v, accel(u + 0.5 * h * k2u, du + 0.5 * h * k2v));
+        let (k4u, k4v) = (du + h * k3v, accel(u + h * k3u, du + h * k3v));
+        let u_new = u + h / 6.0 * (k1u + 2.0 * k2u + 2.0 * k3u + k4u);
+        let du_new = du + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+        if u_new <= 0.0 && du_new < 0.0 {
+            // The speed at u = 0, between the two steps (the force is ~0 there).
+            let share = u / (u - u_new);
+            return -(du + share * (du_new - du));
+        }
+        (u, du) = (u_new, du_new);
+    }
+    0.0
+}
+
+/// The coefficient a of c_n = a sqrt(m* k_n) whose Hertz impact rebounds at restitution `e`
+/// (0 < e <= 1), by bisection on [`hertz_restitution`] (decreasing in a) to 1e-12 in a.
+pub fn hertz_damping_exact(e: f64, no_tension: bool) -> Result<f64> {
+    if !(e > 0.0 && e <= 1.0) {
+        return Err(Error::config("restitution", e, "0 < e <= 1"));
+    }
+    if e == 1.0 {
+        return Ok(0.0);
+    }
+    let mut hi = 1.0;
+    while hertz_restitution(hi, no_tension) > e {
+        hi *= 2.0;
+        if hi > 1e3 {
+            return Err(Error::config("restitution", e, "a restitution the damped Hertz contact can reach in this dashpot mode"));
+        }
+    }
+    let mut lo = 0.0;
+    while hi - lo > 1e-12 * hi {
+        let mid = 0.5 * (lo + hi);
+        if hertz_restitution(mid, no_tension) > e { lo = mid } else { hi = mid }
+    }
+    Ok(0.5 * (lo + hi))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_undamped_hertz_impact_is_elastic_and_the_mapping_inverts() {
+        assert!((hertz_restitution(0.0, false) - 1.0).abs() < 1e-9);
+        for e in [0.5, 0.8, 0.95] {
+            let a = hertz_damping_exact(e, false).unwrap();
+            assert!((hertz_restitution(a, false) - e).abs() < 1e-9, "e {e}");
+        }
+    }
+}

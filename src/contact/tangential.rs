@@ -1,0 +1,125 @@
+//! Tangential springs and the history they keep: the stored shear force is carried onto the
+//! current tangent plane (rotated, or only projected), incremented by -k_t v_t dt, and capped at
+//! mu times the normal force (Coulomb), the slip doing work against the cap. PFC's k_t is a
+//! constant k_s; Mindlin's no-slip stiffness is k_t = 8 G* sqrt(R* delta).
+
+use super::{Lane, splat};
+use crate::config::ShearHistory;
+use nalgebra::Vector3;
+use simba::simd::{SimdBool, SimdValue};
+
+/// A tangential spring: its stiffness at an overlap, given the normal spring's there.
+pub trait ShearSpring<T: Lane>: Copy {
+    /// Tangential stiffness k_t at `overlap` [N/m].
+    fn stiffness(&self, overlap: T) -> T;
+}
+
+/// PFC's constant shear stiffness k_s (SPEC §4).
+#[derive(Clone, Copy, Debug)]
+pub struct ConstantShear<T = f64> {
+    /// Contact shear stiffness k_s [N/m] (the two entities' in series).
+    pub ks: T,
+}
+
+impl<T: Lane> ShearSpring<T> for ConstantShear<T> {
+    #[inline(always)]
+    fn stiffness(&self, _overlap: T) -> T {
+        self.ks
+    }
+}
+
+/// Mindlin's no-slip tangential stiffness, k_t = 8 G* sqrt(R* delta) (as LIGGGHTS'
+/// `tangential history` with the Hertz model, and EDEM's Hertz–Mindlin).
+#[derive(Clone, Copy, Debug)]
+pub struct MindlinShear<T = f64> {
+    /// 8 G* sqrt(R*) [N/m^(3/2)], with G* the effective shear modulus.
+    pub factor: T,
+}
+
+impl MindlinShear {
+    /// The spring of effective shear modulus `g_eff` [Pa] and effective radius `r_eff` [m].
+    pub fn new(g_eff: f64, r_eff: f64) -> Self {
+        Self { factor: 8.0 * g_eff * r_eff.sqrt() }
+    }
+}
+
+impl<T: Lane> ShearSpring<T> for MindlinShear<T> {
+    #[inline(always)]
+    fn stiffness(&self, overlap: T) -> T {
+        self.factor * overlap.simd_sqrt()
+    }
+}
+
+/// The stored shear force `shear` carried onto the tangent plane of `n`: projected, and with
+/// [`ShearHistory::Rotate`] rescaled to its old magnitude (over lanes, a select done only when
+/// some lane turned).
+#[inline(always)]
+pub fn carried_shear<T: Lane>(shear: &Vector3<T>, n: &Vector3<T>, history: ShearHistory) -> Vector3<T> {
+    let zero = T::zero();
+    let old_magnitude2 = shear.norm_squared();
+    let mut fs_old = *shear - n * shear.dot(n);
+    let projected2 = fs_old.norm_squared();
+    if history == ShearHistory::Rotate {
+        let turned = projected2.simd_gt(zero) & projected2.simd_ne(old_magnitude2);
+        if turned.any() {
+            fs_old = (fs_old * (old_magnitude2 / projected2).simd_sqrt()).select(turned, fs_old);
+        }
+    }
+    fs_old
+}
+
+/// The shear spring after one step.
+#[derive(Clone, Copy, Debug)]
+pub struct ShearStep<T: Lane> {
+    /// The new shear spring force on A [N].
+    pub force: Vector3<T>,
+    /// Whether it sits on the Coulomb cap.
+    pub sliding: T::SimdBool,
+    /// Work done by slip against the cap this step [J] (PFC's definition, SPEC §7).
+    pub friction: T,
+}
+
+/// One step of the shear spring from the carried force `fs_old`: incremented by -k_t v_t dt and
+/// capped at `limit` = mu F_n. The slip increment is the tangential displacement v_t dt minus the
+/// elastic one, (capped - fs_old) / k_t; the slip works against the mean of the old and new force.
+#[inline(always)]
+pub fn shear_step<T: Lane>(fs_old: Vector3<T>, v_t: &Vector3<T>, kt: T, limit: T, dt: T) -> ShearStep<T> {
+    let zero = T::zero();
+    let mut fs = fs_old - v_t * (kt * dt);
+    let fs2 = fs.norm_squared();
+    let sliding = fs2.simd_gt(limit * limit);
+    let mut friction = zero;
+    if sliding.any() {
+        let scale = (limit / fs2.simd_sqrt()).select(fs2.simd_gt(zero), zero);
+        let capped = fs * scale;
+        let slip = v_t * dt + (capped - fs_old) / kt;
+        let slip_work = (splat::<T>(-0.5) * (fs_old + capped).dot(&slip)).max_exact(zero);
+        fs = capped.select(sliding, fs);
+        friction = slip_work.select(sliding, zero);
+    }
+    ShearStep { force: fs, sliding, friction }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Vec3;
+
+    #[test]
+    fn mindlin_stiffness_is_8_g_sqrt_r_delta() {
+        let s = MindlinShear::new(1.5e10, 0.005);
+        let d = 3e-5;
+        assert!((s.stiffness(d) - 8.0 * 1.5e10 * (0.005f64 * d).sqrt()).abs() < 1e-6 * s.stiffness(d));
+    }
+
+    #[test]
+    fn a_projected_history_shrinks_a_rotated_one_keeps_its_magnitude() {
+        let shear = Vec3::new(100.0, 0.0, 0.0);
+        let tilted = Vec3::new(0.1, 0.0, 1.0).normalize();
+        let rotated = carried_shear(&shear, &tilted, ShearHistory::Rotate);
+        let projected = carried_shear(&shear, &tilted, ShearHistory::Project);
+        assert!((rotated.norm() - 100.0).abs() < 1e-9);
+        // |projection| = 100 cos(angle between x and the plane) = 100 / sqrt(1.01).
+        assert!((projected.norm() - 100.0 / 1.01f64.sqrt()).abs() < 1e-9);
+    }
+}
