@@ -2,7 +2,7 @@
 //! extra effects. Defaults reproduce the seed paper (Guzman et al., Table 1 and 2) at 400 r/min.
 
 use crate::contact::HertzMindlinLaw;
-use crate::contact::damping::HertzDamping;
+pub use crate::contact::damping::HertzDamping;
 use crate::contact::material::HertzPair;
 use crate::error::{Error, Result};
 

@@ -7,6 +7,7 @@ mod integration {
     mod contact_law;
     mod friction;
     mod fuzz;
+    mod hertz_impacts;
     mod lanes;
     mod liggghts_variants;
     mod mill_energy;

@@ -117,8 +117,11 @@ pub fn hertz_damping_liggghts(e: f64) -> f64 {
 /// `no_tension` the total force is kept >= 0 and the surfaces part where it vanishes.
 pub fn hertz_restitution(a: f64, no_tension: bool) -> f64 {
     // 40 000 steps over the undamped contact (u'' = -u^(3/2) lasts 3.218 in these units): the
-    // restitution converges to ~1e-9 (unit test).
-    let h = 8e-5;
+    // restitution is converged to < 1e-6 (unit test; the delta^(1/4) at first touch limits it).
+    restitution_with_step(a, no_tension, 8e-5)
+}
+
+fn restitution_with_step(a: f64, no_tension: bool, h: f64) -> f64 {
     let accel = |u: f64, du: f64| {
         let u = u.max(0.0);
         let total = u * u.sqrt() + a * u.sqrt().sqrt() * du;
@@ -151,6 +154,24 @@ pub fn hertz_damping_exact(e: f64, no_tension: bool) -> Result<f64> {
     if e == 1.0 {
         return Ok(0.0);
     }
+    // Solved once per (e, mode) in a process: a config is validated, and a mill built, many
+    // times in a sweep, and each solve takes ~40 ODE runs.
+    static SOLVED: std::sync::Mutex<Vec<(u64, bool, f64)>> = std::sync::Mutex::new(Vec::new());
+    let key = (e.to_bits(), no_tension);
+    let known = |cache: &[(u64, bool, f64)]| cache.iter().find(|(b, t, _)| (*b, *t) == key).map(|(_, _, a)| *a);
+    if let Some(a) = known(&SOLVED.lock().unwrap_or_else(|p| p.into_inner())) {
+        return Ok(a);
+    }
+    let a = solve_damping(e, no_tension)?;
+    let mut cache = SOLVED.lock().unwrap_or_else(|p| p.into_inner());
+    if cache.len() >= 256 {
+        cache.clear();
+    }
+    cache.push((key.0, key.1, a));
+    Ok(a)
+}
+
+fn solve_damping(e: f64, no_tension: bool) -> Result<f64> {
     let mut hi = 1.0;
     while hertz_restitution(hi, no_tension) > e {
         hi *= 2.0;
@@ -177,5 +198,33 @@ mod tests {
             let a = hertz_damping_exact(e, false).unwrap();
             assert!((hertz_restitution(a, false) - e).abs() < 1e-9, "e {e}");
         }
+    }
+
+    #[test]
+    fn the_liggghts_form_is_exact_while_the_dashpot_may_pull_and_misses_when_it_may_not() {
+        // Measured here (docs/model.md): with tension allowed the LIGGGHTS coefficient rebounds
+        // at the requested e to ~1e-6 over e = 0.05..0.99 (the sqrt(5/6) is Antypov & Elliott's
+        // (2011) Hertzian correction); with the dashpot kept from pulling (modes 1, 3) the
+        // contact ends early and rebounds faster: e = 0.5 -> 0.550, 0.1 -> 0.253.
+        for e in [0.05, 0.1, 0.3, 0.5, 0.8, 0.95, 0.99] {
+            let a = hertz_damping_liggghts(e);
+            assert!((hertz_restitution(a, false) - e).abs() < 2e-6 * e, "e {e}: {}", hertz_restitution(a, false));
+        }
+        for (e, realised) in [(0.1, 0.2527), (0.5, 0.5503), (0.8, 0.8081)] {
+            assert!((hertz_restitution(hertz_damping_liggghts(e), true) - realised).abs() < 1e-4, "e {e}");
+        }
+        // The exact mapping hits e in modes 1 and 3 too.
+        let a = hertz_damping_exact(0.5, true).unwrap();
+        assert!((hertz_restitution(a, true) - 0.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_restitution_is_converged_in_the_ode_step() {
+        for (a, no_tension) in [(0.0, false), (0.3, false), (1.5, false), (0.6, true)] {
+            let (coarse, fine) = (hertz_restitution(a, no_tension), restitution_with_step(a, no_tension, 2e-5));
+            assert!((coarse - fine).abs() < 1e-6, "a {a}: {coarse} vs {fine}");
+        }
+        // The undamped contact lasts 3.218 time units (Hertz: 2.868 (5/4)^(2/5) in these units).
+        assert!((2.868f64 * 1.25f64.powf(0.4) - 3.218).abs() < 1e-3);
     }
 }
