@@ -8,6 +8,7 @@ mod integration {
     mod friction;
     mod fuzz;
     mod hertz_impacts;
+    mod hertz_mill;
     mod lanes;
     mod liggghts_variants;
     mod mill_energy;
