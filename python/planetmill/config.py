@@ -85,6 +85,19 @@ class MillConfig:
     # LIGGGHTS' variants of the contact law (docs/peer.md); the defaults are PFC's, the paper's.
     coulomb_normal: str = _DEFAULTS["coulomb_normal"]
     shear_history: str = _DEFAULTS["shear_history"]
+    # The contact law; Hertz-Mindlin reads the materials below (docs/model.md).
+    contact_law: str = _DEFAULTS["contact_law"]
+    ball_young: float = _DEFAULTS["ball_young"]
+    ball_poisson: float = _DEFAULTS["ball_poisson"]
+    ball_restitution: float = _DEFAULTS["ball_restitution"]
+    wall_young: float = _DEFAULTS["wall_young"]
+    wall_poisson: float = _DEFAULTS["wall_poisson"]
+    wall_restitution: float = _DEFAULTS["wall_restitution"]
+    lid_young: float = _DEFAULTS["lid_young"]
+    lid_poisson: float = _DEFAULTS["lid_poisson"]
+    lid_restitution: float = _DEFAULTS["lid_restitution"]
+    hertz_damping: str = _DEFAULTS["hertz_damping"]
+    hertz_impact_speed: float = _DEFAULTS["hertz_impact_speed"]
     gravity: float = _DEFAULTS["gravity"]
     # Time stepping.
     dt: float | None = _DEFAULTS["dt"]

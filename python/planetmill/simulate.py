@@ -168,6 +168,7 @@ def result_of(
 MAY_DIFFER_FROM_MILLED: tuple[str, ...] = (
     "local_damping", "viscous_normal", "viscous_shear", "dashpot_mode", "coulomb_normal", "shear_history",
     "ball_friction", "wall_friction", "liner_friction", "liner_viscous",
+    "ball_restitution", "wall_restitution", "lid_restitution", "hertz_damping", "hertz_impact_speed",
     "rolling_friction", "air_drag_cd", "air_density", "charge_damping",
     "seed", "settle_seconds", "neighbor_skin", "max_overlap_fraction", "dt",
 )  # fmt: skip
