@@ -4,6 +4,7 @@
 //! or ball-steps (large charges).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use planetmill::config::ContactLawKind;
 use planetmill::packing::{lattice_pile, scaled_bowl};
 use planetmill::{Mill, MillConfig, batch::run_batch};
 use std::hint::black_box;
@@ -19,6 +20,22 @@ fn bench_paper_mill(c: &mut Criterion) {
         mill.run(0.05, 0.0).unwrap();
         group.throughput(Throughput::Elements(10_000));
         group.bench_with_input(BenchmarkId::from_parameter(speed), &speed, |b, _| b.iter(|| mill.run_steps(black_box(10_000), 0).unwrap()));
+    }
+    group.finish();
+}
+
+/// One step of the paper's mill at 400 r/min under each contact law, at the same dt (2.5e-7 s)
+/// so that the two laws step the same motion's contacts; 10 000 steps per iteration. The target
+/// of issue 22: Hertz–Mindlin at most 1.2x the linear law.
+fn bench_contact_law(c: &mut Criterion) {
+    let mut group = c.benchmark_group("contact_law");
+    group.sample_size(20).measurement_time(Duration::from_secs(8));
+    for law in [ContactLawKind::Linear, ContactLawKind::HertzMindlin] {
+        let cfg = MillConfig { contact_law: law, settle_seconds: 0.2, dt: Some(2.5e-7), ..MillConfig::default() };
+        let mut mill = Mill::new(cfg).unwrap();
+        mill.run(0.05, 0.0).unwrap();
+        group.throughput(Throughput::Elements(10_000));
+        group.bench_function(law.name(), |b| b.iter(|| mill.run_steps(black_box(10_000), 0).unwrap()));
     }
     group.finish();
 }
@@ -96,5 +113,5 @@ fn bench_batch_lanes(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_paper_mill, bench_large_charges, bench_batch, bench_batch_lanes);
+criterion_group!(benches, bench_paper_mill, bench_contact_law, bench_large_charges, bench_batch, bench_batch_lanes);
 criterion_main!(benches);

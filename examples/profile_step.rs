@@ -4,7 +4,8 @@
 //! large charge instead, as in `benches/`: a lattice of n balls in a bowl filled to 35 %,
 //! settled 1 ms and milled 0.25 ms at dt = 1.5e-7 s, then `PLANETMILL_PROFILE_STEPS` steps
 //! (default 2e7 / n) on `PLANETMILL_PROFILE_THREADS` threads (default 1), with a neighbour
-//! skin of `PLANETMILL_PROFILE_SKIN` metres (default 1e-3).
+//! skin of `PLANETMILL_PROFILE_SKIN` metres (default 1e-3). `PLANETMILL_PROFILE_LAW=hertz_mindlin`
+//! runs the paper's mill under Hertz–Mindlin instead (at the same dt).
 //!
 //!     cargo build --release --example profile_step
 //!     target/release/examples/profile_step
@@ -33,7 +34,11 @@ fn main() {
         None => {
             // dt pinned to the step docs/performance.md's reference figures were taken at (the
             // default was 2.5e-7 s until dt unset came to mean the recommended 2.43e-7 s).
-            let mut mill = Mill::new(MillConfig { dt: Some(2.5e-7), ..MillConfig::default() }).expect("default config is valid");
+            let law = std::env::var("PLANETMILL_PROFILE_LAW")
+                .map_or(Ok(planetmill::config::ContactLawKind::Linear), |s| planetmill::config::ContactLawKind::parse(&s));
+            let contact_law = law.expect("PLANETMILL_PROFILE_LAW: linear or hertz_mindlin");
+            let cfg = MillConfig { dt: Some(2.5e-7), contact_law, ..MillConfig::default() };
+            let mut mill = Mill::new(cfg).expect("default config is valid");
             mill.run(0.01, 0.0).expect("settle and mill 0.01 s");
             mill
         }

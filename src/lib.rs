@@ -1,8 +1,8 @@
 //! planetmill: a discrete-element simulator of planetary ball mills.
 //!
 //! The modules mirror the physics: [`kinematics`] (the bowl's path and spin), [`walls`] (the
-//! cylinder and planes in the bowl frame), [`contact`] (the PFC linear model with slip and
-//! dashpots), [`integrator`] (leapfrog and local damping), [`energy`] (the ledger),
+//! cylinder and planes in the bowl frame), [`contact`] (the contact laws: PFC's linear
+//! law with slip and dashpots, and Hertz–Mindlin, composed of sub-models), [`integrator`] (leapfrog and local damping), [`energy`] (the ledger),
 //! [`neighbors`], [`impacts`] and [`monitor`]; [`mill`] runs the step loop and [`batch`] many
 //! mills at once. The model is stated in `docs/model.md`.
 //!
