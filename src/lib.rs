@@ -1,10 +1,10 @@
 //! planetmill: a discrete-element simulator of planetary ball mills.
 //!
 //! The modules mirror the physics: [`kinematics`] (the bowl's path and spin), [`walls`] (the
-//! cylinder and planes in the bowl frame), [`contact`] (the contact laws: PFC's linear
-//! law with slip and dashpots, and Hertz–Mindlin, composed of sub-models), [`integrator`] (leapfrog and local damping), [`energy`] (the ledger),
-//! [`neighbors`], [`impacts`] and [`monitor`]; [`mill`] runs the step loop and [`batch`] many
-//! mills at once. The model is stated in `docs/model.md`.
+//! cylinder and planes in the bowl frame), [`contact`] (the contact laws, composed of
+//! sub-models: PFC's linear law with slip and dashpots, and Hertz–Mindlin), [`integrator`]
+//! (leapfrog and local damping), [`energy`] (the ledger), [`neighbors`], [`impacts`] and
+//! [`monitor`]; [`mill`] runs the step loop and [`batch`] many mills at once. The model is stated in `docs/model.md`.
 //!
 //! ```
 //! use planetmill::{Mill, MillConfig, Term};
