@@ -63,6 +63,15 @@ def _restitution(v: float) -> str | None:
     return None if 0 < v <= 1 else "a number in (0, 1]"
 
 
+def _with_restitution(cfg: MillConfig, e: float) -> MillConfig:
+    """The restitution of every impact set to ``e``: under the linear law as the dashpots' beta(e)
+    (the binary restitution of a full dashpot), under Hertz–Mindlin as the materials' own."""
+    if cfg.contact_law == "hertz_mindlin":
+        return cfg.with_(ball_restitution=e, wall_restitution=e, lid_restitution=e)
+    beta = damping_from_restitution(e)
+    return cfg.with_(viscous_normal=beta, viscous_shear=beta)
+
+
 def _with_ball_diameter(cfg: MillConfig, d_mm: float, base: MillConfig, same_mass: bool) -> MillConfig:
     r = d_mm / 2000.0
     changes: dict[str, Any] = {
@@ -97,8 +106,8 @@ FACTORS: dict[str, Factor] = {
             lambda c, v, b: c.with_(ball_friction=v, wall_friction=v),
         ),
         Factor(
-            "restitution", "", "normal restitution e, set as V_dn = V_ds = beta(e)", _restitution,
-            lambda c, v, b: c.with_(viscous_normal=damping_from_restitution(v), viscous_shear=damping_from_restitution(v)),
+            "restitution", "", "normal restitution e: V_dn = V_ds = beta(e) (linear law), every impact's e (hertz_mindlin)",
+            _restitution, lambda c, v, b: _with_restitution(c, v),
         ),
     ]
 }

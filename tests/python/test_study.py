@@ -38,6 +38,13 @@ def test_restitution_maps_to_the_damping_ratio_of_that_binary_restitution():
     assert c.viscous_shear == beta
 
 
+def test_restitution_acts_on_the_hertz_mindlin_materials_under_that_law():
+    hertz = BASE.with_(contact_law="hertz_mindlin")
+    (_, _, c), = study.study_configs(hertz, "restitution", [0.6])
+    assert (c.ball_restitution, c.wall_restitution, c.lid_restitution) == (0.6, 0.6, 0.6)
+    assert c.viscous_normal == hertz.viscous_normal
+
+
 def test_other_factors_and_speeds():
     plan = configs("bowl-diameter", [60, 80], speeds=[200, 300])
     assert [(s, v) for s, v, _ in plan] == [(200, 60), (200, 80), (300, 60), (300, 80)]
