@@ -11,8 +11,8 @@
 //! operations in the same order: every lane is bit-identical to its own single run (tested).
 //! Contact starts and ends, impact events, histories and failures stay per lane, in f64.
 //!
-//! What runs in lanes ([`lane_shape`]): up to [`MAX_LANE_BALLS`] balls, no rolling resistance,
-//! air drag or charge damping, no settle that ends at rest, one thread. Everything else, and
+//! What runs in lanes ([`lane_shape`]): the linear contact law, up to [`MAX_LANE_BALLS`] balls,
+//! no rolling resistance, air drag or charge damping, no settle that ends at rest, one thread. Everything else, and
 //! a group in which any lane fails (an overlap, a blow-up, the energy check), runs the plain
 //! path from the group's start, so that errors and results are the single runs' own.
 //!
@@ -109,7 +109,7 @@ pub fn lane_shape(mill: &Mill) -> Option<LaneShape> {
 fn linear_laws(mill: &Mill) -> Option<PairLaws<LinearContactLaw>> {
     match mill.laws {
         ContactLaws::Linear(laws) => Some(laws),
-        ContactLaws::HertzMindlin(_) => None,
+        _ => None,
     }
 }
 

@@ -5,6 +5,7 @@
 //! -> dashpot and rolling dissipation at the mid-step velocities -> ledger.
 
 use crate::config::{MillConfig, check_duration};
+use crate::contact::material::with_laws;
 use crate::contact::{ContactLaws, Law, PairLaws};
 use crate::energy::{EnergyLedger, Term};
 use crate::error::{Error, Result};
@@ -292,10 +293,7 @@ impl Mill {
             return Ok(());
         }
         // The law is matched once here; the settle loop is compiled for each.
-        match self.laws {
-            ContactLaws::Linear(laws) => self.settle_with(laws),
-            ContactLaws::HertzMindlin(laws) => self.settle_with(laws),
-        }
+        with_laws!(self.laws, laws => self.settle_with(laws))
     }
 
     fn settle_with<L: Law>(&mut self, laws: PairLaws<L>) -> Result<()> {
@@ -386,10 +384,7 @@ impl Mill {
     fn run_steps_here(&mut self, n_steps: u64, sample_every: u64) -> Result<()> {
         let start = std::time::Instant::now();
         self.settle_here()?;
-        let outcome = match self.laws {
-            ContactLaws::Linear(laws) => self.mill_with(laws, n_steps, sample_every),
-            ContactLaws::HertzMindlin(laws) => self.mill_with(laws, n_steps, sample_every),
-        };
+        let outcome = with_laws!(self.laws, laws => self.mill_with(laws, n_steps, sample_every));
         self.wall_seconds += start.elapsed().as_secs_f64();
         outcome
     }

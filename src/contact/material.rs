@@ -62,6 +62,18 @@ pub enum ContactLaws {
     HertzMindlin(PairLaws<HertzMindlinLaw>),
 }
 
+/// `$body` with `$name` bound to the run's laws, compiled once per law: the one match over the
+/// laws (a new law is a new arm here).
+macro_rules! with_laws {
+    ($laws:expr, $name:ident => $body:expr) => {
+        match $laws {
+            $crate::contact::ContactLaws::Linear($name) => $body,
+            $crate::contact::ContactLaws::HertzMindlin($name) => $body,
+        }
+    };
+}
+pub(crate) use with_laws;
+
 impl ContactLaws {
     /// The laws of a validated `cfg`.
     pub fn of(cfg: &MillConfig) -> Result<Self> {

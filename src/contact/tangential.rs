@@ -8,7 +8,7 @@ use crate::config::ShearHistory;
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdValue};
 
-/// A tangential spring: its stiffness at an overlap, given the normal spring's there.
+/// A tangential spring: its stiffness at an overlap.
 pub trait ShearSpring<T: Lane>: Copy {
     /// Tangential stiffness k_t at `overlap` [N/m].
     fn stiffness(&self, overlap: T) -> T;
