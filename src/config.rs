@@ -785,6 +785,28 @@ mod tests {
     }
 
     #[test]
+    fn the_hertz_step_puts_50_steps_in_the_shortest_contact() {
+        // Agate on agate, r = 10 mm: Y* = 70e9 / (2 (1 - 0.17^2)) = 3.6041e10 Pa; ball-ball
+        // m* = m/2, R* = r/2; at 10 m/s t_c = 2.868 (m*^2 / (R* Y*^2 v))^(1/5) = 3.9153e-5 s (by
+        // hand), shorter than ball-wall's (m* = m, R* = r: 4.4977e-5 s), and far above the
+        // stability bound's 0.3 critical_dt, so dt = t_c / 50.
+        let c = MillConfig { contact_law: ContactLawKind::HertzMindlin, ..MillConfig::default() };
+        c.validate().unwrap();
+        let (m, r) = (c.ball_mass(), c.ball_radius);
+        let y = 70e9 / (2.0 * (1.0 - 0.17f64 * 0.17));
+        let t_bb = 2.868 * ((0.5 * m) * (0.5 * m) / (0.5 * r * y * y * 10.0)).powf(0.2);
+        assert!((t_bb - 3.9153e-5).abs() < 1e-8, "{t_bb}");
+        assert!((c.recommended_dt() - t_bb / 50.0).abs() < 1e-15);
+        assert!(0.3 * c.critical_dt() > c.recommended_dt());
+        // Faster impacts overlap more, stiffen the contact and shorten it: a smaller step.
+        let fast = MillConfig { hertz_impact_speed: 40.0, ..c.clone() };
+        assert!(fast.recommended_dt() < c.recommended_dt() && fast.critical_dt() < c.critical_dt());
+        // A step above the Hertz stability limit is refused, naming dt.
+        let bad = MillConfig { dt: Some(1.1 * c.critical_dt()), ..c };
+        assert!(matches!(bad.validate(), Err(Error::Config { field, .. }) if field == "dt"));
+    }
+
+    #[test]
     fn invalid_settings_name_the_field() {
         type Mutation = Box<dyn Fn(&mut MillConfig)>;
         let cases: Vec<(&str, Mutation)> = vec![
