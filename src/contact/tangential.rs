@@ -43,10 +43,16 @@ impl MindlinShear {
     }
 }
 
+/// Overlap below which Mindlin's stiffness is taken at this value [m]: a touching pair whose
+/// overlap rounds to 0 (its distance a last bit below 2 r) would have k_t = 0, and the slip
+/// increment (capped - F) / k_t of its stored force would not be finite. Far below any physical
+/// overlap (1e-15 m), so it changes nothing else.
+pub const MINDLIN_MIN_OVERLAP: f64 = 1e-15;
+
 impl<T: Lane> ShearSpring<T> for MindlinShear<T> {
     #[inline(always)]
     fn stiffness(&self, overlap: T) -> T {
-        self.factor * overlap.simd_sqrt()
+        self.factor * overlap.simd_max(splat::<T>(MINDLIN_MIN_OVERLAP)).simd_sqrt()
     }
 }
 
@@ -110,6 +116,22 @@ mod tests {
         let s = MindlinShear::new(1.5e10, 0.005);
         let d = 3e-5;
         assert!((s.stiffness(d) - 8.0 * 1.5e10 * (0.005f64 * d).sqrt()).abs() < 1e-6 * s.stiffness(d));
+    }
+
+    #[test]
+    fn a_contact_whose_overlap_rounds_to_zero_stays_finite() {
+        // A touching pair at overlap 0 with a stored shear force: no force, a finite slip work.
+        let law = crate::contact::HertzMindlinLaw::of_parts(
+            crate::contact::HertzSpring::new(3.6e10, 0.005),
+            crate::contact::StiffnessDashpots::new(0.16, 0.13, 0.0055),
+            MindlinShear::new(1.5e10, 0.005),
+            0.3,
+            crate::config::DashpotMode::Full,
+        );
+        let mut shear = Vec3::new(1e-3, 0.0, 0.0);
+        let out = law.apply(&mut shear, 0.0, &Vec3::new(0.0, 0.0, 1.0), &Vec3::new(0.5, 0.0, -0.2), 7.8e-7);
+        assert_eq!(shear, Vec3::zeros());
+        assert!(out.friction.is_finite() && out.strain_energy == 0.0 && out.force.iter().all(|c| c.is_finite()));
     }
 
     #[test]
