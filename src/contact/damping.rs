@@ -224,7 +224,9 @@ mod tests {
             let (coarse, fine) = (hertz_restitution(a, no_tension), restitution_with_step(a, no_tension, 2e-5));
             assert!((coarse - fine).abs() < 1e-6, "a {a}: {coarse} vs {fine}");
         }
-        // The undamped contact lasts 3.218 time units (Hertz: 2.868 (5/4)^(2/5) in these units).
-        assert!((2.868f64 * 1.25f64.powf(0.4) - 3.218).abs() < 1e-3);
+        // The undamped contact lasts 3.218 time units: Hertz's 2.868 (m*^2 / (R* Y*^2 v))^(1/5)
+        // with K = 4/3 Y* sqrt(R*) = m* and v = 1 is 2.868 (16/9)^(1/5) (the step of 8e-5 puts
+        // 40 000 steps in it).
+        assert!((2.868f64 * (16.0f64 / 9.0).powf(0.2) - 3.218).abs() < 1e-3);
     }
 }
