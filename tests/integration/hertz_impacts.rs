@@ -230,3 +230,28 @@ fn an_elastic_hertz_impact_stores_its_kinetic_energy_and_closes_the_ledger() {
     assert!(l.residual().abs() < 1e-6 * kinetic, "residual {:.3e} J of {kinetic:.3e} J", l.residual());
     assert_eq!(l[Term::ViscousNormal], 0.0);
 }
+
+#[test]
+fn the_lid_contacts_use_the_lids_material() {
+    // A ball hitting the lid (steel, 200 GPa) while the cylinder and bottom are agate: the
+    // contact lasts as Hertz says for the lid's Y*, not the wall's.
+    let v = 1.0;
+    let probe = config(1.0, 1.0);
+    let (r, m, h) = (probe.ball_radius, probe.ball_mass(), probe.bowl_height);
+    let (t_lid, delta_lid) = closed_forms(m, r, y_eff(E_BALL, NU_BALL, E_WALL, NU_WALL), v);
+    let (t_wall, _) = closed_forms(m, r, y_eff(E_BALL, NU_BALL, E_BALL, NU_BALL), v);
+    let cfg = MillConfig {
+        wall_young: E_BALL,
+        wall_poisson: NU_BALL,
+        lid_young: E_WALL,
+        lid_poisson: NU_WALL,
+        lid_restitution: 1.0,
+        ..config(1.0, t_lid / 2000.0)
+    };
+    let x = [Vec3::new(0.0, 0.0, h - r), Vec3::new(0.1, 0.0, 0.1)];
+    let mill = mill_with(cfg, &x, &[Vec3::new(0.0, 0.0, v), Vec3::zeros()], &[Vec3::zeros(); 2]);
+    let impact = run_impact(mill, |m| m.positions()[0].z + r - h, |m| -m.velocities()[0].z / v);
+    assert_within("lid t_c", impact.duration, t_lid, 0.01);
+    assert_within("lid delta_max", impact.overlap, delta_lid, 0.01);
+    assert!((t_wall / t_lid - 1.0).abs() > 0.1, "the two materials give distinguishable contacts");
+}
