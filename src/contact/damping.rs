@@ -203,8 +203,8 @@ mod tests {
     #[test]
     fn the_liggghts_form_is_exact_while_the_dashpot_may_pull_and_misses_when_it_may_not() {
         // Measured here (docs/model.md): with tension allowed the LIGGGHTS coefficient rebounds
-        // at the requested e to ~1e-6 over e = 0.05..0.99 (the sqrt(5/6) is Antypov & Elliott's
-        // (2011) Hertzian correction); with the dashpot kept from pulling (modes 1, 3) the
+        // at the requested e to ~1e-6 over e = 0.05..0.99 (issue 22 expected a miss here);
+        // with the dashpot kept from pulling (modes 1, 3) the
         // contact ends early and rebounds faster: e = 0.5 -> 0.550, 0.1 -> 0.253.
         for e in [0.05, 0.1, 0.3, 0.5, 0.8, 0.95, 0.99] {
             let a = hertz_damping_liggghts(e);
