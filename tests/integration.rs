@@ -7,6 +7,8 @@ mod integration {
     mod contact_law;
     mod friction;
     mod fuzz;
+    mod hertz_impacts;
+    mod hertz_mill;
     mod lanes;
     mod liggghts_variants;
     mod mill_energy;
