@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from planetmill import MillConfig, _core
+from planetmill import InstabilityError, MillConfig, _core
 from planetmill.simulate import MilledStart, milled_charge, simulate
 
 #: Fractions of the critical step studied, and the reference (a quarter of the smallest).
@@ -119,25 +119,28 @@ def case_config(case: str, seed: int) -> MillConfig:
     return MillConfig(seed=seed, **CASES[case])
 
 
-def run_case_seed(case: str, seed: int, seconds: float, fractions: list[float]) -> list[dict[str, Any]]:
-    """Mill one charge at the default step, then continue it at each fraction's step."""
-    os.nice(5)
+def run_one(case: str, seed: int, seconds: float, fraction: float) -> dict[str, Any]:
+    """Mill one charge at the default step (deterministic: every fraction of a seed continues
+    the same charge), then continue it at ``fraction`` of the critical step. A run that goes
+    unstable is a result too: the row says so."""
+    os.setpriority(os.PRIO_PROCESS, 0, max(5, os.getpriority(os.PRIO_PROCESS, 0)))
     base = case_config(case, seed)
     critical = _core.critical_dt(base.resolved().core_dict())
     charge = milled_charge(MilledStart(base, PREMILL_S))
-    rows = []
-    for f in fractions:
-        cfg = base.with_(dt=f * critical)
-        t0 = time.perf_counter()
+    cfg = base.with_(dt=fraction * critical)
+    row: dict[str, Any] = {"case": case, "seed": seed, "fraction": fraction, "dt": cfg.dt, "critical_dt": critical,
+                           "seconds": seconds}
+    t0 = time.perf_counter()
+    try:
         r = simulate(cfg, seconds=seconds, start=charge)
-        rows.append({
-            "case": case, "seed": seed, "fraction": f, "dt": cfg.dt, "critical_dt": critical, "seconds": seconds,
-            "energy_residual": float(r.summary["energy_residual"]), "steps": int(r.summary["steps"]),
-            "wall_seconds": time.perf_counter() - t0,
-            "observables": observables(r.summary, r.impacts, float(r.summary["seconds"])),
-            "impacts": plain(r.impacts),
-        })
-    return rows
+    except InstabilityError as e:
+        return {**row, "unstable": str(e), "wall_seconds": time.perf_counter() - t0}
+    return {
+        **row, "energy_residual": float(r.summary["energy_residual"]), "steps": int(r.summary["steps"]),
+        "wall_seconds": time.perf_counter() - t0,
+        "observables": observables(r.summary, r.impacts, float(r.summary["seconds"])),
+        "impacts": plain(r.impacts),
+    }
 
 
 def done_keys(path: Path) -> set[tuple[str, int, float]]:
@@ -150,24 +153,18 @@ def run(args: argparse.Namespace) -> None:
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     done = done_keys(path)
-    every = sorted({*FRACTIONS, REFERENCE})
+    every = [REFERENCE] if args.reference_only else sorted({*FRACTIONS, REFERENCE})
     jobs = []
     for case in args.cases or CASES:
         if case not in CASES:
             sys.exit(f"unknown case {case!r}: one of {', '.join(CASES)}")
         for seed in range(1, args.seeds + 1):
-            todo = [f for f in every if (case, seed, f) not in done]
-            if todo:
-                # Cost ~ sum of 1 / fraction steps over the critical step: the stiffest cases first.
-                crit = _core.critical_dt(case_config(case, seed).resolved().core_dict())
-                jobs.append((sum(1 / f for f in todo) / crit, case, seed, todo))
-    jobs.sort(reverse=True)
-    print(f"{len(jobs)} case-seed jobs to run, {len(done)} runs stored in {path}", flush=True)
+            jobs += [(case, seed, f) for f in every if (case, seed, f) not in done]
+    print(f"{len(jobs)} runs to make, {len(done)} stored in {path}", flush=True)
     with ProcessPoolExecutor(max_workers=args.workers) as pool, path.open("a") as out:
-        futures = {pool.submit(run_case_seed, case, seed, args.seconds, todo): (case, seed) for _, case, seed, todo in jobs}
+        futures = {pool.submit(run_one, case, seed, args.seconds, f): (case, seed, f) for case, seed, f in jobs}
         for fut in as_completed(futures):
-            for row in fut.result():
-                out.write(json.dumps(row) + "\n")
+            out.write(json.dumps(fut.result()) + "\n")
             out.flush()
             print(f"done {futures[fut]}", flush=True)
 
@@ -181,7 +178,8 @@ def load(path: Path) -> dict[tuple[str, float], dict[str, Any]]:
     rows = [json.loads(x) for x in path.read_text().splitlines() if x]
     groups: dict[tuple[str, float], list[dict[str, Any]]] = {}
     for r in rows:
-        groups.setdefault((r["case"], r["fraction"]), []).append(r)
+        if "unstable" not in r:
+            groups.setdefault((r["case"], r["fraction"]), []).append(r)
     pooled: dict[tuple[str, str], list[float]] = {}
     for (case, _), rs in groups.items():
         if len(rs) > 1:
@@ -231,10 +229,22 @@ def judge(data: dict[tuple[str, float], dict[str, Any]], case: str, f: float, na
     return diff, se, bias, bias_se, good or not judged(name)
 
 
+def unstable_runs(path: Path) -> dict[tuple[str, float], list[str]]:
+    """Per (case, fraction): the messages of the runs that went unstable."""
+    out: dict[tuple[str, float], list[str]] = {}
+    for r in (json.loads(x) for x in path.read_text().splitlines() if x):
+        if "unstable" in r:
+            out.setdefault((r["case"], r["fraction"]), []).append(f"seed {r['seed']}: {r['unstable']}")
+    return out
+
+
 def report(args: argparse.Namespace) -> None:
     data = load(Path(args.out))
+    unstable = unstable_runs(Path(args.out))
+    for (case, f), messages in sorted(unstable.items()):
+        print(f"UNSTABLE {case} at f = {f:g}: " + "; ".join(messages))
+    passing_all = set(FRACTIONS) - {f for _, f in unstable}
     cases = sorted({c for c, _ in data}, key=list(CASES).index)
-    passing_all = set(FRACTIONS)
     lines = []
     for case in cases:
         ref = data.get((case, REFERENCE))
@@ -300,6 +310,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--seconds", type=float, default=2.0, help="milled seconds per run after the shared start-up")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--reference-only", action="store_true", help="run only the reference step (more seeds for it)")
     parser.add_argument("--cases", nargs="*", help=f"subset of: {', '.join(CASES)}")
     parser.add_argument("--out", default="target/dt_study/runs.jsonl", help="JSON-lines store of the runs (resumable)")
     parser.add_argument("--report", action="store_true", help="analyse the stored runs instead of running")
