@@ -311,6 +311,12 @@ pub enum Range {
     Count,
     /// The time step: > 0 and at most [`MillConfig::critical_dt`]; unset: the recommended step.
     Step,
+    /// The bowl-to-disc speed ratio: 0 to [`MAX_SPEED_RATIO`].
+    SpeedRatio,
+    /// Gravity: 0 to [`MAX_GRAVITY`] [m/s^2].
+    Gravity,
+    /// The charge's damping rate: 0 to [`MAX_CHARGE_DAMPING`] [1/s].
+    DampingRate,
 }
 
 impl Range {
@@ -326,6 +332,17 @@ impl Range {
             },
             Range::Count => format!("1 to {MAX_BALLS}, filling at most 55 % of the bowl volume"),
             Range::Step => "> 0 and <= critical_dt (the stability limit); unset: recommended_dt".into(),
+            Range::SpeedRatio | Range::Gravity | Range::DampingRate => format!("0 to {}", self.cap()),
+        }
+    }
+
+    /// The largest value of a capped range (infinity for the others).
+    fn cap(self) -> f64 {
+        match self {
+            Range::SpeedRatio => MAX_SPEED_RATIO,
+            Range::Gravity => MAX_GRAVITY,
+            Range::DampingRate => MAX_CHARGE_DAMPING,
+            _ => f64::INFINITY,
         }
     }
 
@@ -339,8 +356,12 @@ impl Range {
             Range::NonNegative => "a number >= 0".to_string(),
             Range::Fraction if (0.0..1.0).contains(&v) => return Ok(()),
             Range::Fraction => format!("0 <= {field} < 1"),
+            Range::SpeedRatio | Range::Gravity | Range::DampingRate if (0.0..=self.cap()).contains(&v) => return Ok(()),
+            Range::SpeedRatio | Range::Gravity | Range::DampingRate => format!("a number from 0 to {}", self.cap()),
         };
-        Err(Error::config(field, v, &allowed))
+        // 1e30 as 1e30, not as thirty-one digits.
+        let shown = if v != 0.0 && !(1e-4..1e6).contains(&v.abs()) { format!("{v:e}") } else { v.to_string() };
+        Err(Error::config(field, shown, &allowed))
     }
 }
 
@@ -426,8 +447,8 @@ config_fields! {
     /// Distance from the disc axis to the bowl axis, R.
     disc_radius: f64 = 0.062_5, "m", NonNegative;
     /// Magnitude of the bowl-to-disc speed ratio (the bowl turns opposite to the disc).
-    speed_ratio: f64 = 1.82, "", NonNegative;
-    /// Reading of the speed ratio: 'paper' (PFC model) or 'disc-relative' (SPEC §2).
+    speed_ratio: f64 = 1.82, "", SpeedRatio;
+    /// Reading of the speed ratio: 'paper' (PFC model) or 'disc-relative' (docs/model.md §2).
     kinematics: KinematicsReading = KinematicsReading::Paper, "", Any;
     /// Disc speed n.
     speed_rpm: f64 = 400.0, "r/min", NonNegative;
@@ -457,14 +478,14 @@ config_fields! {
     viscous_normal: f64 = 0.6, "", NonNegative;
     /// Shear viscous critical-damping ratio V_ds.
     viscous_shear: f64 = 0.6, "", NonNegative;
-    /// PFC dashpot mode dp_mode, 0..3 (SPEC §5).
+    /// PFC dashpot mode dp_mode, 0..3 (docs/model.md §4, "Dashpot modes").
     dashpot_mode: DashpotMode = DashpotMode::Full, "", Any;
     /// Normal force of the Coulomb cap: 'spring' (mu F_n,spring, PFC and the paper) or 'total' (mu |spring + dashpot|, LIGGGHTS).
     coulomb_normal: CoulombNormal = CoulombNormal::Spring, "", Any;
     /// Stored shear force on a turning normal: 'rotate' (magnitude kept, PFC) or 'project' (projected only, LIGGGHTS).
     shear_history: ShearHistory = ShearHistory::Rotate, "", Any;
     /// Gravitational acceleration along -z, the bowl axis.
-    gravity: f64 = 9.81, "m/s^2", NonNegative;
+    gravity: f64 = 9.81, "m/s^2", Gravity;
     /// Time step; unset: the recommended step for these settings (MillConfig::recommended_dt).
     dt: Option<f64> = None, "s", Step;
     /// Settle time at rest under gravity before milling.
@@ -479,7 +500,7 @@ config_fields! {
     neighbor_skin: f64 = 1e-3, "m", NonNegative;
     /// Overlap, as a share of the ball radius, above which the run is stopped as unstable.
     max_overlap_fraction: f64 = 0.5, "", Positive;
-    /// Liner (ball-wall) friction coefficient used instead of min(ball, wall) when set (SPEC §8).
+    /// Liner (ball-wall) friction coefficient used instead of min(ball, wall) when set (docs/model.md §8).
     liner_friction: Option<f64> = None, "", NonNegative;
     /// Liner (ball-wall) viscous damping ratio, normal and shear, used instead of V_dn/V_ds at ball-wall contacts when set.
     liner_viscous: Option<f64> = None, "", NonNegative;
@@ -490,7 +511,7 @@ config_fields! {
     /// Air density (20 °C).
     air_density: f64 = 1.204, "kg/m^3", NonNegative;
     /// Linear damping rate of ball motion relative to the bowl caused by the charge (0: off).
-    charge_damping: f64 = 0.0, "1/s", NonNegative;
+    charge_damping: f64 = 0.0, "1/s", DampingRate;
 }
 
 /// Largest charge: ~3 KB a ball, so ten million balls take ~30 GB, more than a workstation has;
@@ -500,6 +521,18 @@ pub const MAX_BALLS: usize = 10_000_000;
 /// Largest ratio of bowl radius to ball radius (a million balls in one layer); beyond it the
 /// placement grid alone would not fit in memory.
 pub const MAX_BOWL_TO_BALL: f64 = 1000.0;
+
+/// Largest bowl-to-disc speed ratio: mills on the market run 1 to 3 (the paper's 1.82); 10
+/// leaves room for studies, and beyond it the bowl's spin, not the disc, is the whole machine.
+pub const MAX_SPEED_RATIO: f64 = 10.0;
+
+/// Largest gravity [m/s^2]: 100 g, ten times the disc's centripetal pull at 400 r/min; more
+/// is a typo (`1e9` crushes the charge into the floor and the settle blows up).
+pub const MAX_GRAVITY: f64 = 1000.0;
+
+/// Largest charge damping rate [1/s]: a relaxation time of 0.1 ms, far faster than a ball's
+/// flight (~10 ms); the loop's candidate spans 0 to 100 1/s.
+pub const MAX_CHARGE_DAMPING: f64 = 1e4;
 
 /// Largest default time step [s]: the energy-residual study in docs/validation.md.
 pub const ACCURATE_DT: f64 = 2.5e-7;
@@ -678,12 +711,34 @@ mod tests {
             ("ball_radius", Box::new(|c| c.ball_radius = 1e-12)),
             ("n_balls", Box::new(|c| c.n_balls = 20_000_000)),
             ("dt", Box::new(|c| c.viscous_normal = 9.6e307)),
+            ("gravity", Box::new(|c| c.gravity = 1e9)),
+            ("charge_damping", Box::new(|c| c.charge_damping = 1e300)),
+            ("speed_ratio", Box::new(|c| c.speed_ratio = 1e30)),
         ];
         for (field, mutate) in cases {
             let mut c = MillConfig::default();
             mutate(&mut c);
             match c.validate() {
                 Err(Error::Config { field: f, .. }) => assert_eq!(f, field),
+                other => panic!("expected a config error on {field}, got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn capped_settings_accept_their_cap_and_refuse_past_it() {
+        let caps: [(&str, fn(&mut MillConfig, f64), f64); 3] = [
+            ("speed_ratio", |c, v| c.speed_ratio = v, MAX_SPEED_RATIO),
+            ("gravity", |c, v| c.gravity = v, MAX_GRAVITY),
+            ("charge_damping", |c, v| c.charge_damping = v, MAX_CHARGE_DAMPING),
+        ];
+        for (field, set, cap) in caps {
+            let mut c = MillConfig::default();
+            set(&mut c, cap);
+            assert!(c.validate().is_ok(), "{field} = {cap} is allowed");
+            set(&mut c, cap * (1.0 + 1e-12));
+            match c.validate() {
+                Err(e @ Error::Config { .. }) => assert!(e.to_string().contains(&format!("{field} = ")), "{e}"),
                 other => panic!("expected a config error on {field}, got {other:?}"),
             }
         }

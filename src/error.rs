@@ -14,12 +14,15 @@ pub enum Error {
         allowed: String,
     },
     /// The integration blew up.
-    #[error("simulation became unstable at step {step} (t = {time:.6e} s), ball {ball}: {what}")]
+    #[error("simulation became unstable {}, ball {ball}: {what}", when(*.step, *.time, *.settle))]
     Unstable {
         /// Step count since the start of milling (negative during the settle phase).
         step: i64,
-        /// Milling time at the failure [s].
+        /// Milling time at the failure [s] (negative during the settle phase).
         time: f64,
+        /// During the settle: the steps it had made and its time so far [s], as the message
+        /// counts them (a user never sees the negative clock).
+        settle: Option<(u64, f64)>,
         /// Index of the offending ball.
         ball: usize,
         /// What was seen and the likely cause.
@@ -28,6 +31,14 @@ pub enum Error {
     /// A saved state could not be restored.
     #[error("invalid state: {0}")]
     State(String),
+}
+
+/// When a run became unstable, in the words of its phase.
+fn when(step: i64, time: f64, settle: Option<(u64, f64)>) -> String {
+    match settle {
+        Some((k, t)) => format!("during the settle at its step {k} ({t:.6e} s into the settle, before milling)"),
+        None => format!("at step {step} (t = {time:.6e} s)"),
+    }
 }
 
 impl Error {

@@ -660,9 +660,16 @@ impl Mill {
     }
 
     fn unstable(&self, ball: usize, what: String) -> Error {
+        // The settle counts from its own start: step_index runs from -settle_steps up to 0.
+        let settle_steps = (self.cfg.settle_seconds / self.cfg.dt()).round() as i64;
+        let settle = (!self.milling).then(|| {
+            let k = (self.step_index + settle_steps).max(0);
+            (k as u64, k as f64 * self.cfg.dt())
+        });
         Error::Unstable {
             step: self.step_index,
             time: self.time(),
+            settle,
             ball,
             what: format!("{what}; likely cause: dt = {:.3e} s too large for the stiffness, or too much damping", self.cfg.dt()),
         }

@@ -82,6 +82,29 @@ fn a_blow_up_names_the_step_and_the_ball() {
 }
 
 #[test]
+fn a_blow_up_in_the_settle_counts_the_settles_own_steps() {
+    // The 60 % overlap of the test above, met 7 steps into a 1 ms settle: the message counts
+    // the settle's steps and time from its start, never the negative clock before milling.
+    let cfg = MillConfig { settle_seconds: 1e-3, dt: Some(2.5e-7), ..free_space(2) };
+    let c = Vec3::new(0.0, 0.0, 0.2);
+    let mut mill = Mill::new(cfg).unwrap();
+    let mut state = mill.state();
+    assert_eq!((state.step_index, state.milling), (-4000, false));
+    state.positions = vec![c, c + Vec3::new(0.014, 0.0, 0.0)];
+    state.velocities = vec![Vec3::zeros(); 2];
+    state.spins = vec![Vec3::zeros(); 2];
+    state.pair_contacts.clear();
+    state.step_index = -4000 + 7;
+    mill.restore(state).unwrap();
+    let err = mill.settle().unwrap_err();
+    let Error::Unstable { step, settle, .. } = &err else { panic!("expected an instability error, got {err:?}") };
+    assert_eq!((*step, *settle), (-3993, Some((7, 7.0 * 2.5e-7))));
+    let text = err.to_string();
+    assert!(text.contains("during the settle at its step 7 (1.750000e-6 s into the settle"), "{text}");
+    assert!(!text.contains("step -"), "{text}");
+}
+
+#[test]
 fn energy_appearing_without_input_stops_the_run() {
     // Two balls restored 30 % of a radius into each other: the spring releases ~6 kJ that no wall
     // or gravity supplied. The overlap is under the blow-up limit, so the energy guard must act.
