@@ -569,7 +569,7 @@ impl Mill {
         self.ledger.kinetic = self.kinetic_lab();
         let kinetic_bowl = self.kinetic_bowl();
         let positions = if self.series.record_balls { Some(self.positions_bowl()) } else { None };
-        self.series.push(self.time(), &self.ledger, kinetic_bowl, positions.as_deref(), &self.v);
+        self.series.push(self.time(), &self.ledger, kinetic_bowl, positions.as_deref(), &self.v, &self.w);
     }
 
     /// Step on `threads` threads (0: all cores; default 1). Charges of fewer than

@@ -35,12 +35,14 @@ pub const SERIES_NAMES: [&str; SERIES_LEN] = {
 pub struct Series {
     /// Scalar columns, named by [`SERIES_NAMES`] [s or J].
     pub columns: [Vec<f64>; SERIES_LEN],
-    /// Record ball positions (bowl frame) and velocities (lab frame) with each sample.
+    /// Record ball positions (bowl frame), velocities and spins (lab frame) with each sample.
     pub record_balls: bool,
     /// Ball centres in bowl coordinates per sample, flattened [m].
     pub positions_bowl: Vec<Vec3>,
     /// Ball velocities per sample, flattened [m/s], lab frame.
     pub velocities: Vec<Vec3>,
+    /// Ball angular velocities per sample, flattened [rad/s], lab frame.
+    pub spins: Vec<Vec3>,
 }
 
 impl Series {
@@ -59,6 +61,7 @@ impl Series {
         self.columns.iter_mut().for_each(Vec::clear);
         self.positions_bowl.clear();
         self.velocities.clear();
+        self.spins.clear();
     }
 
     /// The column called `name`.
@@ -66,8 +69,16 @@ impl Series {
         SERIES_NAMES.iter().position(|n| *n == name).map(|k| self.columns[k].as_slice())
     }
 
-    /// Append one sample.
-    pub fn push(&mut self, time: f64, l: &EnergyLedger, kinetic_rel: f64, positions_bowl: Option<&[Vec3]>, velocities: &[Vec3]) {
+    /// Append one sample; the ball arrays only with `positions_bowl` (when recording balls).
+    pub fn push(
+        &mut self,
+        time: f64,
+        l: &EnergyLedger,
+        kinetic_rel: f64,
+        positions_bowl: Option<&[Vec3]>,
+        velocities: &[Vec3],
+        spins: &[Vec3],
+    ) {
         let head = [time, l[Term::WallWork], l.kinetic, kinetic_rel, l.strain];
         let sinks = Term::ALL.iter().filter(|t| t.is_sink()).map(|&t| l[t]);
         let tail = [l[Term::GravityWork], l.residual(), l.dissipated()];
@@ -78,6 +89,7 @@ impl Series {
         if let Some(p) = positions_bowl {
             self.positions_bowl.extend_from_slice(p);
             self.velocities.extend_from_slice(velocities);
+            self.spins.extend_from_slice(spins);
         }
     }
 }
@@ -111,7 +123,7 @@ mod tests {
             l.terms[t] = k as f64 + 1.0;
         }
         let mut s = Series::default();
-        s.push(0.5, &l, 0.0, None, &[]);
+        s.push(0.5, &l, 0.0, None, &[], &[]);
         for t in Term::ALL {
             assert_eq!(s.column(t.name()), Some(&[l[t]][..]), "{}", t.name());
         }

@@ -188,8 +188,8 @@ def record(
 
 
 def write_result(result: Any, out_dir: str | Path, frame: str = "bowl", name: str = "planetmill") -> Path:
-    """VTK frames of a run recorded with ``simulate(..., record_balls=True)`` (no spins: the
-    series does not keep them; use ``record`` for spins)."""
+    """VTK frames of a run recorded with ``simulate(..., record_balls=True)``, spins included
+    (a series from before planetmill 0.2 has none: then the frames lack ``spin``)."""
     s = result.series
     if "positions_bowl" not in s:
         raise PlanetmillError("the run has no ball paths: simulate with record_balls=True")
@@ -200,7 +200,8 @@ def write_result(result: Any, out_dir: str | Path, frame: str = "bowl", name: st
     lab = np.empty_like(pos)
     for k in range(len(t)):
         lab[k] = _rotate(pos[k], float(m["angle"][k])) + np.array([m["centre_x"][k], m["centre_y"][k], 0.0])
-    return write_series(out_dir, cfg, t, lab, np.asarray(s["velocities"], float), None, frame=frame, name=name)
+    spins = np.asarray(s["spins"], float) if "spins" in s else None
+    return write_series(out_dir, cfg, t, lab, np.asarray(s["velocities"], float), spins, frame=frame, name=name)
 
 
 __all__ = ["FRAMES", "bowl_surface", "read_pvd", "record", "write_pvd", "write_result", "write_series"]

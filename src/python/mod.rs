@@ -228,7 +228,7 @@ impl PyMill {
     }
 
     /// The sampled series: a dict of 1-D arrays (``time`` [s] and the energy sums [J]); with
-    /// ``record_balls``, also ``positions_bowl`` and ``velocities`` of shape (samples, N, 3).
+    /// ``record_balls``, also ``positions_bowl``, ``velocities`` and ``spins`` of shape (samples, N, 3).
     fn series<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = self.inner.series();
         let d = PyDict::new(py);
@@ -242,7 +242,9 @@ impl PyMill {
             let pos = numpy::ndarray::Array3::from_shape_vec(shape, flat(&s.positions_bowl)).map_err(|e| Error::State(e.to_string()))?;
             let vel = numpy::ndarray::Array3::from_shape_vec(shape, flat(&s.velocities)).map_err(|e| Error::State(e.to_string()))?;
             d.set_item("positions_bowl", pos.into_pyarray(py))?;
+            let spins = numpy::ndarray::Array3::from_shape_vec(shape, flat(&s.spins)).map_err(|e| Error::State(e.to_string()))?;
             d.set_item("velocities", vel.into_pyarray(py))?;
+            d.set_item("spins", spins.into_pyarray(py))?;
         }
         Ok(d)
     }
