@@ -50,6 +50,21 @@ class CheckpointWriteError(StateError):
         self.series = series
 
 
+class CheckpointInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a checkpointed run; the run so far was saved (``saved``) to ``path``,
+    or could not be (``saved`` False, the message says why). A KeyboardInterrupt still."""
+
+    def __init__(self, path: str | Path, milled_seconds: float, saved: bool, why: str = ""):
+        if saved:
+            text = f"the run so far ({milled_seconds:.4g} s milled) is saved in {path}; the same command resumes it"
+        else:
+            text = f"nothing saved in {path}: {why}"
+        super().__init__(text)
+        self.path = Path(path)
+        self.milled_seconds = milled_seconds
+        self.saved = saved
+
+
 def _code_version() -> str:
     from .store import CODE_VERSION
 
@@ -166,12 +181,34 @@ def run_with_checkpoints(
     chunks of whole sampling intervals, so the series is the same as an uninterrupted run's.
     ``on_progress(milled_seconds)`` is called after each chunk (a progress bar). A checkpoint
     that cannot be written mid-run is warned about and the run goes on; if the closing one
-    cannot be written, CheckpointWriteError carries the finished run.
+    cannot be written, CheckpointWriteError carries the finished run. Ctrl-C (KeyboardInterrupt)
+    saves the run as it stands and raises CheckpointInterrupted saying where (before milling
+    starts there is nothing to save: it says so).
     """
     cfg = config.resolved()
     if not (math.isfinite(every_wall_seconds) and every_wall_seconds > 0):
         raise StateError(f"invalid option: checkpoint interval {every_wall_seconds}: a number > 0 s")
     resumed = Path(path).exists()
+    try:
+        return _run(cfg, seconds, path, sample_interval, every_wall_seconds, on_progress, resumed)
+    except CheckpointInterrupted:
+        raise
+    except KeyboardInterrupt:
+        why = "the checkpoint there is as it was" if resumed else "interrupted before milling started"
+        raise CheckpointInterrupted(path, 0.0, False, why) from None
+
+
+def _run(
+    cfg: MillConfig,
+    seconds: float,
+    path: str | Path,
+    sample_interval: float,
+    every_wall_seconds: float,
+    on_progress: Callable[[float], None] | None,
+    resumed: bool,
+) -> tuple[Any, dict[str, np.ndarray], bool]:
+    """``run_with_checkpoints`` past its checks; Ctrl-C while milling saves here."""
+    series: dict[str, np.ndarray] = {}
     if resumed:
         mill, _, stored_interval, series = load(path, cfg)
         if stored_interval != sample_interval:
@@ -179,7 +216,6 @@ def run_with_checkpoints(
     else:
         mill = _core.Mill(cfg.core_dict())
         mill.settle()
-        series = {}
     dt = cfg.step_s
     every = max(1, round(sample_interval / dt))
     total = round(seconds / dt)
@@ -200,17 +236,26 @@ def run_with_checkpoints(
 
     if on_progress is not None:
         on_progress(max(0, mill.step_index) * dt)
-    while mill.step_index < total:
-        n = min(chunk, total - mill.step_index)
-        mill.run_steps(n, every)
-        if on_progress is not None:
-            on_progress(mill.step_index * dt)
-        if time.monotonic() - last >= every_wall_seconds:
-            try:
-                save(path, mill, cfg, sample_interval, merged())
-            except OSError as e:
-                warnings.warn(f"checkpoint {path} could not be written ({e.strerror or e}); the run goes on", stacklevel=2)
-            last = time.monotonic()
+    try:
+        while mill.step_index < total:
+            n = min(chunk, total - mill.step_index)
+            mill.run_steps(n, every)
+            if on_progress is not None:
+                on_progress(mill.step_index * dt)
+            if time.monotonic() - last >= every_wall_seconds:
+                try:
+                    save(path, mill, cfg, sample_interval, merged())
+                except OSError as e:
+                    warnings.warn(f"checkpoint {path} could not be written ({e.strerror or e}); the run goes on", stacklevel=3)
+                last = time.monotonic()
+    except KeyboardInterrupt:
+        # Ctrl-C lands between chunks (the kernel steps a chunk without Python): the mill is
+        # whole, so keep what was milled rather than lose up to a checkpoint interval of it.
+        try:
+            save(path, mill, cfg, sample_interval, merged())
+        except OSError as e:
+            raise CheckpointInterrupted(path, mill.step_index * dt, False, f"it could not be written ({e.strerror or e})") from None
+        raise CheckpointInterrupted(path, mill.step_index * dt, True) from None
     full = merged()
     try:
         save(path, mill, cfg, sample_interval, full)

@@ -47,6 +47,33 @@ class Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = NEGATIVE_NUMBER
 
+    def _get_values(self, action: argparse.Action, arg_strings: list[str]) -> Any:
+        # argparse drops a lone "--" given as an option's value (`--checkpoint-every=--`) and
+        # hands the option an empty list; read it as the value it is, which the type refuses.
+        if action.option_strings and action.nargs is None and arg_strings == ["--"]:
+            return self._get_value(action, "--")
+        return super()._get_values(action, arg_strings)
+
+
+_NUMBER_WITH_SUFFIX = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S+)\s*$")
+
+
+def number(unit: str = "") -> Callable[[str], float]:
+    """An argparse type: a plain number, read in ``unit``; ``400rpm`` is refused saying that
+    the unit is implied."""
+
+    def parse(text: str) -> float:
+        try:
+            return float(text)
+        except ValueError:
+            pass
+        m = _NUMBER_WITH_SUFFIX.match(text)
+        if m and unit:
+            raise argparse.ArgumentTypeError(f"{text!r}: a plain number; the unit ({unit}) is implied: write {m.group(1)}")
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number" + (f" [{unit}]" if unit else ""))
+
+    return parse
+
 #: The subcommands other modules add, by name, and the module of each (it has
 #: ``add_subcommand(subparsers, add_model_options)``, which adds that name). Only the module of
 #: the command being run is imported: the loop's, the report's and the study's pull in scipy
@@ -63,22 +90,24 @@ SUBCOMMANDS: dict[str, str] = {
 def add_model_options(p: argparse.ArgumentParser, seconds: bool = True, speed: bool = True) -> None:
     """The model options shared by ``simulate``, ``sweep``, ``loop`` and ``study``."""
     g = p.add_argument_group("model options")
-    g.add_argument("--config", metavar="FILE.toml", help="settings file (flat name = value; optional [run] table)")
+    g.add_argument("--config", metavar="FILE.toml", help="settings file: name = value lines, SI units, at the top or in a [mill] "
+                   "table (as examples/my_mill.toml); optional [run] table with seconds and sample_interval")
     if speed:
-        g.add_argument("--speed", type=float, metavar="RPM", help=f"disc speed [r/min] (default {default('speed_rpm'):g})")
-    g.add_argument("--local-damping", type=float, metavar="A", help=f"PFC local damping L_d, 0 <= A < 1 (default {default('local_damping'):g})")
-    g.add_argument("--viscous", type=float, metavar="B", help=f"V_dn = V_ds, critical-damping ratio (default {default('viscous_normal'):g})")
-    g.add_argument("--viscous-normal", type=float, metavar="B", help="V_dn alone")
-    g.add_argument("--viscous-shear", type=float, metavar="B", help="V_ds alone")
+        g.add_argument("--speed", type=number("r/min"), metavar="RPM", help=f"disc speed [r/min] (default {default('speed_rpm'):g})")
+    g.add_argument("--local-damping", type=number(), metavar="A", help=f"PFC local damping L_d, 0 <= A < 1 (default {default('local_damping'):g})")
+    g.add_argument("--viscous", type=number(), metavar="B", help=f"V_dn = V_ds, critical-damping ratio (default {default('viscous_normal'):g})")
+    g.add_argument("--viscous-normal", type=number(), metavar="B", help="V_dn alone")
+    g.add_argument("--viscous-shear", type=number(), metavar="B", help="V_ds alone")
     g.add_argument("--dashpot-mode", type=int, choices=[0, 1, 2, 3], help=f"PFC dp_mode (default {default('dashpot_mode')})")
     g.add_argument("--kinematics", choices=["paper", "disc-relative"], help=f"reading of the speed ratio (default {default('kinematics')})")
-    g.add_argument("--settle", type=float, metavar="S", help=f"settle time at rest before milling [s] (default {default('settle_seconds'):g})")
+    g.add_argument("--settle", type=number("s"), metavar="S", help=f"settle time at rest before milling [s] (default {default('settle_seconds'):g})")
     if seconds:
-        g.add_argument("--seconds", type=float, metavar="S", help=f"milled time [s] (default {DEFAULT_SECONDS})")
-    g.add_argument("--dt", type=float, metavar="DT", help=f"time step [s] (default: recommended, at most {ACCURATE_DT:g})")
+        g.add_argument("--seconds", type=number("s"), metavar="S", help=f"milled time [s] (default {DEFAULT_SECONDS})")
+    g.add_argument("--dt", type=number("s"), metavar="DT", help=f"time step [s] (default: recommended, at most {ACCURATE_DT:g})")
     g.add_argument("--balls", type=int, metavar="N", help=f"number of balls (default {default('n_balls')})")
     g.add_argument("--seed", type=int, metavar="K", help=f"seed of the ball placement (default {default('seed')})")
     g.add_argument("--json", action="store_true", help="print one JSON object")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar (one is shown on stderr when that is a terminal)")
 
 
 def _finite(name: str, value: float | None) -> None:
@@ -115,8 +144,8 @@ def config_from_args(args: argparse.Namespace, resolve: bool = True) -> tuple[Mi
         if isinstance(value, float):
             _finite(flag, value)
         changes[key] = value
-    given = cfg.with_(**changes)
     try:
+        given = cfg.with_(**changes)
         cfg = given.resolved()
     except ConfigError as e:
         raise ConfigError(f"{e} (check the matching option or config setting)") from None
@@ -375,7 +404,7 @@ def write_vtk(result: SimulationResult, out_dir: str | Path, every_seconds: floa
             keep[-1] = len(t) - 1
         else:
             keep.append(len(t) - 1)
-    series = {k: np.asarray(result.series[k])[keep] for k in ("time", "positions_bowl", "velocities")}
+    series = {k: np.asarray(result.series[k])[keep] for k in ("time", "positions_bowl", "velocities", "spins") if k in result.series}
     return write_result(SimpleNamespace(series=series, config=result.config), out_dir)
 
 
@@ -393,10 +422,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="run one simulation and print its summary")
     add_model_options(p)
     p.add_argument("--checkpoint", metavar="FILE", help="checkpoint file: resume from it if it holds this run, save to it as the run goes")
-    p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S", help="wall seconds between checkpoints (default 60)")
+    p.add_argument("--checkpoint-every", type=number("s"), default=60.0, metavar="S", help="wall seconds between checkpoints (default 60)")
     p.add_argument("--vtk", metavar="DIR", help="write the run as a ParaView series here (.vtu frames + planetmill.pvd)")
-    p.add_argument("--vtk-every", type=float, default=0.01, metavar="S", help="milled seconds between VTK frames (default 0.01)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (it is shown on stderr when that is a terminal)")
+    p.add_argument("--vtk-every", type=number("s"), default=0.01, metavar="S", help="milled seconds between VTK frames (default 0.01)")
     p.set_defaults(func=cmd_simulate)
     command = next((a for a in (argv or []) if not a.startswith("-")), None)
     if command in SUBCOMMANDS:
@@ -424,9 +452,16 @@ def main(argv: list[str] | None = None) -> int:
     except (PlanetmillError, ValueError) as e:
         print(f"planetmill {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"planetmill {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        # A run that could keep its work says where (`simulate --checkpoint`: CheckpointInterrupted).
+        print(f"planetmill {args.command}: interrupted" + (f"; {e}" if str(e) else ""), file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of stdout went away (`--json | head -c 300`): stop quietly, as a shell tool
+        # killed by SIGPIPE does; stdout goes to /dev/null so the exit flush cannot fail again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

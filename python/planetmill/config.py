@@ -8,8 +8,10 @@ recommended step, so this module only carries the settings and reads files.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import numbers
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,12 +106,17 @@ class MillConfig:
     # Anything the core does not know is refused; `extra` is never sent to it.
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
+    def __post_init__(self) -> None:
+        # Refuse a bad value where it is written (``MillConfig(ball_radius=20)``), not at the
+        # first run; a copy (``with_``, ``dataclasses.replace``) is checked the same way.
+        _check(self.core_dict())
+
     def with_(self, **changes: Any) -> MillConfig:
         """A copy with some settings changed; unknown names raise ConfigError."""
         names = {f.name for f in dataclasses.fields(self)}
         unknown = sorted(set(changes) - names)
         if unknown:
-            raise ConfigError(f"invalid config: unknown setting {unknown[0]!r}; allowed: {', '.join(sorted(names))}")
+            raise ConfigError(f"invalid config: {_unknown(unknown[0], names - {'extra'})}")
         return dataclasses.replace(self, **changes)
 
     def core_dict(self) -> dict[str, Any]:
@@ -150,16 +157,12 @@ class MillConfig:
         names = {f.name for f in dataclasses.fields(cls)} - {"extra"}
         unknown = sorted(set(data) - names)
         if unknown:
-            raise ConfigError(
-                f"invalid config ({source}): unknown setting {unknown[0]!r}; allowed: {', '.join(sorted(names))}"
-            )
-        cfg = cls(**data)
-        # Let the core name the first bad value now rather than at the first run.
+            raise ConfigError(f"invalid config ({source}): {_unknown(unknown[0], names)}")
+        # The core names the first bad value now rather than at the first run.
         try:
-            cfg.resolved()
+            return cls(**data)
         except ConfigError as e:
             raise ConfigError(f"{e} ({source})") from None
-        return cfg
 
     @classmethod
     def from_toml(cls, path: str | Path) -> MillConfig:
@@ -171,6 +174,33 @@ class MillConfig:
             table = data.pop("mill")
             data = {**data, **table}
         return cls.from_dict(data, source=str(path))
+
+
+def _unknown(name: str, names: set[str]) -> str:
+    """The words for an unknown setting: the nearest names if it looks like a typo of one."""
+    near = difflib.get_close_matches(name, sorted(names), n=2, cutoff=0.7)
+    if near:
+        return f"unknown setting {name!r}: did you mean {' or '.join(near)}?"
+    return f"unknown setting {name!r}; allowed: {', '.join(sorted(names))}"
+
+
+#: The SI unit of each setting (``config_schema``).
+_UNITS: dict[str, str] = {entry["name"]: entry["unit"] for entry in _core.config_schema()}
+_REFUSED = re.compile(r"^invalid config: (\w+) = ")
+
+
+def _check(settings: dict[str, Any]) -> None:
+    """ConfigError naming the first bad setting (the core's check), with a hint that settings
+    are SI when a refused length is a metre or more (``ball_radius = 20`` meant in mm)."""
+    try:
+        _core.validate_config(settings)
+    except ConfigError as e:
+        m = _REFUSED.match(str(e))
+        name = m.group(1) if m else ""
+        value = settings.get(name)
+        if _UNITS.get(name) == "m" and isinstance(value, numbers.Real) and not isinstance(value, bool) and float(value) >= 1:
+            raise ConfigError(f"{e}; settings are SI units: {name} is in m ({value:g} mm would be {float(value) * 1e-3:g})") from None
+        raise
 
 
 _CORE_NAMES = [entry["name"] for entry in _core.config_schema()]

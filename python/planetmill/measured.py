@@ -2,7 +2,8 @@
 
 Columns: ``speed_rpm`` and ``power_w`` (required); ``power_sd_w``, ``kinetic_per_ball_j``,
 ``friction_power_w``, ``kinetic_rel_per_ball_j`` (optional). Lines starting with ``#`` are
-comments. Every problem is reported as a DataError naming the file, the row and the column.
+comments. Every problem is reported as a DataError naming the file, the line (counted in the
+file, comments and blank lines included, from 1) and the column.
 """
 
 from __future__ import annotations
@@ -124,6 +125,7 @@ def parse_measured(text: str, source: str) -> Measured:
     if missing:
         raise DataError(f"{source}: missing column {missing[0]!r} (required: {', '.join(REQUIRED)})")
     values: dict[str, list[float]] = {h: [] for h in header}
+    line_of: list[int] = []  # the file line of each data row
     for (line_no, _), row in zip(lines[1:], rows[1:]):
         if len(row) != len(header):
             raise DataError(f"{source}, line {line_no}: {len(row)} fields, the header has {len(header)}")
@@ -141,13 +143,21 @@ def parse_measured(text: str, source: str) -> Measured:
             if h != "speed_rpm" and v < 0:
                 raise DataError(f"{source}, line {line_no}, column {h}: {v:g} must be >= 0 {UNITS[h]}")
             values[h].append(v)
+        if "friction_power_w" in header and values["friction_power_w"][-1] > values["power_w"][-1]:
+            raise DataError(
+                f"{source}, line {line_no}, column friction_power_w: {values['friction_power_w'][-1]:g} W exceeds "
+                f"power_w {values['power_w'][-1]:g} W: friction is a part of the input power"
+            )
+        line_of.append(line_no)
     speeds = np.array(values["speed_rpm"])
     if len(speeds) < 2:
         raise DataError(f"{source}: {len(speeds)} data row(s); the loop needs at least two speeds")
     seen: dict[float, int] = {}
     for i, s in enumerate(speeds):
         if s in seen:
-            raise DataError(f"{source}: speed {s:g} r/min appears twice (rows {seen[s] + 1} and {i + 1}); give one row per speed")
+            raise DataError(
+                f"{source}, lines {line_of[seen[s]]} and {line_of[i]}: speed {s:g} r/min appears twice; give one row per speed"
+            )
         seen[s] = i
     columns = {c: np.array(values[c]) for c in OBSERVABLES if c in values}
     sd = np.array(values["power_sd_w"]) if "power_sd_w" in values else None

@@ -270,20 +270,59 @@ def simulate(
 ) -> SimulationResult:
     """Settle the charge, mill for ``seconds`` and return the series and the summary.
 
-    ``settled``: a charge settled already (``settle_charge`` of a config that differs from this
-    one in ``speed_rpm`` and ``ramp_seconds`` at most): the run continues from it instead of
-    settling, bit-identical to a run that settles itself (``wall_seconds`` counts that settle).
+    Arguments:
 
-    ``start``: continue a charge in motion instead (a ``MilledStart``, made here, or its
-    ``MilledCharge`` made already), past the start-up; ``summary['premilled_seconds']`` says
-    how long it had milled. ConfigError if this config may not continue it.
+    - ``config``: the mill's settings (``MillConfig``, SI units; default the paper's mill).
+    - ``seconds``: milled time [s] after the settle (default 2.0), a finite number > 0.
+    - ``sample_interval``: spacing of the series' samples [s] (default 1e-3).
+    - ``record_balls``: also keep ``positions_bowl`` [m], ``velocities`` [m/s] and ``spins``
+      [rad/s] of every ball at every sample (``series``; the VTK output and ``motion`` read them).
+    - ``keep_impact_log``: keep one row per impact in ``result.impact_log`` (``impacts``
+      always holds their statistics).
+    - ``settled``: a charge settled already (``settle_charge`` of a config that differs from
+      this one in ``speed_rpm`` and ``ramp_seconds`` at most): the run continues from it instead
+      of settling, bit-identical to a run that settles itself (``wall_seconds`` counts that
+      settle).
+    - ``start``: continue a charge in motion instead (a ``MilledStart``, made here, or its
+      ``MilledCharge`` made already), past the start-up; ``summary['premilled_seconds']`` says
+      how long it had milled. ConfigError if this config may not continue it.
+    - ``on_progress``: ``on_progress(milled_seconds)`` is called as the run goes (every ~0.1 s
+      of wall time for the paper's mill); the same steps and samples as without it.
 
-    ``on_progress(milled_seconds)``: called as the run goes (every ~0.1 s of wall time for the
-    paper's mill); the same steps and samples as without it.
+    Returns a ``SimulationResult``: ``config`` (resolved: ``dt`` filled in), ``series`` (time
+    [s] and the cumulative energy sums [J], see ``_core.SERIES_NAMES``), ``summary``,
+    ``impacts`` (and ``impact_log``). Raises ConfigError for a bad setting, InstabilityError
+    if the run blows up (naming the step, or the settle's step, and the ball).
+
+    The summary's keys (``planetmill simulate --json`` prints the same dict; W = J/s):
+
+    - the run: ``speed_rpm`` [r/min], ``kinematics``, ``n_balls``, ``seconds`` (milled) [s],
+      ``dt`` [s], ``steps`` (milling steps), ``settle_seconds`` [s], ``premilled_seconds`` [s],
+      ``local_damping`` (L_d), ``viscous_normal`` (V_dn), ``viscous_shear`` (V_ds),
+      ``dashpot_mode``;
+    - power, the paper's definition: ``power_w`` = ``power_mean_w`` (wall work / milled time,
+      start-up included) [W], its standard error ``power_sem_w`` = ``power_mean_sem_w`` [W];
+    - steady power, the start-up cut off (``planetmill.steady``): ``power_steady_w``,
+      ``power_steady_sem_w`` [W], ``power_steady_ess`` (effective number of independent
+      samples), ``steady_start_s`` (where the steady part starts) [s];
+      ``friction_power_steady_w`` and ``friction_power_steady_sem_w`` [W],
+      ``kinetic_per_ball_steady_j``, ``kinetic_per_ball_steady_sem_j``,
+      ``kinetic_rel_per_ball_steady_j`` and ``kinetic_rel_per_ball_steady_sem_j`` [J];
+    - kinetic energy per ball averaged over the run: ``kinetic_per_ball_j`` (lab frame) and
+      ``kinetic_rel_per_ball_j`` (relative to the bowl) [J];
+    - where the power goes, each the sink's energy / milled time [W]: ``friction_power_w``,
+      ``viscous_power_w`` (both dashpots) = ``viscous_normal_power_w`` +
+      ``viscous_shear_power_w``, ``local_damping_power_w``, ``rolling_power_w``,
+      ``air_drag_power_w``, ``charge_damping_power_w``; ``gravity_power_w`` (work of gravity /
+      time, about 0); ``friction_fraction`` (friction_power_w / power_w);
+    - the energy ledger: ``energy_residual_j`` (input - stored - dissipated) [J] and
+      ``energy_residual`` (its size / wall work; above 5e-3 the run warns);
+    - the machine: ``wall_seconds`` [s], ``steps_per_second`` (settle steps included) [1/s],
+      ``neighbor_rebuilds``.
 
     >>> r = simulate(MillConfig(speed_rpm=200, settle_seconds=0.02), seconds=0.01)
     >>> sorted(r.summary)[:3]
-    ['dashpot_mode', 'dt', 'energy_residual']
+    ['air_drag_power_w', 'charge_damping_power_w', 'dashpot_mode']
     """
     cfg = (config or MillConfig()).resolved()
     preload()  # the summary's pymbar, imported while the kernel steps

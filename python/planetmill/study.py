@@ -174,9 +174,8 @@ def study_configs(base: MillConfig, param: str, values: Sequence[float | str], s
         for v in vals:
             # With base.dt = None each value picks its own recommended step (stiffness, mass
             # and damping change with some factors).
-            cfg = f.apply(base.with_(speed_rpm=float(s)), v, base)
             try:
-                cfg = cfg.resolved()
+                cfg = f.apply(base.with_(speed_rpm=float(s)), v, base).resolved()
             except ConfigError as e:
                 unit = f" {f.unit}" if f.unit else ""
                 hint = f"; a bare number is {f.unit}, write {v:g}m for metres" if f.unit == "mm" and v < 1 else ""
@@ -276,12 +275,13 @@ COLUMNS = [
 
 
 def format_table(study: Study) -> str:
-    """The study as a plain-text table."""
-    head = [label if key != "value" else f"{study.param}" + (f" [{study.unit}]" if study.unit else "") for key, label, _ in COLUMNS]
+    """The study as a plain-text table (a study of the number of balls shows it once)."""
+    columns = [c for c in COLUMNS if not (study.param == "balls" and c[0] == "n_balls")]
+    head = [label if key != "value" else f"{study.param}" + (f" [{study.unit}]" if study.unit else "") for key, label, _ in columns]
     body = []
     for r in study.rows:
         cells = []
-        for key, _, fmt in COLUMNS:
+        for key, _, fmt in columns:
             v = r.get(key)
             cells.append("n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt.format(v))
         body.append(cells)
@@ -367,7 +367,9 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
     p.add_argument("values", nargs="+", metavar="VALUE", help="its values, in the unit given above (lengths also as 15mm, 1.5cm, 0.015m)")
     add_model_options(p, speed=False)
     # --speeds and --workers as in sweep and reproduce; --speed and --threads are the older spellings.
-    p.add_argument("--speeds", "--speed", dest="speeds", type=float, nargs="+", metavar="RPM",
+    from .cli import number
+
+    p.add_argument("--speeds", "--speed", dest="speeds", type=number("r/min"), nargs="+", metavar="RPM",
                    help="disc speed(s) [r/min] to run the study at (default 400); --speed is the same")
     p.add_argument("--out", metavar="DIR", help="write PNG plots, study.json and study.txt here")
     p.add_argument("--workers", "--threads", dest="workers", type=int, metavar="N",

@@ -4,9 +4,11 @@ any point and started again makes only the runs still missing.
 
     from planetmill import MillConfig
     from planetmill.sweep import speed_sweep
-    runs = speed_sweep(MillConfig(), speeds=(200, 300, 400, 500), seconds=2.0, store="runs.sqlite")
-    for r in runs:
-        print(r.summary["speed_rpm"], r.summary["power_w"], r.reused)
+
+    if __name__ == "__main__":  # the worker processes import this script
+        runs = speed_sweep(MillConfig(), speeds=(200, 300, 400, 500), seconds=2.0, store="runs.sqlite")
+        for r in runs:
+            print(r.summary["speed_rpm"], r.summary["power_w"], r.reused)
 
 Each run is one call of ``planetmill.simulate.simulate`` (millions of steps in the Rust core);
 the parallelism is one run per worker process, never a Python loop over time steps. Runs are
@@ -327,6 +329,45 @@ class _Worker:
         self.conn.close()
 
 
+def _is_main_test(test: Any) -> bool:
+    """Whether an ``if`` test is ``__name__ == "__main__"`` (either way round)."""
+    import ast
+
+    if not (isinstance(test, ast.Compare) and len(test.ops) == 1 and isinstance(test.ops[0], ast.Eq)):
+        return False
+    sides = [test.left, test.comparators[0]]
+    names = [s.id for s in sides if isinstance(s, ast.Name)]
+    consts = [s.value for s in sides if isinstance(s, ast.Constant)]
+    return names == ["__name__"] and consts == ["__main__"]
+
+
+def unguarded_main_call() -> str | None:
+    """The main script's path if the running code was called from that script's top level
+    outside ``if __name__ == "__main__":``, else None. Worker processes (forkserver, spawn)
+    import the main script; a sweep started at its top level then starts again in each worker,
+    which dies in multiprocessing's bootstrap."""
+    import ast
+
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if not path:
+        return None  # python -c, an interactive session, a notebook: nothing is re-imported
+    frame: Any = sys._getframe(1)
+    while frame is not None and not (frame.f_code.co_name == "<module>" and frame.f_globals.get("__name__") == "__main__"):
+        frame = frame.f_back
+    if frame is None:
+        return None
+    line = frame.f_lineno
+    try:
+        tree = ast.parse(Path(path).read_text(encoding="utf-8"))
+    except (OSError, SyntaxError, UnicodeDecodeError, ValueError):
+        return None
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and _is_main_test(node.test) and node.lineno <= line <= (node.end_lineno or line):
+            return None
+    return str(path)
+
+
 def _run_processes(plan: _Plan, workers: int, finish: Finish) -> None:
     """Local worker processes, one job each at a time: first one settle per settle group (and
     the runs of no group), then each run of a group once its group's charge has settled,
@@ -337,6 +378,12 @@ def _run_processes(plan: _Plan, workers: int, finish: Finish) -> None:
     (A small pool of our own rather than concurrent.futures.ProcessPoolExecutor: on Python
     3.11 the executor can hang for good when a worker is killed while another one starts,
     which the kill-and-resume tests hit.)"""
+    script = unguarded_main_call()
+    if script is not None:
+        raise PlanetmillError(
+            f"sweep: {script} starts the sweep at its top level; its worker processes import the script and would "
+            'start it again. Put the call under `if __name__ == "__main__":` (or run serially: workers=1)'
+        )
     ctx = _mp_context()
     queue: deque[Job] = deque(plan.first_jobs())
     unfinished = len(plan.todo)
@@ -409,6 +456,55 @@ def _run_processes(plan: _Plan, workers: int, finish: Finish) -> None:
             w.stop(timeout=5.0)
 
 
+#: How long a sweep waits for a TCP server to greet it as a Dask scheduler does [s].
+DASK_GREETING_TIMEOUT = 5.0
+#: The largest first message a Dask scheduler sends (its handshake is a few hundred bytes).
+DASK_GREETING_MAX_BYTES = 1 << 20
+
+
+def _check_dask_greeting(address: str) -> None:
+    """PlanetmillError unless the TCP server at ``address`` (``tcp://host:port``) greets as a
+    Dask scheduler does: on connecting, a scheduler sends its handshake at once, one framed
+    message whose first 8 bytes give its length. Other servers either wait for a request (an
+    HTTP server: Dask's client would wait for good) or send text that Dask reads as a length
+    (``HTTP/1.1`` is 3.07 EiB, which it then tries to allocate). Schemes other than tcp://
+    (tls://, ws://, inproc://) are left to Dask."""
+    import socket
+    import struct
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address)
+    if parts.scheme != "tcp":
+        return
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host, port = None, None
+    if not host or port is None:
+        raise ConfigError(f"invalid option: --scheduler = {address!r}: a Dask scheduler address such as tcp://127.0.0.1:8786")
+    not_dask = f"--scheduler {address}: not a Dask scheduler"
+    deadline = time.monotonic() + DASK_GREETING_TIMEOUT
+    try:
+        with socket.create_connection((host, port), timeout=DASK_GREETING_TIMEOUT) as sock:
+            head = b""
+            while len(head) < 8:
+                sock.settimeout(max(0.01, deadline - time.monotonic()))
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    raise PlanetmillError(f"{not_dask}: the server closed the connection without a word")
+                head += chunk
+    except TimeoutError:
+        raise PlanetmillError(
+            f"{not_dask}: the server sent nothing in {DASK_GREETING_TIMEOUT:g} s (a scheduler greets at once; "
+            "is it a web server, e.g. the dashboard's port?)"
+        ) from None
+    except OSError as e:
+        raise PlanetmillError(f"cannot reach the Dask scheduler at {address} (--scheduler): {e.strerror or e}") from None
+    (length,) = struct.unpack("<Q", head)
+    if not 0 < length <= DASK_GREETING_MAX_BYTES:
+        raise PlanetmillError(f"{not_dask}: the server's first bytes {head!r} are not a Dask message")
+
+
 def _dask_client(scheduler: Any) -> tuple[Any, bool]:
     try:
         from dask.distributed import Client
@@ -422,6 +518,7 @@ def _dask_client(scheduler: Any) -> tuple[Any, bool]:
         raise ConfigError(
             f"invalid option: --scheduler = {scheduler!r}: a Dask scheduler address such as tcp://127.0.0.1:8786"
         )
+    _check_dask_greeting(scheduler)
     try:
         return Client(scheduler, timeout=DASK_CONNECT_TIMEOUT), True
     except (OSError, TimeoutError, ValueError) as e:
@@ -763,13 +860,14 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
         "or a Dask cluster. With --store, every finished run is kept in an SQLite file and a rerun "
         "of the same command makes only the missing runs.",
     )
-    p.add_argument("--speeds", type=float, nargs="+", metavar="RPM", help="disc speeds [r/min] (default 200 300 400 500)")
+    from .cli import number
+
+    p.add_argument("--speeds", type=number("r/min"), nargs="+", metavar="RPM", help="disc speeds [r/min] (default 200 300 400 500)")
     add_model_options(p, speed=False)
-    p.add_argument("--sample-interval", type=float, metavar="S", help="sampling interval of the series [s] (default 1e-3)")
+    p.add_argument("--sample-interval", type=number("s"), metavar="S", help="sampling interval of the series [s] (default 1e-3)")
     p.add_argument("--store", metavar="FILE", help="SQLite results store: reuse finished runs, keep new ones")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all cores; 1: serial)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
 

@@ -144,3 +144,46 @@ def test_killed_runs_resume_to_the_uninterrupted_result(tmp_path):
     for key in COMPARED:
         assert resumed[key] == straight[key], key
     assert not (tmp_path / "k.ckpt.tmp").exists() or os.path.getsize(tmp_path / "k.ckpt.tmp") >= 0
+
+
+def _interrupt_after(milled_seconds):
+    """An on_progress that presses Ctrl-C once the run has milled ``milled_seconds``."""
+
+    def on_progress(t):
+        if t >= milled_seconds:
+            raise KeyboardInterrupt
+
+    return on_progress
+
+
+def test_ctrl_c_saves_the_run_and_says_where(cfg, tmp_path):
+    # Issue 24: Ctrl-C before the first periodic save (60 wall seconds by default) lost the run.
+    from planetmill.checkpoint import CheckpointInterrupted
+
+    path = tmp_path / "run.ckpt"
+    with pytest.raises(CheckpointInterrupted) as caught:
+        run_with_checkpoints(cfg, 0.02, path, every_wall_seconds=3600, on_progress=_interrupt_after(1e-9))
+    e = caught.value
+    assert isinstance(e, KeyboardInterrupt) and e.saved and e.path == path
+    header, _ = read(path)
+    assert 0 < e.milled_seconds < 0.02
+    assert header["step_index"] * cfg.dt == pytest.approx(e.milled_seconds, rel=1e-12)
+    assert f"saved in {path}" in str(e) and "resumes it" in str(e)
+    # The saved run resumes to the uninterrupted one, bit for bit.
+    _, series, resumed = run_with_checkpoints(cfg, 0.02, path)
+    straight = simulate(cfg, seconds=0.02)
+    assert resumed
+    for k in straight.series:
+        np.testing.assert_array_equal(series[k], straight.series[k], err_msg=k)
+
+
+def test_ctrl_c_on_the_command_line_names_the_saved_checkpoint(tmp_path, monkeypatch, capsys):
+    from planetmill import cli
+
+    monkeypatch.setattr(cli.Progress, "__call__", lambda self, t: _interrupt_after(1e-9)(t))
+    path = tmp_path / "run.ckpt"
+    argv = ["simulate", "--speed", "300", "--seconds", "0.02", "--settle", "0.02", "--checkpoint", str(path), "--no-progress"]
+    assert cli.main(argv) == 130
+    err = capsys.readouterr().err
+    assert err.startswith("planetmill simulate: interrupted; the run so far (") and f"is saved in {path}" in err
+    assert path.exists()

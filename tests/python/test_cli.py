@@ -72,7 +72,7 @@ def test_bad_options_exit_2_naming_the_option(args, needle):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--dt", "-1e-7"], "dt = -0.0000001"),
+    (["--dt", "-1e-7"], "dt = -1e-7"),
     (["--speed", "-3e2"], "speed_rpm = -300"),
     (["--settle", "-inf"], "--settle = -inf"),
 ])
@@ -215,6 +215,18 @@ def test_simulate_vtk_writes_a_paraview_series(tmp_path, capsys):
 
     balls = meshio.read(next(f for t, part, f in entries if part == 0))
     assert balls.points.shape == (4, 3)
+    # The `spin` field docs/studies.md lists: with velocity_bowl it gives the kinetic energy
+    # relative to the bowl that the same run's series holds at its last sample.
+    from planetmill import _core, simulate
+
+    cfg = MillConfig(settle_seconds=0.01, n_balls=4)
+    run = simulate(cfg, 0.01)
+    last = meshio.read(next(f for t, part, f in sorted(entries) if part == 0 and t == times[-1]))
+    mass = cfg.ball_density * 4 / 3 * np.pi * cfg.ball_radius**3
+    spin_bowl = _core.bowl_motion(cfg.core_dict(), np.array([times[-1]]))["spin"][0]
+    w_rel = last.point_data["spin"] - np.array([0.0, 0.0, spin_bowl])
+    ek = 0.5 * mass * (last.point_data["velocity_bowl"] ** 2).sum() + 0.5 * 0.4 * mass * cfg.ball_radius**2 * (w_rel**2).sum()
+    assert ek == pytest.approx(run.series["kinetic_rel"][-1], rel=1e-9)
 
 
 def test_loop_base_is_an_alias_of_config(tmp_path, monkeypatch, capsys):
@@ -273,3 +285,63 @@ def test_the_loop_keeps_dt_unset_unless_a_file_or_option_sets_it(tmp_path):
     f.write_text("dt = 1e-7\n")
     assert config_from_args(args(config=str(f)), resolve=False)[0].dt == 1e-7
     assert config_from_args(args(dt=2e-7), resolve=False)[0].dt == 2e-7
+
+
+# -- issue 24: messages a user can act on ----------------------------------------------------
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["simulate", "--speed", "400rpm"], "argument --speed: '400rpm': a plain number; the unit (r/min) is implied: write 400"),
+    (["simulate", "--seconds", "2s"], "argument --seconds: '2s': a plain number; the unit (s) is implied: write 2"),
+    (["sweep", "--speeds", "200", "300rpm"], "the unit (r/min) is implied: write 300"),
+    (["reproduce", "--tiny", "--speeds", "200", "200"], "--speeds 200 given twice"),
+])
+def test_messages_say_what_to_write(argv, needle, capsys, tmp_path):
+    try:
+        code = main([*argv, "--no-progress"] if argv[0] != "simulate" else argv)
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and needle in err, err
+
+
+def test_a_typo_in_a_config_file_is_answered_with_the_setting_meant(tmp_path, capsys):
+    path = tmp_path / "mine.toml"
+    path.write_text("[mill]\nn_ball = 20\n")
+    assert main(["simulate", "--config", str(path), *SHORT]) == 2
+    assert "unknown setting 'n_ball': did you mean n_balls?" in capsys.readouterr().err
+
+
+def test_ball_radius_in_mm_is_refused_with_the_si_hint(tmp_path, capsys):
+    path = tmp_path / "mine.toml"
+    path.write_text("ball_radius = 20\n")
+    assert main(["simulate", "--config", str(path), *SHORT]) == 2
+    err = capsys.readouterr().err
+    assert "ball_radius = 20" in err and "settings are SI units: ball_radius is in m (20 mm would be 0.02)" in err
+
+
+def test_config_help_names_the_mill_table_of_the_example(capsys):
+    with pytest.raises(SystemExit):
+        main(["simulate", "--help"])
+    assert "[mill]" in capsys.readouterr().out.replace("\n", " ")
+    assert "[mill]" in (Path(__file__).resolve().parents[2] / "examples" / "my_mill.toml").read_text()
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate"], ["sweep"], ["reproduce"], ["study", "balls", "5"], ["loop"],
+])
+def test_every_command_takes_no_progress(argv):
+    from planetmill.cli import build_parser
+
+    args = build_parser(argv).parse_args([*argv, "--no-progress"])
+    assert args.no_progress is True
+
+
+def test_study_of_the_number_of_balls_names_it_once():
+    from planetmill.study import Study, format_table
+
+    row = {"speed_rpm": 400.0, "value": 5.0, "n_balls": 5, "power_w": 1.0, "regime": "cascading"}
+    header = format_table(Study(param="balls", unit="", seconds=0.1, rows=[row])).splitlines()[0].split()
+    assert header.count("balls") == 1
+    header = format_table(Study(param="friction", unit="", seconds=0.1, rows=[row])).splitlines()[0].split()
+    assert "balls" in header and "friction" in header

@@ -86,10 +86,9 @@ FIELDS = {
 @given(st.fixed_dictionaries({}, optional=FIELDS))
 def test_random_configs_give_only_config_errors(changes):
     """Whatever the values, the core either accepts the config or names a field; it never
-    crashes or raises anything else."""
-    cfg = MillConfig(**changes)
+    crashes or raises anything else (a bad value is refused at construction)."""
     try:
-        resolved = cfg.resolved()
+        resolved = MillConfig(**changes).resolved()
     except ConfigError as e:
         assert "invalid config" in str(e)
         return

@@ -34,6 +34,9 @@ def test_all_columns_and_round_trip():
         ("# only a comment\n", "empty"),
         ("speed_rpm\n200\n300\n", "missing column 'power_w'"),
         ("speed_rpm,power_w\n200,80\n200,90\n", "appears twice"),
+        # Lines counted one way, as in the file (the header is line 1, comments count).
+        ("# mill A\nspeed_rpm,power_w\n200,80\n\n200,90\n", "lines 3 and 5: speed 200 r/min appears twice"),
+        ("# mill A\nspeed_rpm,power_w\n200,80\n300,ninety\n", "line 4, column power_w: 'ninety' is not a number"),
         ("speed_rpm,power_w\n200,eighty\n300,90\n", "line 2, column power_w: 'eighty' is not a number"),
         ("speed_rpm,power_w\n200,-5\n300,90\n", "column power_w: -5 must be >= 0"),
         ("speed_rpm,power_w\n-200,5\n300,90\n", "speed_rpm: -200 must be > 0"),

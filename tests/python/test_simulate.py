@@ -130,3 +130,24 @@ def test_ctrl_c_interrupts_a_long_run():
     _, err = p.communicate(timeout=30)
     assert time.monotonic() - start < 10
     assert p.returncode != 0 and "KeyboardInterrupt" in err
+
+
+def test_help_of_simulate_documents_every_argument_and_summary_key():
+    # Issue 24: `help(planetmill.simulate)` is where a user looks up what a key means.
+    import doctest
+    import inspect
+
+    import planetmill
+
+    doc = planetmill.simulate.__doc__ or ""
+    for name in inspect.signature(planetmill.simulate).parameters:
+        assert f"``{name}``" in doc, name
+    keys = simulate(MillConfig(settle_seconds=0.01, n_balls=4), seconds=0.02).summary
+    missing = [k for k in keys if f"``{k}``" not in doc]
+    assert not missing, missing
+    # Its example runs as shown.
+    finder = doctest.DocTestFinder()
+    runner = doctest.DocTestRunner()
+    for test in finder.find(planetmill.simulate, "simulate", globs={"simulate": simulate, "MillConfig": MillConfig}):
+        runner.run(test)
+    assert runner.summarize(verbose=False).failed == 0

@@ -149,8 +149,9 @@ def test_bad_sweep_arguments_are_named(kwargs, match):
 
 
 def test_bad_configs_are_named_before_any_run():
-    with pytest.raises(ConfigError, match=r"local_damping.*sweep entry 1"):
-        run_sweep([BASE, BASE.with_(local_damping=1.5)], SECONDS, progress=False)
+    # A bad value is refused where the config is made (issue 24), before the sweep sees it.
+    with pytest.raises(ConfigError, match=r"local_damping = 1.5"):
+        BASE.with_(local_damping=1.5)
     with pytest.raises(ConfigError, match="entry 0 is a dict"):
         run_sweep([{"speed_rpm": 300}], SECONDS, progress=False)
     with pytest.raises(ConfigError, match="seconds"):
@@ -336,3 +337,90 @@ def test_sweep_table_prints_mean_and_steady_power_each_with_its_own_error():
     assert [float(c) for c in cells[1:5]] == pytest.approx(
         [s["power_mean_w"], s["power_mean_sem_w"], s["power_steady_w"], s["power_steady_sem_w"]], abs=0.006)
     assert s["power_mean_w"] == s["power_w"]
+
+
+# -- issue 24: a --scheduler that is not a Dask scheduler, a script without its main guard ------
+
+
+@pytest.fixture
+def web_server():
+    """A plain HTTP server on 127.0.0.1 (it waits for a request, as the Dask dashboard does)."""
+    import http.server
+    import threading
+
+    server = http.server.HTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield f"tcp://127.0.0.1:{server.server_address[1]}"
+    server.shutdown()
+    server.server_close()
+
+
+@pytest.fixture
+def banner_server():
+    """A TCP server on 127.0.0.1 that greets with a line of text, which Dask would read as a
+    message of 3.07 EiB."""
+    import socket
+    import threading
+
+    sock = socket.create_server(("127.0.0.1", 0))
+    stop = threading.Event()
+
+    def serve():
+        sock.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                conn, _ = sock.accept()
+            except OSError:
+                continue
+            with conn:
+                conn.sendall(b"HTTP/1.1 400 Bad Request\r\n\r\n")
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    yield f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    stop.set()
+    thread.join()
+    sock.close()
+
+
+@pytest.mark.parametrize("server", ["web_server", "banner_server"])
+def test_cli_scheduler_that_is_not_dask_exits_2(server, request, capsys, monkeypatch):
+    pytest.importorskip("dask.distributed")
+    address = request.getfixturevalue(server)
+    monkeypatch.setattr(sweep_mod, "DASK_GREETING_TIMEOUT", 1.0)
+    code, out, err = run_cli(["sweep", "--speeds", "200", "--seconds", str(SECONDS), "--scheduler", address, "--no-progress"], capsys)
+    assert code == 2 and out == ""
+    assert f"--scheduler {address}: not a Dask scheduler" in err and err.count("\n") == 1
+
+
+def test_a_real_scheduler_passes_the_greeting_check(dask_address):
+    sweep_mod._check_dask_greeting(dask_address)  # no error: it greets as a scheduler
+
+
+def test_a_script_without_its_main_guard_is_told_so(tmp_path):
+    # The docs/sweeps.md snippet pasted as it was died in multiprocessing bootstrap errors and
+    # "worker processes died 4 times in a row".
+    script = tmp_path / "my_sweep.py"
+    script.write_text(
+        "from planetmill import MillConfig\n"
+        "from planetmill.sweep import speed_sweep\n"
+        f"runs = speed_sweep(MillConfig(settle_seconds=0.01), (200, 300), seconds={SECONDS}, workers=2, progress=False)\n"
+    )
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert p.returncode == 1
+    assert f"{script} starts the sweep at its top level" in p.stderr
+    assert 'if __name__ == "__main__":' in p.stderr and "bootstrapping" not in p.stderr
+    # Under the guard, as docs/sweeps.md now shows it, the same sweep runs.
+    body = script.read_text().splitlines()
+    script.write_text("\n".join(body[:2] + ['if __name__ == "__main__":', "    " + body[2], "    print(len(runs))"]) + "\n")
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert p.returncode == 0 and p.stdout.strip() == "2", p.stderr
+
+
+def test_the_docs_sweep_snippet_has_its_main_guard():
+    text = (ROOT / "docs" / "sweeps.md").read_text(encoding="utf-8")
+    snippet = text.split("```python\n", 1)[1].split("```", 1)[0]
+    calls = [line for line in snippet.splitlines() if "_sweep(" in line and not line.lstrip().startswith(("#", "from"))]
+    assert calls and all(line.startswith("    ") for line in calls)
+    assert 'if __name__ == "__main__":' in snippet

@@ -88,6 +88,13 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     if args.speeds is not None:
         from dataclasses import replace
 
+        seen: set[float] = set()
+        for x in args.speeds:
+            if not (math.isfinite(x) and x > 0):
+                raise ConfigError(f"invalid option: --speeds {x:g}: each speed a finite number > 0 [r/min], one of the measured speeds")
+            if x in seen:
+                raise ConfigError(f"invalid option: --speeds {x:g} given twice")
+            seen.add(x)
         s = replace(s, speeds=tuple(float(x) for x in args.speeds))
     return s
 
@@ -127,6 +134,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> None:
     """Register ``planetmill reproduce``."""
+    from ..cli import number
+
     p = subparsers.add_parser(
         "reproduce",
         help="rerun the seed paper's study and write a report with figures",
@@ -137,8 +146,8 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
     p.add_argument("--out", default="reproduce-report", metavar="DIR", help="output directory (default reproduce-report)")
     p.add_argument("--quick", action="store_true", help="short runs: the same report in a couple of minutes")
     p.add_argument("--tiny", action="store_true", help="smoke test: runs of a few hundredths of a second (numbers meaningless)")
-    p.add_argument("--seconds", type=float, metavar="S", help="milled time of each calibration run [s] (overrides the preset)")
-    p.add_argument("--speeds", type=float, nargs="+", metavar="RPM", help="measured speeds to use (default all: 200 300 400 500)")
+    p.add_argument("--seconds", type=number("s"), metavar="S", help="milled time of each calibration run [s] (overrides the preset)")
+    p.add_argument("--speeds", type=number("r/min"), nargs="+", metavar="RPM", help="measured speeds to use (default all: 200 300 400 500)")
     p.add_argument("--config", metavar="FILE.toml", help="base settings (default: the paper's mill); V is calibrated")
     p.add_argument("--store", metavar="FILE", help="SQLite results store: reuse finished runs, keep new ones")
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all cores)")
