@@ -345,3 +345,15 @@ def test_study_of_the_number_of_balls_names_it_once():
     assert header.count("balls") == 1
     header = format_table(Study(param="friction", unit="", seconds=0.1, rows=[row])).splitlines()[0].split()
     assert "balls" in header and "friction" in header
+
+
+def test_version_is_the_release_in_pyproject_and_cargo(capsys):
+    import tomllib
+
+    root = Path(__file__).resolve().parents[2]
+    py = tomllib.loads((root / "pyproject.toml").read_text())["project"]["version"]
+    rust = tomllib.loads((root / "Cargo.toml").read_text())["package"]["version"]
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"planetmill {py}" and py == rust == "0.2.0"
