@@ -62,11 +62,11 @@ def main() -> None:
     speeds = [r.summary["speed_rpm"] for r in runs]
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.5), constrained_layout=True)
     a.errorbar(speeds, [r.summary["power_mean_w"] for r in runs], yerr=[r.summary["power_mean_sem_w"] for r in runs],
-               marker="o", label="mean (wall work / milled time)")
+               marker="o", label="mean (wall work / milled time) ± its standard error")
     a.errorbar(speeds, [r.summary["power_steady_w"] for r in runs], yerr=[r.summary["power_steady_sem_w"] for r in runs],
-               marker="s", label="steady (start-up cut off)")
+               marker="s", label="steady (start-up cut off) ± its standard error")
     a.set(xlabel="disc speed [r/min]", ylabel="power [W]", title="power drawn")
-    a.legend(fontsize=8)
+    a.legend(fontsize=8, loc="upper left")  # the power rises with speed: the upper left is free of data
     b.plot(speeds, [r.summary["kinetic_per_ball_j"] for r in runs], marker="s")
     b.set(xlabel="disc speed [r/min]", ylabel="kinetic energy per ball [J]", title="mean kinetic energy (lab)")
     fig.savefig(args.out, dpi=120)

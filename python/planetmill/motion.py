@@ -147,7 +147,7 @@ def plot_velocity_distribution(results: Sequence[Any], path: str, frame: str = "
     if not results:
         raise ValueError("no runs to draw")
     k = len(results)
-    fig, axes = plt.subplots(2, k, figsize=(3.6 * k, 7), squeeze=False)
+    fig, axes = plt.subplots(2, k, figsize=(3.6 * k + 1.0, 7), squeeze=False, layout="constrained")
     speeds = []
     for res in results:
         _, pos, vel = _recorded(res.series)
@@ -165,7 +165,8 @@ def plot_velocity_distribution(results: Sequence[Any], path: str, frame: str = "
         ax.set_xlim(-lim, lim)
         ax.set_ylim(-lim, lim)
         ax.set_aspect("equal")
-        ax.set_title(f"{cfg.speed_rpm:.0f} r/min")
+        t_last = float(np.asarray(res.series["time"])[-1])
+        ax.set_title(f"{cfg.speed_rpm:.0f} r/min, t = {t_last:.3g} s", fontsize=10)
         ax.set_xlabel("x bowl [mm]")
         rho = np.hypot(pos[..., 0], pos[..., 1]) * 1e3
         axes[1, j].scatter(rho.ravel(), speed.ravel(), s=2, alpha=0.3, c=speed.ravel() / vmax, cmap="viridis")
@@ -175,7 +176,8 @@ def plot_velocity_distribution(results: Sequence[Any], path: str, frame: str = "
     axes[1, 0].set_ylabel(f"ball speed, {frame} frame [m/s]")
     sm = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(0, vmax))
     fig.colorbar(sm, ax=axes[0, :].tolist(), label=f"speed, {frame} frame [m/s]")
-    fig.suptitle("Velocity distribution of the balls (cf. paper Fig. 9)")
+    fig.suptitle(f"Ball speeds, {frame} frame (cf. paper Fig. 9)\ntop: the balls at the last sample, seen from above; "
+                 "bottom: every sample, against the distance from the bowl axis", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -229,6 +229,35 @@ def test_header_and_runs_csv_cover_every_run_of_the_study(tiny_report):
     assert "## Definitions and runs" in md and "Steady power" in md
 
 
+def test_every_run_listed_shows_the_settings_that_tell_it_apart(tiny_report):
+    # Issue 24 item 2: the loop's 640 rows showed 16 distinct settings, 40 identical-looking rows
+    # each with different powers. Two different runs now differ in a listed setting.
+    import csv
+
+    from planetmill.report.command import CSV_COLUMNS
+
+    out, _ = tiny_report
+    with open(out / "runs.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    outcome = {"key", "power_mean_w", "power_mean_sem_w", "power_steady_w", "power_steady_sem_w", "steady_start_s",
+               "energy_residual", "reused"}
+    shown = [c for c in CSV_COLUMNS if c not in outcome]
+    assert {"seed", "premilled_s", "charge_damping", "air_drag_cd", "rolling_friction", "liner_friction"} <= set(shown)
+    seen: dict = {}
+    for r in rows:
+        if r["purpose"] == "ball picture":
+            continue
+        settings = tuple(r[c] for c in shown if c != "purpose")
+        assert seen.setdefault(settings, r["key"]) == r["key"], settings
+    loop_rows = [r for r in rows if r["purpose"] == "loop design"]
+    assert {r["premilled_s"] for r in loop_rows} != {"0.0"}  # the loop's runs continue a milled charge
+    # summary.json's runs carry the same settings, and the 'Every run' table names them.
+    s = json.loads((out / "summary.json").read_text())
+    assert all({"seed", "premilled_s", "charge_damping"} <= set(run) for run in s["runs"])
+    md = (out / "report.md").read_text()
+    assert "| other settings |" in md and "milled start" in md
+
+
 def test_figures_show_what_their_captions_say(tiny_report):
     # Issue 13 item 8, read from the figures the report drew.
     out, _ = tiny_report

@@ -6,8 +6,10 @@ import argparse
 import json
 import math
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from ..config import MillConfig
@@ -15,7 +17,7 @@ from ..exceptions import ConfigError
 from .figures import make_figures
 from .sections import SECTIONS
 from .study import PRESETS, Settings, Study, run_study
-from .summary import RUNS_CSV, build_summary, powers
+from .summary import RUN_SETTINGS, RUNS_CSV, build_summary, powers, run_settings
 from .webpage import markdown_to_html
 
 
@@ -40,8 +42,7 @@ def write_report(study: Study, out: str | Path) -> dict[str, Path]:
 
 #: The columns of runs.csv: what the run was for, the settings that differ between runs, both
 #: powers with their errors [W], the energy-balance residual, whether the store had it.
-CSV_COLUMNS = ["purpose", "key", "speed_rpm", "kinematics", "n_balls", "local_damping", "viscous_normal", "viscous_shear",
-               "dt", "settle_seconds", "seconds", "power_mean_w", "power_mean_sem_w", "power_steady_w", "power_steady_sem_w",
+CSV_COLUMNS = ["purpose", "key", "speed_rpm", "kinematics", "n_balls", *RUN_SETTINGS, "dt", "settle_seconds", "seconds", "power_mean_w", "power_mean_sem_w", "power_steady_w", "power_steady_sem_w",
                "steady_start_s", "energy_residual", "reused"]
 
 
@@ -49,18 +50,18 @@ def write_runs_csv(study: Study, path: Path) -> Path:
     """Every run of the study, the ball picture last, one line each (``CSV_COLUMNS``)."""
     import csv
 
-    def line(purpose: str, key: str, cfg: Any, seconds: float, pw: dict[str, float], residual: float, reused: bool) -> list[Any]:
+    def line(purpose: str, key: str, cfg: Any, seconds: float, pw: dict[str, float], residual: float, reused: bool,
+             start: Any = None) -> list[Any]:
         values = {"purpose": purpose, "key": key, "speed_rpm": cfg.speed_rpm, "kinematics": cfg.kinematics,
-                  "n_balls": cfg.n_balls, "local_damping": cfg.local_damping, "viscous_normal": cfg.viscous_normal,
-                  "viscous_shear": cfg.viscous_shear, "dt": cfg.dt, "settle_seconds": cfg.settle_seconds, "seconds": seconds,
-                  **pw, "energy_residual": residual, "reused": int(reused)}
+                  "n_balls": cfg.n_balls, **run_settings(SimpleNamespace(config=cfg, start=start)), "dt": cfg.dt,
+                  "settle_seconds": cfg.settle_seconds, "seconds": seconds, **pw, "energy_residual": residual, "reused": int(reused)}
         return [_csv_value(values.get(c)) for c in CSV_COLUMNS]
 
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(CSV_COLUMNS)
         for purpose, r in study.runs:
-            w.writerow(line(purpose, r.key, r.config, r.seconds, powers(r), r.summary["energy_residual"], bool(r.reused)))
+            w.writerow(line(purpose, r.key, r.config, r.seconds, powers(r), r.summary["energy_residual"], bool(r.reused), r.start))
         ps = study.picture.summary
         pic = {"power_mean_w": ps["power_w"], "power_mean_sem_w": ps.get("power_sem_w"), "power_steady_w": None,
                "power_steady_sem_w": None, "steady_start_s": None}
@@ -100,6 +101,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    started = time.perf_counter()
     settings = settings_from_args(args)
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"invalid option: --workers = {args.workers}: a whole number >= 1")
@@ -127,7 +129,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"planetmill reproduce: error: --out {args.out} could not be written ({e.strerror or e}); the report "
               f"of the finished study is in {fallback}", file=sys.stderr)
         return 1
-    print(f"planetmill reproduce ({settings.name}): {study.n_runs} runs in {study.wall_seconds:.0f} s; wrote "
+    total = time.perf_counter() - started
+    print(f"planetmill reproduce ({settings.name}): {study.n_runs} runs, {total:.0f} s in all (the runs "
+          f"{study.wall_seconds:.0f} s, writing the report {total - study.wall_seconds:.0f} s); wrote "
           f"{paths['md']}, {paths['html'].name}, {paths['json'].name}, {paths['csv'].name} and {len(study.figures)} figures")
     return 0
 

@@ -31,7 +31,9 @@ def make_figures(study: Study, out: Path) -> None:
     s = study.settings
     # Fig. 5: bowl-centre velocity at 200 r/min over two disc revolutions.
     cfg = study.base.with_(speed_rpm=200.0)
-    t = np.linspace(0.0, 2 * 60.0 / 200.0, 400)
+    # From just after t = 0: the disc is at rest until milling starts, so the sample at t = 0
+    # would draw a jump from 0 that the mill in motion does not have.
+    t = np.linspace(0.0, 2 * 60.0 / 200.0, 401)[1:]
     bm = _core.bowl_motion(cfg.core_dict(), t)
     fig = _figure()
     ax = fig.subplots()
@@ -44,7 +46,7 @@ def make_figures(study: Study, out: Path) -> None:
     # Fig. 6: power vs speed.
     speeds = np.array([m.speed_rpm for m in study.measured])
     meas = np.array([m.power_w for m in study.measured])
-    fig = _figure()
+    fig = _figure(6.4, 5.6)
     ax = fig.subplots()
     ax.plot(speeds, meas, "ks-", label="measured (paper)")
     ax.plot(speeds, meas * (1 - paper.MECHANICAL_LOSS), "k^:", label="measured x 0.9 (paper's loss)")
@@ -52,18 +54,25 @@ def make_figures(study: Study, out: Path) -> None:
     if all(rows):
         ax.plot(speeds, [r.model_power_w for r in rows], "bo--", label="paper's PFC3D, Table 2")  # type: ignore[union-attr]
     pc = [run_power(study.calibrated[n]) for n in speeds]
-    ax.errorbar(speeds, [p for p, _ in pc], yerr=[e for _, e in pc], fmt="ro-", capsize=3, label="planetmill, calibrated V (steady power)")
+    ax.errorbar(speeds, [p for p, _ in pc], yerr=[e for _, e in pc], fmt="ro-", capsize=3,
+                label="planetmill, calibrated V per speed (steady power ± its standard error)")
     v0 = [study.grid_record(n, min(s.viscous_grid)) for n in speeds]
     if all(v0):
-        ax.plot(speeds, [run_power(r)[0] for r in v0], "r+:", label=f"planetmill, V = {min(s.viscous_grid):g} (steady; the largest power)")
+        # Drawn above the calibrated points, which sit on it when the calibration reaches V = 0.
+        ax.plot(speeds, [run_power(r)[0] for r in v0], "+:", color="tab:purple", ms=14, mew=2, zorder=3,
+                label=f"planetmill, V = {min(s.viscous_grid):g}: calibration runs of {s.seconds:g} s (steady; the largest power)")
     if study.loop is not None:
         j = study.loop.to_json()
         loop_speeds = [float(k) for k in j["error_before_by_speed_pct"]]
-        ax.plot(loop_speeds, j["predicted_before_w"], "gx--", label="planetmill, one V for all speeds (the loop's base fit)")
+        v = j["base_params"].get("viscous", {}).get("value")
+        fitted = f"V = {v:.2g}" if v is not None and abs(v) > 1e-9 else "V = 0, on its bound"
+        ax.plot(loop_speeds, j["predicted_before_w"], "gx--",
+                label=f"planetmill, one V for all speeds ({fitted}): the loop's base fit, on its {j['settings']['seconds']:g} s design runs")
         if j["effect"] != "none":
             ax.plot(loop_speeds, j["predicted_after_w"], "gD-", lw=2, label=f"planetmill + {j['effect']} (the loop's effect)")
     ax.set(xlabel="disc speed [r/min]", ylabel="power [W]", title="Fig. 6: power draw vs speed")
-    ax.legend(fontsize=7)
+    # Below the axes, so that no entry hides a line.
+    fig.legend(loc="outside lower center", fontsize=7, ncols=1)
     _save(study, out, "6", fig)
 
     # Calibration curves (no paper figure): P(V) per speed with the targets.
@@ -201,7 +210,8 @@ def make_figures(study: Study, out: Path) -> None:
         for ax in (top, side):
             y0 = -1.05 * rb if ax is top else -0.03 * hb
             ax.plot([-rb, -rb + bar], [y0, y0], "k-", lw=2)
-            ax.text(-rb + bar / 2, y0, f"{bar * 1e3:g} mm", fontsize=6, ha="center", va="bottom")
+            # Beside the bar, clear of the bowl's outline above it.
+            ax.text(-rb + 1.15 * bar, y0, f"{bar * 1e3:g} mm", fontsize=6, ha="left", va="center")
     axes[0][0].set_ylabel("top view (x-y)")
     axes[1][0].set_ylabel("side view (x-z)")
     fig.suptitle(f"Figs. 2/8: balls in the bowl frame, {cfgp.speed_rpm:g} r/min, V = {cfgp.viscous_normal:g} "
@@ -233,7 +243,7 @@ def loop_figures(study: Study, out: Path) -> None:
     ax.set(xlabel="disc speed [r/min]", ylabel="measured - model power [W]",
            title="The loop: power residual against speed, before and after" if j["effect"] != "none"
            else "The loop: power residual against speed (no effect chosen)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, title="error bars: the measurement's sd", title_fontsize=8)
     _save(study, out, "loop_residual", fig, "loop_residual.png")
     fig = _figure(5.2, 5.0)
     ax = fig.subplots()
@@ -244,7 +254,7 @@ def loop_figures(study: Study, out: Path) -> None:
     ax.plot([0.0, hi], [0.0, hi], "k--", lw=0.8, label="1:1 (model = measurement)")
     ax.set(xlim=(0.0, hi), ylim=(0.0, hi), aspect="equal", xlabel="measured power [W]", ylabel="predicted power [W]",
            title="The loop: measured against predicted power")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, title="error bars: the measurement's sd", title_fontsize=8)
     _save(study, out, "loop_measured_vs_predicted", fig, "loop_measured_vs_predicted.png")
     # The forward selection, a panel per step, and the errors after each step (issue 16).
     from ..loop import step_figures

@@ -9,7 +9,7 @@ from typing import Any
 
 from .. import analysis, paper
 from .study import Study
-from .summary import RUNS_CSV, _sensitivity, build_summary, max_residual, powers, run_power
+from .summary import RUNS_CSV, _sensitivity, build_summary, max_residual, powers, run_effects, run_power
 
 
 def _f(v: Any, spec: str = ".3g") -> str:
@@ -45,8 +45,8 @@ def section_overview(study: Study) -> str:
         f"{_f(s.settle_seconds, 'g')} s of settling, {_f(s.long_seconds, 'g')} s for the long run at "
         f"{study.long_run.config.speed_rpm:g} r/min; time step dt = {_f(dts[0], '.3g')}"
         + (f" to {_f(dts[-1], '.3g')}" if dts[-1] != dts[0] else "")
-        + f" s (recommended dt for each V); series sampled every {_f(s.sample_interval, 'g')} s; wall time "
-        f"{study.wall_seconds:.0f} s. Largest energy-balance residual of any of the {study.n_runs} runs: "
+        + f" s (recommended dt for each V); series sampled every {_f(s.sample_interval, 'g')} s; the runs took "
+        f"{study.wall_seconds:.0f} s of wall time (the command prints its total, writing this report included). Largest energy-balance residual of any of the {study.n_runs} runs: "
         f"{_f(max_residual(study), '.2e')} of the wall work (every run is listed in the last section and in {RUNS_CSV}).",
         "",
         "## Findings",
@@ -208,6 +208,12 @@ def section_calibration(study: Study) -> str:
         "",
         _img(study, "6", "Fig. 6"),
         "",
+        ("*Fig. 6: error bars are the steady power's standard error. The two V = 0 curves differ by their runs, not by "
+         "the model: the purple + points are the calibration's own runs at V = 0, the green crosses the loop's fit "
+         "(one V for all speeds, on its bound at V = 0 when the data push it there) read off a response surface "
+         "fitted to its shorter design runs, which continue a milled charge (section 'Closing the loop').*"
+         if study.loop is not None else "*Fig. 6: error bars are the steady power's standard error.*"),
+        "",
         (f"Linear fit of planetmill's calibrated power vs speed: R^2 = {sm['power_linear']['r2']:.3f} "
         f"(paper's measured power: R^2 {paper.POWER_LINEAR_R2}; the shipped measured values give "
         f"{sm['measured_power_linear']['r2']:.3f})."),
@@ -317,21 +323,22 @@ def section_runs(study: Study) -> str:
     for purpose, r in study.runs:
         pw = powers(r)
         rows.append([purpose, f"{r.config.speed_rpm:g}", r.config.kinematics, f"{r.config.n_balls}", f"{r.config.viscous_normal:g}",
-                     f"{r.summary['dt']:.3g}", f"{r.seconds:g}", _pm(pw["power_mean_w"], pw["power_mean_sem_w"]),
+                     run_effects(r), f"{r.summary['dt']:.3g}", f"{r.seconds:g}", _pm(pw["power_mean_w"], pw["power_mean_sem_w"]),
                      _pm(pw["power_steady_w"], pw["power_steady_sem_w"]), f"{r.summary['energy_residual']:.2e}",
                      "yes" if r.reused else "no"])
     ps = study.picture.summary
     rows.append(["ball picture", f"{ps['speed_rpm']:g}", ps["kinematics"], f"{ps['n_balls']}", f"{ps['viscous_normal']:g}",
-                 f"{ps['dt']:.3g}", f"{ps['seconds']:.3g}", _pm(ps["power_w"], ps.get("power_sem_w", float("nan"))), "n/a",
+                 "-", f"{ps['dt']:.3g}", f"{ps['seconds']:.3g}", _pm(ps["power_w"], ps.get("power_sem_w", float("nan"))), "n/a",
                  f"{ps['energy_residual']:.2e}", "no"])
     return "\n".join([
         "## Every run",
         "",
         (f"All {study.n_runs} runs of this report, also in [{RUNS_CSV}]({RUNS_CSV}) (one line each, every setting that "
-        "differs between them). Energy-balance residual: |E_w + W_g - (dE_k + dE_s + E_f + E_v + E_l)| / E_w at the end of the run."),
+        "differs between them; 'other settings' lists those not at the paper's values: the loop's effect parameters, L_d, "
+        "the placement seed, and a milled start, the charge a run continued). Energy-balance residual: |E_w + W_g - (dE_k + dE_s + E_f + E_v + E_l)| / E_w at the end of the run."),
         "",
-        _table(["purpose", "speed r/min", "kinematics", "balls", "V", "dt s", "milled s", "mean power W", "steady power W",
-                "residual", "reused"], rows),
+        _table(["purpose", "speed r/min", "kinematics", "balls", "V", "other settings", "dt s", "milled s", "mean power W",
+                "steady power W", "residual", "reused"], rows),
     ])
 
 
@@ -427,6 +434,10 @@ def section_loop(study: Study) -> str:
         _img(study, "loop_residual", "Power residual against speed, before and after"),
         "",
         _img(study, "loop_measured_vs_predicted", "Measured against predicted power"),
+        "",
+        (f"*Both figures: error bars are the measurement's sd ({j['settings'].get('assumed_sd_pct', 3):g} % of the measured "
+         "power where the data give none); the likelihood also carries the response surface's sd and the model error "
+         f"({j['settings'].get('model_error_pct', 3):g} % of each measured value), which are not drawn.*"),
         "",
         _img(study, "loop_steps", "The loop step by step: measured against predicted"),
         "",

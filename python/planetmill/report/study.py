@@ -168,6 +168,7 @@ def run_study(
         loop_result = run_loop(
             None, base.with_(settle_seconds=settings.settle_seconds), seconds=loop_seconds,
             premill_seconds=LOOP_PREMILL_SECONDS.get(settings.name, PREMILL_SECONDS), store=store, workers=workers, scheduler=scheduler, progress=progress,
+            **LOOP_DESIGN.get(settings.name, {}),
         )
     listed = {r.key for _, r in runs}
     for _, r in loop_runs:  # the loop's design runs, each once, unless the study made it already
@@ -201,3 +202,12 @@ LOOP_SECONDS = {"full": 0.5, "quick": 0.1, "tiny": 0.02}
 #: The loop's premilled start [s] per preset (the tiny preset's runs are smoke tests, not steady).
 LOOP_PREMILL_SECONDS = {"tiny": 0.02}
 BURGIO_SECONDS = {"full": 0.5, "quick": 0.1, "tiny": 0.02}
+#: The loop's design per preset (``run_loop`` options): ``--quick`` and ``--tiny`` run one seed
+#: a design point and keep the design ranges as they start (240 design runs where the full
+#: preset makes ~640). What they give up: the replicas that bring each point's error under the
+#: stated precision (the loop lists the points short of it), and the growth of a range where a
+#: fit sits on a bound that is not physical (such a fit stays on its bound, and says so).
+LOOP_DESIGN: dict[str, dict[str, Any]] = {
+    "quick": {"max_replicas": 1, "extend_ranges": False},
+    "tiny": {"max_replicas": 1, "extend_ranges": False},
+}

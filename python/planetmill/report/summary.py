@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import asdict
 from typing import Any
 
@@ -11,11 +12,53 @@ from ..calibrate import steady_power
 from ..config import MillConfig
 from .study import Study
 
+#: Each run's steady power, worked out once: the report's sections, figures, summary.json and
+#: runs.csv each ask for it, ~8 times a run (35 s of the tiny report's 39 s of writing). Keyed by
+#: the record's id, with a weak reference that tells a new record at a reused id.
+_STEADY_POWER: dict[int, tuple[weakref.ref[Any], tuple[float, float]]] = {}
+
 
 def run_power(rec: Any) -> tuple[float, float]:
     """Steady power [W] and its standard error [W] of a run (``calibrate.steady_power``, the
     estimator of the summary's ``power_steady_w``): what the report compares with a measurement."""
-    return steady_power(rec.series, rec.summary)
+    hit = _STEADY_POWER.get(id(rec))
+    if hit is not None and hit[0]() is rec:
+        return hit[1]
+    value = steady_power(rec.series, rec.summary)
+    _STEADY_POWER[id(rec)] = (weakref.ref(rec), value)
+    return value
+
+
+#: The settings in which the report's runs differ, beside the speed, the balls and V: the loop's
+#: effect parameters, L_d, the placement seed, and where the run started (``premilled_s``: the
+#: milled time of the charge it continued, 0 from rest).
+RUN_SETTINGS = ("local_damping", "viscous_normal", "viscous_shear", "rolling_friction", "air_drag_cd", "charge_damping",
+                "liner_friction", "liner_viscous", "seed", "premilled_s")
+
+
+def run_settings(r: Any) -> dict[str, Any]:
+    """``RUN_SETTINGS`` of one run (a RunRecord): what tells two runs apart that the speed,
+    the balls and V do not."""
+    c = r.config
+    start = getattr(r, "start", None)
+    return {**{k: getattr(c, k) for k in RUN_SETTINGS[:-1]}, "premilled_s": float(start.seconds) if start is not None else 0.0}
+
+
+def run_effects(r: Any) -> str:
+    """The settings of ``run_settings`` that are not the paper's defaults, in words (the
+    'Every run' table's column): ``seed 2, charge_damping 25, milled start 0.5 s``."""
+    d = MillConfig()
+    s = run_settings(r)
+    parts = [f"{k} {s[k]:g}" for k in RUN_SETTINGS[3:8] if s[k] is not None and s[k] != getattr(d, k)]
+    if s["local_damping"] != d.local_damping:
+        parts.insert(0, f"L_d {s['local_damping']:g}")
+    if s["viscous_shear"] != s["viscous_normal"]:
+        parts.insert(0, f"V_ds {s['viscous_shear']:g}")
+    if s["seed"] != d.seed:
+        parts.append(f"seed {s['seed']}")
+    if s["premilled_s"]:
+        parts.append(f"milled start {s['premilled_s']:g} s")
+    return ", ".join(parts) or "-"
 
 
 def powers(rec: Any) -> dict[str, float]:
@@ -121,8 +164,8 @@ def build_summary(study: Study) -> dict[str, Any]:
     out["settings"] = asdict(study.settings)
     out["runs"] = [
         {"purpose": purpose, "key": r.key, "speed_rpm": r.config.speed_rpm, "kinematics": r.config.kinematics,
-         "n_balls": r.config.n_balls, "viscous": r.config.viscous_normal, "dt": r.summary["dt"], "seconds": r.seconds,
-         **powers(r), "energy_residual": r.summary["energy_residual"], "reused": bool(r.reused)}
+         "n_balls": r.config.n_balls, "viscous": r.config.viscous_normal, **run_settings(r), "dt": r.summary["dt"],
+         "seconds": r.seconds, **powers(r), "energy_residual": r.summary["energy_residual"], "reused": bool(r.reused)}
         for purpose, r in study.runs
     ]
     out["n_runs"] = study.n_runs
