@@ -194,7 +194,7 @@ def run_with_checkpoints(
     except CheckpointInterrupted:
         raise
     except KeyboardInterrupt:
-        why = "the checkpoint there is as it was" if resumed else "interrupted before milling started"
+        why = "the checkpoint there is as it was" if resumed else "milling had not started"
         raise CheckpointInterrupted(path, 0.0, False, why) from None
 
 
