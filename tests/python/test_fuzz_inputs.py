@@ -96,3 +96,67 @@ def test_json_into_a_closed_pipe_exits_quietly():
     err = p.stderr.read().decode()
     assert p.wait(timeout=120) == 141
     assert err == ""
+
+
+@pytest.mark.parametrize("option", ["--model-error-pct", "--assumed-sd-pct"])
+def test_the_loops_error_percentages_have_a_range(option, capsys):
+    # `loop --model-error-pct 1e30` was accepted: every verdict 'none' after the whole design.
+    code, out, err = run(["loop", option, "1e30", "--json"], capsys)
+    assert code == 2 and out == ""
+    assert f"{option} = 1e+30" in err and "100 [%]" in err
+
+
+def test_loop_json_shows_progress_on_stderr_unless_told_not_to(monkeypatch):
+    from planetmill import loop
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_run_loop(data, base, **kw):
+        seen.append(kw["progress"])
+        raise Stop
+
+    monkeypatch.setattr(loop, "run_loop", fake_run_loop)
+    for extra in ([], ["--no-progress"]):
+        with pytest.raises(Stop):
+            cli.main(["loop", "--json", "--seconds", "0.01", *extra])
+    assert seen == [True, False]
+
+
+def test_loop_help_names_the_csv_columns(capsys):
+    from planetmill.measured import OPTIONAL, REQUIRED
+
+    with pytest.raises(SystemExit):
+        cli.main(["loop", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for column in (*REQUIRED, *OPTIONAL):
+        assert column in text
+
+
+def test_a_parameter_on_its_bound_prints_as_the_bound():
+    from planetmill.loop.report import format_param
+
+    assert format_param({"value": 4.64e-17, "sd": 0.15, "ci95": [0.0, 0.4]}) == "0 (on its bound)"
+    assert format_param({"value": 0.3, "sd": 0.1, "ci95": [0.1, 0.5]}) == "0.3 +- 0.1"
+
+
+def test_a_model_that_cannot_be_scored_says_why_in_words():
+    # It said "AICc inf is not more than 2 below 62.57": with 4 speeds, AICc needs n > k + 1.
+    import math
+    from types import SimpleNamespace
+
+    import numpy as np
+    from planetmill.loop.selection import judge
+    from planetmill.measured import load_measured
+
+    data = load_measured()  # the paper's power at 4 speeds
+    fit = SimpleNamespace(names=["viscous", "c0_w", "c1_w_per_rpm", "c3_w_per_rpm3"], chi2=1.0, n=4, k=4,
+                          aicc=math.inf, values=np.zeros(4))
+    cand = SimpleNamespace(model=SimpleNamespace(family=SimpleNamespace(params=[]), drive_terms=()), fit=fit,
+                           loo=np.array([0.05]), loo_se=0.01)
+    ref = SimpleNamespace(fit=SimpleNamespace(names=["viscous"], chi2=60.0, aicc=62.57), loo=np.array([0.5]))
+    judge(cand, ref, data)
+    assert "it cannot be scored with 4 speeds (4 measured values): its 4 parameters need at least 6" in cand.why_not
+    assert not any("AICc inf" in why for why in cand.why_not)

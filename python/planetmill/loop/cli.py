@@ -14,6 +14,9 @@ from .effects import BASE_PARAMS, EFFECT_NAMES
 from .figures import write_figures
 from .report import format_report
 
+#: The largest --assumed-sd-pct and --model-error-pct [%].
+MAX_PCT = 100.0
+
 
 def cmd_loop(args: argparse.Namespace) -> int:
     from ..cli import config_from_args, print_json
@@ -31,10 +34,11 @@ def cmd_loop(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid option: --premill = {args.premill}: a number of seconds >= 0")
     # Each design run takes the time step its own damping needs, unless one was asked for.
     base, seconds = config_from_args(args, resolve=False)
-    if args.assumed_sd_pct is not None and not (args.assumed_sd_pct > 0 and math.isfinite(args.assumed_sd_pct)):
-        raise ConfigError(f"invalid option: --assumed-sd-pct = {args.assumed_sd_pct}: a number > 0")
-    if args.model_error_pct is not None and not (args.model_error_pct >= 0 and math.isfinite(args.model_error_pct)):
-        raise ConfigError(f"invalid option: --model-error-pct = {args.model_error_pct}: a number >= 0")
+    # Percentages of the measured value: beyond 100 % every verdict is 'none' after the whole design.
+    if args.assumed_sd_pct is not None and not 0 < args.assumed_sd_pct <= MAX_PCT:
+        raise ConfigError(f"invalid option: --assumed-sd-pct = {args.assumed_sd_pct:g}: a number > 0 and <= {MAX_PCT:g} [%]")
+    if args.model_error_pct is not None and not 0 <= args.model_error_pct <= MAX_PCT:
+        raise ConfigError(f"invalid option: --model-error-pct = {args.model_error_pct:g}: a number from 0 to {MAX_PCT:g} [%]")
     if args.precision is not None and not (args.precision > 0 and math.isfinite(args.precision)):
         raise ConfigError(f"invalid option: --precision = {args.precision}: a number > 0")
     if args.max_replicas is not None and args.max_replicas < 1:
@@ -57,7 +61,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         store=args.store,
         workers=args.workers,
         scheduler=args.scheduler,
-        progress=not args.json,
+        progress=not args.no_progress,  # on stderr, --json or not, as every command
     )
     if args.out:
         write_figures(result, args.out)
@@ -70,25 +74,33 @@ def cmd_loop(args: argparse.Namespace) -> int:
 
 def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> None:
     """Register ``planetmill loop``."""
+    from ..cli import number
+    from ..measured import OPTIONAL, REQUIRED
+
     p = subparsers.add_parser("loop", help="find the effect the model lacks from measured data")
-    p.add_argument("--measured", metavar="FILE.csv", help="measured data (default: the paper's power)")
+    p.add_argument("--measured", metavar="FILE.csv",
+                   help=f"measured data, a CSV with a header line and a row per speed: columns {', '.join(REQUIRED)} "
+                        f"(required), {', '.join(OPTIONAL)} (optional); '#' starts a comment line "
+                        "(default: the paper's power)")
     p.add_argument("--base", metavar="CONFIG.toml", help="base model settings (as --config)")
     p.add_argument("--free", nargs="+", metavar="NAME", choices=list(BASE_PARAMS), help="base parameters the fit may move (default: viscous)")
     p.add_argument("--candidates", nargs="+", metavar="EFFECT", choices=list(EFFECT_NAMES[1:]), help="candidate effects (default: all)")
-    p.add_argument("--assumed-sd-pct", type=float, metavar="PCT", help="measurement error where the data give none (default 3)")
-    p.add_argument("--model-error-pct", type=float, metavar="PCT", help=f"model error in the likelihood, %% of each measured value (default {100 * MODEL_ERROR:g})")
-    p.add_argument("--precision", type=float, metavar="F", help=f"replicate a design point until its steady SEM < F x the measurement sd (default {PRECISION:.2g})")
+    p.add_argument("--assumed-sd-pct", type=number("%"), metavar="PCT",
+                   help=f"measurement error where the data give none, %% of each measured value, > 0 to {MAX_PCT:g} (default 3)")
+    p.add_argument("--model-error-pct", type=number("%"), metavar="PCT",
+                   help=f"model error in the likelihood, %% of each measured value, 0 to {MAX_PCT:g} (default {100 * MODEL_ERROR:g})")
+    p.add_argument("--precision", type=number(), metavar="F", help=f"replicate a design point until its steady SEM < F x the measurement sd (default {PRECISION:.2g})")
     p.add_argument("--max-replicas", type=int, metavar="N", help=f"at most N runs (seeds) per design point (default {MAX_REPLICAS})")
     p.add_argument("--max-effects", type=int, metavar="N", help="accept at most N effects by forward selection (default 2)")
     p.add_argument("--store", metavar="FILE", help="results store (SQLite) to reuse runs")
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address")
     p.add_argument("--out", metavar="DIR", help="write the figures here")
-    p.add_argument("--premill", type=float, metavar="S",
+    p.add_argument("--premill", type=number("s"), metavar="S",
                    help=f"each design run continues the base model's charge milled this long at its speed [s] "
                         f"(default {PREMILL_SECONDS:g}; 0: start from rest)")
     add_model_options(p, speed=False, seconds=False)
     model = next(g for g in p._action_groups if g.title == "model options")
-    model.add_argument("--seconds", type=float, metavar="S",
+    model.add_argument("--seconds", type=number("s"), metavar="S",
                        help=f"milled time of each design run [s], after its premilled start (default {DESIGN_SECONDS:g})")
     p.set_defaults(func=cmd_loop)

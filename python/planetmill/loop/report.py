@@ -9,18 +9,30 @@ from typing import Any
 from .result import LoopResult
 
 
+def format_param(v: dict[str, Any]) -> str:
+    """A fitted parameter, ``value +- sd``; one at the end of its own 95 % interval sits on a
+    bound of its range and prints as ``0 (on its bound)``, not as 4.64e-17 +- 0.15."""
+    lo, hi = v["ci95"] if v.get("ci95") else (math.nan, math.nan)
+    tol = 1e-9 * max(1.0, abs(hi - lo)) if math.isfinite(lo) and math.isfinite(hi) else 0.0
+    for bound in (lo, hi):
+        if math.isfinite(bound) and abs(v["value"] - bound) <= tol:
+            return f"{bound:.4g} (on its bound)"
+    return f"{v['value']:.4g} +- {v['sd']:.2g}"
+
+
 def format_report(result: LoopResult) -> str:
     """A readable account of the loop."""
     j = result.to_json()
     lines = [f"planetmill loop on {result.data.source}: {len(result.data.speeds)} speeds, observables {', '.join(result.data.observables)}"]
     lines.append(f"base model: free {', '.join(result.settings['free'])}; " + ", ".join(
-        f"{k} = {v['value']:.4g} +- {v['sd']:.2g}" for k, v in j["base_params"].items()))
+        f"{k} = {format_param(v)}" for k, v in j["base_params"].items()))
     sig = result.signature
     lines.append("residual of the base model (measured - model) per speed:")
     for s, r, sd, rel in zip(sig["speeds_rpm"], sig["power_residual_w"], sig["power_residual_sd_w"], sig["relative_residual_pct"]):
         lines.append(f"  {s:6.0f} r/min  {r:+9.2f} +- {sd:6.2f} W  ({rel:+6.1f} %)")
     if sig.get("growth_exponent") is not None:
-        lines.append(f"  {sig['sign']}; the residual grows as speed^{sig['growth_exponent']:.2f}")
+        trend = "grows" if sig["growth_exponent"] > 0 else "falls"
+        lines.append(f"  {sig['sign']}; the residual's size {trend} as speed^{sig['growth_exponent']:.2f}")
     else:
         lines.append(f"  the residual {sig['sign']}")
     if sig["correlation_with_model_terms"]:
@@ -29,7 +41,7 @@ def format_report(result: LoopResult) -> str:
     lines.append("")
     lines.append(f"  {'candidate':<20} {'error %':>8} {'LOO %':>8} {'AICc':>10}  parameters")
     for row in j["candidates"]:
-        ps = ", ".join(f"{k} = {v['value']:.4g} +- {v['sd']:.2g}" for k, v in row["params"].items())
+        ps = ", ".join(f"{k} = {format_param(v)}" for k, v in row["params"].items())
         aicc = f"{row['aicc']:.2f}" if math.isfinite(row["aicc"]) else "n/a"
         lines.append(f"  {row['effect']:<20} {row['error_pct']:8.2f} {row['loo_error_pct']:8.2f} {aicc:>10}  {ps}")
     lines.append("")
@@ -46,7 +58,11 @@ def format_report(result: LoopResult) -> str:
     lines.append("")
     lines.append(f"effect chosen: {j['effect']}")
     for k, v in j["effect_params"].items():
-        lines.append(f"  {k} = {v['value']:.4g}{' ' + v['unit'] if v['unit'] else ''} (sd {v['sd']:.2g}; 95 % {v['ci95'][0]:.4g} .. {v['ci95'][1]:.4g})")
+        unit = " " + v["unit"] if v["unit"] else ""
+        if format_param(v).endswith("(on its bound)"):
+            lines.append(f"  {k} = {format_param(v).replace(' (on its bound)', unit + ' (on its bound)')} (95 % {v['ci95'][0]:.4g} .. {v['ci95'][1]:.4g})")
+        else:
+            lines.append(f"  {k} = {v['value']:.4g}{unit} (sd {v['sd']:.2g}; 95 % {v['ci95'][0]:.4g} .. {v['ci95'][1]:.4g})")
     for note in j["effect_notes"]:
         lines.append(f"  note: {note}")
     if j["best_unsupported"]:
@@ -68,7 +84,8 @@ def format_report(result: LoopResult) -> str:
     )
     st = result.settings
     start = f"each after the base model's charge milled {st['premill_seconds']:g} s" if st.get("premill_seconds") else "each from rest"
-    lines.append(f"({st['design_runs']} design runs of {st['seconds']:g} s ({start}), up to {st['max_replicas']} seeds a point, "
+    seeds = f"up to {st['max_replicas']} seeds a point" if st["max_replicas"] > 1 else "one seed a point"
+    lines.append(f"({st['design_runs']} design runs of {st['seconds']:g} s ({start}), {seeds}, "
                  f"{st['design_points_short_of_precision']} of {len(j['design_points'])} points short of SEM < {st['precision']:.2g} x sd; "
                  f"dt {', '.join(f'{d:.3g}' for d in st['dt'])} s; largest energy residual {st['max_energy_residual']:.2e})")
     return "\n".join(lines)
@@ -80,9 +97,10 @@ def format_steps(j: dict[str, Any]) -> list[str]:
     steps = j.get("steps") or []
     if len(steps) < 2:
         return []
-    lines = ["forward selection (issue 16), one effect added per step:"]
+    lines = ["forward selection, one effect added per step:"]
     for k, (prev, st) in enumerate(itertools.pairwise(steps), start=1):
-        ps = ", ".join(f"{name} = {v['value']:.4g} ({v['ci95'][0]:.4g} .. {v['ci95'][1]:.4g})" for name, v in st["params"].items())
+        ps = ", ".join(f"{name} = {format_param(v).split(' +- ')[0]} ({v['ci95'][0]:.4g} .. {v['ci95'][1]:.4g})"
+                       for name, v in st["params"].items())
         lines.append(f"  step {k}: + {st['added']}: error {prev['error_pct']:.2f} -> {st['error_pct']:.2f} %, "
                      f"LOO {prev['loo_error_pct']:.2f} -> {st['loo_error_pct']:.2f} %, AICc {prev['aicc']:.2f} -> {st['aicc']:.2f}; {ps}")
         if st.get("reason"):

@@ -124,7 +124,11 @@ def judge(cand: Candidate, ref: Candidate, data: Measured) -> None:
     why = []
     if not cand.lr_p_value < ALPHA:
         why.append(f"its parameters do not exclude 'off' at 95 % (likelihood ratio {cand.lr:.2f}, p = {cand.lr_p_value:.3f})")
-    if not (math.isfinite(cand.fit.aicc) and cand.fit.aicc < ref.fit.aicc - AICC_MARGIN):
+    if not math.isfinite(cand.fit.aicc):
+        # AICc's small-sample term needs n > k + 1 measured values for k parameters.
+        why.append(f"it cannot be scored with {len(data.speeds)} speeds ({cand.fit.n} measured values): its "
+                   f"{cand.fit.k} parameters need at least {cand.fit.k + 2}")
+    elif not cand.fit.aicc < ref.fit.aicc - AICC_MARGIN:
         why.append(f"AICc {cand.fit.aicc:.2f} is not more than {AICC_MARGIN:g} below {ref.fit.aicc:.2f}")
     gain = float(ref.loo.mean() - cand.loo.mean())
     if not gain > cand.loo_se:
@@ -140,8 +144,13 @@ def judge(cand: Candidate, ref: Candidate, data: Measured) -> None:
         v = float(cand.fit.values[i])
         if not p.plausible[0] <= v <= p.plausible[1]:
             cand.plausible = False
-            notes.append(f"{p.name} = {v:.4g} is outside the range of {p.reading} ({p.plausible[0]:g}..{p.plausible[1]:g}): "
-                         "read it as a catch-all absorbing model error, not as that effect")
+            edge = next((b for b in p.physical if abs(v - b) <= 1e-9 * max(1.0, p.physical[1] - p.physical[0])), None)
+            if edge is not None:  # pinned at the end of what is allowed: no value to read as anything
+                notes.append(f"{p.name} = {edge:g} (on its bound) is outside the range of {p.reading} "
+                             f"({p.plausible[0]:g}..{p.plausible[1]:g})")
+            else:
+                notes.append(f"{p.name} = {v:.4g} is outside the range of {p.reading} ({p.plausible[0]:g}..{p.plausible[1]:g}): "
+                             "read it as a catch-all absorbing model error, not as that effect")
     if model.drive_terms:
         loss = np.array([model.loss(cand.fit.x, float(s)) for s in data.speeds])
         if np.any(loss >= data.columns["power_w"]):
@@ -172,7 +181,10 @@ def signature(base: Candidate, data: Measured, err: Errors = DEFAULT_ERRORS) -> 
     tracks = {}
     for term in ("friction_power_w", "viscous_power_w", "local_damping_power_w", "kinetic_rel_per_ball_j", "power_w"):
         model_term = base.fit.predicted[term]
-        if np.all(np.isfinite(model_term)) and np.std(model_term) > 0 and np.std(resid) > 0 and len(resid) > 2:
+        # A sink the fit switched off (V = 0: viscous_power_w ~ 1e-10 W) tracks nothing.
+        negligible = term.endswith("_power_w") and term != "power_w" and (
+            np.max(np.abs(model_term)) <= 1e-3 * np.max(np.abs(base.fit.predicted["power_w"])))
+        if np.all(np.isfinite(model_term)) and not negligible and np.std(model_term) > 0 and np.std(resid) > 0 and len(resid) > 2:
             tracks[term] = float(np.corrcoef(model_term, resid)[0, 1])
     out["correlation_with_model_terms"] = tracks
     for col in data.observables[1:]:
