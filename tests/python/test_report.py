@@ -291,3 +291,21 @@ def test_figures_show_what_their_captions_say(tiny_report):
         line = next(ln for lab, ln in labels.items() if "the loop's effect" in lab)
         assert list(line.get_ydata()) == pytest.approx(s["loop"]["predicted_after_w"])
     assert any("loop's base fit" in lab for lab in labels)
+
+
+def test_fig5_has_no_false_jump_at_the_start(tiny_report):
+    # The disc is at rest until milling starts: a sample at t = 0 drew V_x jumping from 0 to its
+    # full 1.3 m/s. From just after 0 the curve is the bowl centre's speed omega R throughout.
+    vx, vy = DRAWN["5"].axes[0].get_lines()[:2]
+    speed = np.hypot(vx.get_ydata(), vy.get_ydata())
+    omega_r = 200.0 * 2 * np.pi / 60 * 0.0625  # disc speed x disc radius [m/s]
+    assert speed == pytest.approx(np.full_like(speed, omega_r), rel=1e-9)
+
+
+def test_the_report_defines_its_symbols_and_words_once(tiny_report):
+    out, _ = tiny_report
+    md = (out / "report.md").read_text()
+    for term in ("**V** = V_dn = V_ds", "**L_d**", "**E_w**", "**W_g**", "**chi^2/dof**", "**AICc**",
+                 "**Leave-one-out**", "**Likelihood ratio**", "**Catch-all**"):
+        assert md.count(term) == 1, term
+    assert "issue 16" not in md and "SPEC §" not in md

@@ -335,7 +335,8 @@ def section_runs(study: Study) -> str:
         "",
         (f"All {study.n_runs} runs of this report, also in [{RUNS_CSV}]({RUNS_CSV}) (one line each, every setting that "
         "differs between them; 'other settings' lists those not at the paper's values: the loop's effect parameters, L_d, "
-        "the placement seed, and a milled start, the charge a run continued). Energy-balance residual: |E_w + W_g - (dE_k + dE_s + E_f + E_v + E_l)| / E_w at the end of the run."),
+        "the placement seed, and a milled start, the charge a run continued). Energy-balance residual as defined in "
+        "'Definitions and runs', at the end of the run."),
         "",
         _table(["purpose", "speed r/min", "kinematics", "balls", "V", "other settings", "dt s", "milled s", "mean power W",
                 "steady power W", "residual", "reused"], rows),
@@ -388,20 +389,40 @@ def section_definitions(study: Study) -> str:
         "reason (the loop's and the Burgio comparison's runs are shorter than the calibration's, to keep the report's "
         "cost down)."),
         "",
+        "Symbols and words, defined once for the whole report:",
+        "",
+        ("- **V** = V_dn = V_ds: the viscous damping, PFC's critical-damping ratio of the normal (**V_dn**) and shear "
+         "(**V_ds**) contact dashpots; **L_d**: PFC's local damping coefficient (docs/model.md §4-5)."),
+        ("- **E_w**: the work of the bowl's walls on the balls (the input); **W_g**: the work of gravity; **dE_k**, "
+         "**dE_s**: the change of the kinetic and the contact-spring (strain) energy; **E_f**, **E_v**, **E_l**: the energy "
+         "dissipated by friction, by the viscous dashpots and by local damping. The energy-balance residual is "
+         "|E_w + W_g - (dE_k + dE_s + E_f + E_v + E_l)| / E_w."),
+        ("- **chi^2/dof**: a fit's chi-square per degree of freedom (about 1 when the scatter is what the errors say)."),
+        ("- **AICc**: Akaike's information criterion with its small-sample correction, chi^2 + 2k + 2k(k+1)/(n-k-1) for k "
+         "parameters fitted to n measured values; lower is better, and the loop counts a difference of more than 2. It "
+         "needs n >= k + 2."),
+        ("- **Leave-one-out** (leave-one-speed-out) error: the mean relative error of predicting each speed from a fit "
+         "made without it."),
+        ("- **Likelihood ratio**: the drop of chi^2 when an effect is added; its p-value (the chi-bar-square reference "
+         "of Self & Liang 1987, since 'off' is on a bound) says whether the data exclude the effect being off."),
+        ("- **Catch-all**: a fitted effect whose size lies outside the range its physical reading allows: it absorbs "
+         "whatever the model lacks rather than measuring that effect."),
+        "",
         _table(["purpose", "runs", "milled s", "dt s", "largest residual", "power shown"], rows),
     ])
 
 
 def section_loop(study: Study) -> str:
-    """The loop of issue 4 on the paper's measured power."""
+    """The loop on the paper's measured power."""
     from ..loop import format_report
+    from ..loop.report import format_param
 
     if study.loop is None:
         return ""
     j = study.loop.to_json()
     rows = [
         [c["effect"], _f(c["error_pct"], ".1f"), _f(c["loo_error_pct"], ".1f"), _f(c["aicc"], ".1f"),
-         ", ".join(f"{k} = {v['value']:.3g} ± {v['sd']:.2g}" for k, v in c["params"].items())]
+         ", ".join(f"{k} = {format_param(v).replace(' +- ', ' ± ')}" for k, v in c["params"].items())]
         for c in j["candidates"]
     ]
     by_speed = [
