@@ -29,7 +29,8 @@ def step_figures(j: dict[str, Any], data: Measured) -> dict[str, Any]:
     observables = list(data.observables)
     assumed = j["settings"].get("assumed_sd_pct", 100 * ASSUMED_SD) / 100
     figs: dict[str, Any] = {}
-    fig = Figure(figsize=(3.3 * len(steps) + 0.6, 3.1 * len(observables) + 0.5), dpi=110, layout="constrained")
+    # At least two panels wide: one column alone (no effect chosen) clipped the title.
+    fig = Figure(figsize=(3.3 * max(2, len(steps)) + 0.6, 3.1 * len(observables) + 0.5), dpi=110, layout="constrained")
     axes = fig.subplots(len(observables), len(steps), squeeze=False)
     for col, st in enumerate(steps):
         prev = steps[col - 1] if col else None
@@ -46,7 +47,7 @@ def step_figures(j: dict[str, Any], data: Measured) -> dict[str, Any]:
             pred_sd = unit * np.asarray(st["predicted_sd"][out], float)
             ax.errorbar(measured, pred, xerr=sd, yerr=pred_sd, fmt="o", capsize=3, color=f"C{col}")
             for s, x, y in zip(data.speeds, measured, pred):
-                ax.annotate(f"{s:g}", (x, y), textcoords="offset points", xytext=(4, -10), fontsize=7)
+                ax.annotate(f"{s:g}", (x, y), textcoords="offset points", xytext=(5, 3), fontsize=7)  # clear of the axis
             finite = np.concatenate([measured, pred[np.isfinite(pred)]])
             hi = 1.15 * float(np.nanmax(finite)) if len(finite) else 1.0
             ax.plot([0.0, hi], [0.0, hi], "k--", lw=0.8, label="1:1 (model = measurement)")
@@ -61,7 +62,8 @@ def step_figures(j: dict[str, Any], data: Measured) -> dict[str, Any]:
                 ax.set_title(f"{what}\n{errs}", fontsize=9)
             if row == 0 and col == 0:
                 ax.legend(fontsize=7, loc="upper left")
-    fig.suptitle("The loop, step by step: measured against predicted (labels: disc speed in r/min)", fontsize=10)
+    fig.suptitle("The loop, step by step: measured against predicted\n(labels: disc speed in r/min)"
+                 + ("; no effect chosen" if len(steps) == 1 else ""), fontsize=10)
     figs["loop_steps"] = fig
     fig = Figure(figsize=(10.0, 4.0), dpi=110, layout="constrained")
     left, right = fig.subplots(1, 2)
