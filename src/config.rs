@@ -727,7 +727,8 @@ mod tests {
 
     #[test]
     fn capped_settings_accept_their_cap_and_refuse_past_it() {
-        let caps: [(&str, fn(&mut MillConfig, f64), f64); 3] = [
+        type Set = fn(&mut MillConfig, f64);
+        let caps: [(&str, Set, f64); 3] = [
             ("speed_ratio", |c, v| c.speed_ratio = v, MAX_SPEED_RATIO),
             ("gravity", |c, v| c.gravity = v, MAX_GRAVITY),
             ("charge_damping", |c, v| c.charge_damping = v, MAX_CHARGE_DAMPING),
