@@ -554,7 +554,7 @@ impl Mill {
         self.ledger.kinetic = self.kinetic_lab();
         let kinetic_bowl = self.kinetic_bowl();
         let positions = if self.series.record_balls { Some(self.positions_bowl()) } else { None };
-        self.series.push(self.time(), &self.ledger, kinetic_bowl, positions.as_deref(), &self.v);
+        self.series.push(self.time(), &self.ledger, kinetic_bowl, positions.as_deref(), &self.v, &self.w);
     }
 
     /// Step on `threads` threads (0: all cores; default 1). Charges of fewer than
@@ -644,9 +644,16 @@ impl Mill {
     }
 
     fn unstable(&self, ball: usize, what: String) -> Error {
+        // The settle counts from its own start: step_index runs from -settle_steps up to 0.
+        let settle_steps = (self.cfg.settle_seconds / self.cfg.dt()).round() as i64;
+        let settle = (!self.milling).then(|| {
+            let k = (self.step_index + settle_steps).max(0);
+            (k as u64, k as f64 * self.cfg.dt())
+        });
         Error::Unstable {
             step: self.step_index,
             time: self.time(),
+            settle,
             ball,
             what: format!("{what}; likely cause: dt = {:.3e} s too large for the stiffness, or too much damping", self.cfg.dt()),
         }

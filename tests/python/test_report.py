@@ -229,6 +229,35 @@ def test_header_and_runs_csv_cover_every_run_of_the_study(tiny_report):
     assert "## Definitions and runs" in md and "Steady power" in md
 
 
+def test_every_run_listed_shows_the_settings_that_tell_it_apart(tiny_report):
+    # Issue 24 item 2: the loop's 640 rows showed 16 distinct settings, 40 identical-looking rows
+    # each with different powers. Two different runs now differ in a listed setting.
+    import csv
+
+    from planetmill.report.command import CSV_COLUMNS
+
+    out, _ = tiny_report
+    with open(out / "runs.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    outcome = {"key", "power_mean_w", "power_mean_sem_w", "power_steady_w", "power_steady_sem_w", "steady_start_s",
+               "energy_residual", "reused"}
+    shown = [c for c in CSV_COLUMNS if c not in outcome]
+    assert {"seed", "premilled_s", "charge_damping", "air_drag_cd", "rolling_friction", "liner_friction"} <= set(shown)
+    seen: dict = {}
+    for r in rows:
+        if r["purpose"] == "ball picture":
+            continue
+        settings = tuple(r[c] for c in shown if c != "purpose")
+        assert seen.setdefault(settings, r["key"]) == r["key"], settings
+    loop_rows = [r for r in rows if r["purpose"] == "loop design"]
+    assert {r["premilled_s"] for r in loop_rows} != {"0.0"}  # the loop's runs continue a milled charge
+    # summary.json's runs carry the same settings, and the 'Every run' table names them.
+    s = json.loads((out / "summary.json").read_text())
+    assert all({"seed", "premilled_s", "charge_damping"} <= set(run) for run in s["runs"])
+    md = (out / "report.md").read_text()
+    assert "| other settings |" in md and "milled start" in md
+
+
 def test_figures_show_what_their_captions_say(tiny_report):
     # Issue 13 item 8, read from the figures the report drew.
     out, _ = tiny_report
@@ -262,3 +291,21 @@ def test_figures_show_what_their_captions_say(tiny_report):
         line = next(ln for lab, ln in labels.items() if "the loop's effect" in lab)
         assert list(line.get_ydata()) == pytest.approx(s["loop"]["predicted_after_w"])
     assert any("loop's base fit" in lab for lab in labels)
+
+
+def test_fig5_has_no_false_jump_at_the_start(tiny_report):
+    # The disc is at rest until milling starts: a sample at t = 0 drew V_x jumping from 0 to its
+    # full 1.3 m/s. From just after 0 the curve is the bowl centre's speed omega R throughout.
+    vx, vy = DRAWN["5"].axes[0].get_lines()[:2]
+    speed = np.hypot(vx.get_ydata(), vy.get_ydata())
+    omega_r = 200.0 * 2 * np.pi / 60 * 0.0625  # disc speed x disc radius [m/s]
+    assert speed == pytest.approx(np.full_like(speed, omega_r), rel=1e-9)
+
+
+def test_the_report_defines_its_symbols_and_words_once(tiny_report):
+    out, _ = tiny_report
+    md = (out / "report.md").read_text()
+    for term in ("**V** = V_dn = V_ds", "**L_d**", "**E_w**", "**W_g**", "**chi^2/dof**", "**AICc**",
+                 "**Leave-one-out**", "**Likelihood ratio**", "**Catch-all**"):
+        assert md.count(term) == 1, term
+    assert "issue 16" not in md and "SPEC §" not in md
