@@ -609,6 +609,7 @@ fn stable_step(w: f64, zeta: f64) -> f64 {
 /// Steps in the shortest Hertz contact (at `hertz_impact_speed`) of the recommended step: the
 /// study in docs/validation.md.
 pub const HERTZ_STEPS_PER_CONTACT: f64 = 50.0;
+
 /// Largest bowl-to-disc speed ratio: mills on the market run 1 to 3 (the paper's 1.82); 10
 /// leaves room for studies, and beyond it the bowl's spin, not the disc, is the whole machine.
 pub const MAX_SPEED_RATIO: f64 = 10.0;
@@ -620,9 +621,6 @@ pub const MAX_GRAVITY: f64 = 1000.0;
 /// Largest charge damping rate [1/s]: a relaxation time of 0.1 ms, far faster than a ball's
 /// flight (~10 ms); the loop's candidate spans 0 to 100 1/s.
 pub const MAX_CHARGE_DAMPING: f64 = 1e4;
-
-/// Largest default time step [s]: the energy-residual study in docs/validation.md.
-pub const ACCURATE_DT: f64 = 2.5e-7;
 
 /// Refuse a simulated duration or interval [s] that is not a finite number >= 0, naming `field`
 /// (the one check of `seconds` and `sample_interval`; the binding and every run use it).
