@@ -280,7 +280,7 @@ def report(args: argparse.Namespace) -> None:
 def figure(data: dict[tuple[str, float], dict[str, Any]], cases: list[str], path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    names = ["power_w", "kinetic_rel_per_ball_j", "friction_power_w", "ball_wall_impacts_per_s"]
+    names = ["power_w", "kinetic_rel_per_ball_j", "friction_power_w", "ball_wall_hits_per_s"]
     fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * (len(names) + 1), 3.8), constrained_layout=True)
     for case in cases:
         ref = data.get((case, REFERENCE))
