@@ -42,7 +42,9 @@ def test_options_override_the_config_file(tmp_path, capsys):
     path.write_text("speed_rpm = 250\nviscous_normal = 0.2\n[run]\nseconds = 0.01\n")
     assert main(["simulate", "--config", str(path), "--settle", "0.01", "--viscous-shear", "0.1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert (out["speed_rpm"], out["viscous_normal"], out["viscous_shear"], out["seconds"]) == (250, 0.2, 0.1, 0.01)
+    assert (out["speed_rpm"], out["viscous_normal"], out["viscous_shear"]) == (250, 0.2, 0.1)
+    # A run mills whole steps: the 0.01 s of the file, to the nearest step.
+    assert out["seconds"] == pytest.approx(round(0.01 / out["dt"]) * out["dt"], rel=1e-12)
 
 
 @pytest.mark.parametrize(
