@@ -265,6 +265,21 @@ def run_loop(
 
         boundary = sum(1 for n in new if off_at_bound(n))
         direct = {"base": base_row, "final": final_row, **direct_verdict(base_row, final_row, boundary, len(new) - boundary)}
+        if not direct["confirmed"]:
+            # The emulators' verdict does not hold on the simulator itself: their errors, not
+            # the data, made it (issue 25: on another code's null data every kernel family
+            # 'fitted better' on 0.15 s single-seed emulators, and no better on direct runs).
+            effects = "+".join(final.fit.effects)
+            why = (f"{effects} passes the rules on the emulators, but on direct runs at the fits its likelihood ratio "
+                   f"against the base model is {direct['lr_statistic']:.2f} (p = {direct['lr_p_value']:.3g}): "
+                   "not confirmed by the simulator; the emulators need more or longer runs there")
+            withheld = {"effect": effects, "rival": None, "why": why}
+            assert chosen is not None
+            chosen.supported = False
+            chosen.why_not = [why]
+            best_unsupported = chosen
+            chosen = final = None
+            steps = steps[:1]
     all_families = [f for name, f in families.items() if name not in LOSS_EFFECTS]  # a loss shares the base's points
     records = [r for f in all_families for r in f.records]
     design_rows = [pt.row(f, targets[pt.speed]) for f in all_families for pt in f.points]
