@@ -592,11 +592,11 @@ pub const MAX_BALLS: usize = 10_000_000;
 /// placement grid alone would not fit in memory.
 pub const MAX_BOWL_TO_BALL: f64 = 1000.0;
 
-/// Largest default time step [s], from the time-step study (docs/validation.md, 'The time step
-/// chosen on evidence'). It binds only where the dashpots are weak: without them (V = 0, L_d = 0)
-/// the energy residual grows as dt^2, 4.6e-3 of the wall work at 4.3e-7 s and 9.7e-3 at 6.4e-7 s;
-/// 3.5e-7 s keeps it near 3e-3, under the study's 0.5 % with a margin for settings not studied.
-pub const ACCURATE_DT: f64 = 3.5e-7;
+/// Largest default time step [s]. The time-step study (docs/validation.md, 'The time step chosen
+/// on evidence') supports 3.5e-7 s: there the undamped mill's residual stays near 3e-3 of the wall
+/// work and every observable agrees with a 40x finer step. It is not the default yet: the loop's
+/// verdict tests have not been run on design runs at that step.
+pub const ACCURATE_DT: f64 = 2.5e-7;
 
 /// The leapfrog's stability limit for an oscillator of angular frequency `w` [rad/s] and damping
 /// ratio `zeta`: 2 / w (sqrt(1 + zeta^2) - zeta) [s]. A huge damping ratio makes it inf - inf:
@@ -731,8 +731,8 @@ impl MillConfig {
 
     /// The default time step for these settings [s]: 0.3 of [`MillConfig::critical_dt`] (the
     /// margin covers balls with several stuck, damped contacts at once), and at most
-    /// [`ACCURATE_DT`], the step that keeps the energy residual under 0.5 % of the wall work
-    /// where the dashpots are weak (docs/validation.md, 'The time step chosen on evidence').
+    /// [`ACCURATE_DT`], which keeps the energy residual under 0.5 % of the wall work where the
+    /// dashpots are weak (docs/validation.md, 'The time step chosen on evidence').
     /// For Hertz–Mindlin the accuracy bound is [`HERTZ_STEPS_PER_CONTACT`] steps in the shortest
     /// contact, that of an impact at `hertz_impact_speed` (the study in docs/validation.md).
     pub fn recommended_dt(&self) -> f64 {

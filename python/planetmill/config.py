@@ -57,7 +57,7 @@ class MillConfig:
     Names, defaults, units and ranges are the core's (``config_schema()``); the fields are
     written out here only so that type checkers see them, and are checked against the core's
     list on import. ``dt = None`` runs the recommended step (``_core.recommended_dt``): 0.3 of
-    the stability limit of the stiffest contact mode, at most 3.5e-7 s (see docs/model.md).
+    the stability limit of the stiffest contact mode, at most 2.5e-7 s (see docs/model.md).
     """
 
     # The bowl and its motion (paper §2.1-2.2, SPEC §1-2).

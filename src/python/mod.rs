@@ -439,7 +439,7 @@ fn ball_mass(config: &Bound<'_, PyAny>) -> PyResult<f64> {
     Ok(config_from_dict(config)?.ball_mass())
 }
 
-/// The recommended time step for a config [s]: 0.3 of the stability limit, at most ACCURATE_DT (3.5e-7).
+/// The recommended time step for a config [s]: 0.3 of the stability limit, at most ACCURATE_DT (2.5e-7).
 #[pyfunction]
 fn recommended_dt(config: &Bound<'_, PyAny>) -> PyResult<f64> {
     Ok(config_from_dict(config)?.recommended_dt())

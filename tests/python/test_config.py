@@ -17,10 +17,10 @@ def test_defaults_are_the_cores_and_the_papers():
         assert mine[key] == value, key
     # dt: unset on both sides means the recommended step, and both run the same one (the Rust
     # default was a fixed 2.5e-7 s before; now every side gets recommended_dt, 2.43e-7 s here).
-    # The rule, docs/model.md: 0.3 of the stability limit, at most 3.5e-7 s.
+    # The rule, docs/model.md: 0.3 of the stability limit, at most 2.5e-7 s.
     assert core["dt"] is None and mine["dt"] is None
     recommended = _core.recommended_dt(core)
-    assert recommended == pytest.approx(min(0.3 * _core.critical_dt(core), 3.5e-7), rel=1e-15)
+    assert recommended == pytest.approx(min(0.3 * _core.critical_dt(core), 2.5e-7), rel=1e-15)
     assert MillConfig().resolved().dt == recommended == _core.Mill({}).config()["dt"]
     # Table 1 and SPEC §1.
     assert (core["n_balls"], core["ball_radius"], core["ball_density"]) == (15, 0.01, 2650.0)
@@ -32,10 +32,10 @@ def test_defaults_are_the_cores_and_the_papers():
 def test_dt_none_resolves_to_recommended_step():
     cfg = MillConfig(viscous_normal=1.2, viscous_shear=1.2).resolved()
     assert cfg.dt == pytest.approx(0.3 * _core.critical_dt(cfg.core_dict()))
-    # No dashpots: 0.3 of the limit (6.4e-7 s) is over the residual's cap, 3.5e-7 s; V = 0.6: 0.3 of the limit, 2.43e-7 s.
-    assert MillConfig(viscous_normal=0.0, viscous_shear=0.0).resolved().dt == 3.5e-7
+    # No dashpots: 0.3 of the limit (6.4e-7 s) is over the cap, 2.5e-7 s; V = 0.6: 0.3 of the limit, 2.43e-7 s.
+    assert MillConfig(viscous_normal=0.0, viscous_shear=0.0).resolved().dt == 2.5e-7
     v06 = MillConfig(viscous_normal=0.6, viscous_shear=0.6).resolved()
-    assert v06.dt == pytest.approx(0.3 * _core.critical_dt(v06.core_dict())) and v06.dt < 3.5e-7
+    assert v06.dt == pytest.approx(0.3 * _core.critical_dt(v06.core_dict())) and v06.dt < 2.5e-7
 
 
 def test_toml_round_trip(tmp_path):
