@@ -195,7 +195,7 @@ def load(path: Path) -> dict[tuple[str, float], dict[str, Any]]:
             scatter = math.sqrt(statistics.fmean(pooled[(case, n)]) / len(rs)) if (case, n) in pooled else 0.0
             obs[n] = (statistics.fmean(values), max(own, scatter))
         out[(case, f)] = {"obs": obs, "residual": max(abs(r["energy_residual"]) for r in rs), "dt": rs[0]["dt"],
-                          "seeds": len(rs), "steps_per_s": statistics.median(r["steps"] / r["wall_seconds"] for r in rs)}
+                          "seeds": len(rs)}
     return out
 
 
