@@ -143,7 +143,8 @@ def test_a_parameter_on_its_bound_prints_as_the_bound():
 
 
 def test_a_model_that_cannot_be_scored_says_why_in_words():
-    # It said "AICc inf is not more than 2 below 62.57": with 4 speeds, AICc needs n > k + 1.
+    # It said "AICc inf is not more than 2 below 62.57". A fit with as many parameters as measured
+    # values passes through every point: it needs at least one more value to be tested.
     import math
     from types import SimpleNamespace
 
@@ -158,5 +159,5 @@ def test_a_model_that_cannot_be_scored_says_why_in_words():
                            loo=np.array([0.05]), loo_se=0.01)
     ref = SimpleNamespace(fit=SimpleNamespace(names=["viscous"], chi2=60.0, aicc=62.57), loo=np.array([0.5]))
     judge(cand, ref, data)
-    assert "it cannot be scored with 4 speeds (4 measured values): its 4 parameters need at least 6" in cand.why_not
+    assert "it cannot be scored with 4 speeds (4 measured values): its 4 parameters need at least 5" in cand.why_not
     assert not any("AICc inf" in why for why in cand.why_not)

@@ -2,8 +2,10 @@
 read its residual, try each candidate missing effect, and keep one only on evidence.
 
 How it stays cheap: for every model family (the base model, and the base model with one
-effect) the simulated observables at each measured speed are replaced by a smooth response
-surface in the free parameters, a weighted polynomial fitted to a factorial design of runs.
+effect) the simulated observables at each measured speed are replaced by an emulator of the
+mean response in the free parameters, a Gaussian process fitted to a factorial design of runs
+with each run's own steady SEM as its noise (issue 25; ``emulator='polynomial'`` keeps issue
+12's weighted polynomials).
 Every design run goes through the sweep machinery, so runs are parallel and stored, and a rerun
 or another data set on the same model reuses them. Fits, profiles, leave-one-speed-out
 predictions and their uncertainties are then done on the surfaces with scipy, which costs no
@@ -13,11 +15,16 @@ What the loop compares (issue 12): steady values of every run (``planetmill.stea
 cut where the series shows it, errors from the statistical inefficiency), each design point
 replicated with other placement seeds until its error is below ``precision`` x the
 measurement's sd (or ``max_replicas`` is reached, said per point). The likelihood carries a
-model error: sigma^2 = sd_measured^2 + sd_surface^2 + (model_error x measured)^2. An effect is
-accepted only if (a) the likelihood ratio against the base model rejects its 'off' value at
-5 % with the boundary-valid chi-bar-square reference (Self & Liang 1987), (b) its AICc is lower
-by more than 2, and (c) its leave-one-speed-out error is lower by more than that error's own
-standard error. Design ranges grow where a fit sits on a bound that is not physical;
+model error and no emulator variance: sigma^2 = sd_measured^2 + (model_error x measured)^2;
+where the emulator's sd exceeds a third of the measurement's the point is flagged
+``unresolved`` (issue 25). Every candidate is scored against the same reference, the base model
+at its own best fit (or its own family's 'off', whichever fits better). An effect is accepted
+only if (a) the likelihood ratio rejects its 'off' value at 5 % with the boundary-valid
+chi-bar-square reference (Self & Liang 1987), (b) also against its parametric bootstrap under
+the fitted reference (issue 25; it replaced issue 12's AICc margin), and (c) its
+leave-one-speed-out error is lower by more than that error's own standard error; and it is not
+accepted where a plausible rival the rules did not support predicts the left-out speeds
+better. Design ranges grow where a fit sits on a bound that is not physical;
 intervals are profile-likelihood intervals inside the physical range; where rivals cannot be
 told apart the loop names the one measurement that separates them best. docs/loop.md has the
 details and the choices.
@@ -25,13 +32,16 @@ details and the choices.
 The package, by concern (issue 25): ``effects`` (the effect catalogue: ``EFFECTS``, one entry
 per effect), ``observables`` (``OBSERVABLES``: measured columns, steady keys, model outputs),
 ``defaults``, ``design`` (design points, families, runs), ``surfaces``, ``error_model``,
-``fits``, ``selection`` (rules and forward selection), ``next_measurement``, ``synthetic``,
+``emulators``, ``fits``, ``selection`` (rules and forward selection), ``bootstrap``, ``rates``
+(the rules' error rates on a closed-form stand-in), ``direct`` (direct runs at the verdict),
+``next_measurement``, ``synthetic``,
 ``result``, ``run`` (``run_loop``), ``report``, ``figures`` and ``cli``. Every name other
 modules, tests and benches use is importable from ``planetmill.loop`` itself.
 """
 
 from __future__ import annotations
 
+from .bootstrap import BOOTSTRAP_DRAWS, bootstrap_lr_p
 from .cli import add_subcommand, cmd_loop
 from .defaults import (
     AICC_MARGIN,
@@ -62,6 +72,7 @@ from .design import (
     milled_start,
     run_observables,
 )
+from .direct import direct_scores
 from .effects import (
     BASE_PARAMS,
     DRIVE_BOUND_W,
@@ -75,6 +86,7 @@ from .effects import (
     Effect,
     Param,
 )
+from .emulators import Emulator, EmulatorStack
 from .error_model import Errors, _sigma
 from .figures import step_figures, write_figures
 from .fits import Fit, Model, _forward_jacobian, _least_squares, _residuals, fit_model, loo_errors, profile_interval, relative_errors
@@ -93,6 +105,7 @@ __all__ = [
     "ASSUMED_SD",
     "BASE_PARAMS",
     "BLOCK_LEVELS",
+    "BOOTSTRAP_DRAWS",
     "DESIGN_SECONDS",
     "DIAGNOSTICS",
     "DRIVE_BOUND_W",
@@ -121,6 +134,8 @@ __all__ = [
     "Candidate",
     "DesignPoint",
     "Effect",
+    "Emulator",
+    "EmulatorStack",
     "Errors",
     "Family",
     "Fit",
@@ -139,10 +154,12 @@ __all__ = [
     "_sigma",
     "_targets",
     "add_subcommand",
+    "bootstrap_lr_p",
     "bring_to_precision",
     "build_families",
     "chi_bar_square_sf",
     "cmd_loop",
+    "direct_scores",
     "extend_family",
     "fit_model",
     "format_report",

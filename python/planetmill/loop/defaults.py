@@ -17,8 +17,8 @@ PREMILL_SECONDS = 0.5
 DESIGN_SECONDS = 1.0
 #: Floor of a response surface's relative uncertainty [-].
 SURFACE_FLOOR = 0.01
-#: AICc must drop by more than this for an effect to be accepted; candidates within it of the
-#: best are indistinguishable (Burnham & Anderson's rule of thumb).
+#: Candidates within this AICc of the chosen one are listed as indistinguishable (Burnham & Anderson's
+#: rule of thumb); since issue 25 no longer an acceptance rule (the bootstrap replaced it).
 AICC_MARGIN = 2.0
 #: Level of the test that the effect's parameter is not 'off'.
 ALPHA = 0.05
@@ -32,3 +32,9 @@ BLOCK_LEVELS = 3
 MILL_SPEED_RANGE = (100.0, 650.0)
 #: Relative error of a kinetic energy from high-speed video of the balls, where the data do not say.
 VIDEO_SD = 0.05
+#: How a family's outputs are emulated: 'gp' (Gaussian processes of the mean response, each design
+#: point's SEM its noise; docs/loop.md, 'Emulators') or 'polynomial' (issue 12's surfaces).
+EMULATOR = "gp"
+#: A data point is 'unresolved' where the emulator's sd at a fit exceeds this fraction of the
+#: measurement's sd (issue 25): the comparison there needs more runs, and the output says so.
+UNRESOLVED_FRACTION = 1.0 / 3.0

@@ -17,8 +17,9 @@ from ..config import MillConfig
 from ..measured import Measured
 from ..simulate import MAY_DIFFER_FROM_MILLED, MilledStart
 from ..steady import samples, steady_observables
-from .defaults import BLOCK_LEVELS, MAX_REPLICAS, SURFACE_FLOOR
+from .defaults import BLOCK_LEVELS, EMULATOR, MAX_REPLICAS, SURFACE_FLOOR
 from .effects import BASE_PARAMS, EFFECTS, KERNEL_EFFECTS, LOSS_EFFECTS, Param
+from .emulators import Emulator, EmulatorStack
 from .error_model import _sigma
 from .observables import DIAGNOSTICS, SINK_SERIES, STEADY_OF, SUMMARY_OF
 from .surfaces import Surface, SurfaceStack
@@ -85,7 +86,7 @@ class Family:
 
     effect: str
     params: list[Param]
-    surfaces: dict[tuple[float, str], Surface] = field(default_factory=dict)
+    surfaces: dict[tuple[float, str], Any] = field(default_factory=dict)
     points: list[DesignPoint] = field(default_factory=list)
     extensions: list[dict[str, Any]] = field(default_factory=list)
     base: MillConfig | None = None
@@ -94,7 +95,10 @@ class Family:
     #: but 'off'). None: a single family, a full factorial.
     block: dict[int, tuple[float, ...]] | None = None
     #: ``stack``'s cache: the surfaces of a list of (speed, output) keys as one SurfaceStack.
-    _stacks: dict[tuple[tuple[float, str], ...], SurfaceStack] = field(default_factory=dict, repr=False, compare=False)
+    _stacks: dict[tuple[tuple[float, str], ...], Any] = field(default_factory=dict, repr=False, compare=False)
+    #: 'gp': Gaussian-process emulators of the mean response (``emulators``, the default);
+    #: 'polynomial': the weighted polynomial surfaces of issue 12 (``surfaces``).
+    emulator: str = EMULATOR
 
     @property
     def kernel_effects(self) -> tuple[str, ...]:
@@ -137,13 +141,15 @@ class Family:
     def records(self) -> list[Any]:
         return [r for pt in self.points for r in pt.records]
 
-    def stack(self, keys: Sequence[tuple[float, str]]) -> SurfaceStack:
-        """The surfaces of ``keys`` (speed, output) as one ``SurfaceStack``, made again only
-        when a surface has been refitted since (a range extension)."""
+    def stack(self, keys: Sequence[tuple[float, str]]) -> SurfaceStack | EmulatorStack:
+        """The surfaces of ``keys`` (speed, output) as one ``SurfaceStack`` or
+        ``EmulatorStack``, made again only when a surface has been refitted since (a range
+        extension)."""
         surfaces = tuple(self.surfaces[k] for k in keys)
         stack = self._stacks.get(tuple(keys))
         if stack is None or any(a is not b for a, b in zip(stack.surfaces, surfaces)):
-            stack = self._stacks[tuple(keys)] = SurfaceStack(surfaces)
+            make = EmulatorStack if isinstance(surfaces[0], Emulator) else SurfaceStack
+            stack = self._stacks[tuple(keys)] = make(surfaces)  # type: ignore[arg-type]
         return stack
 
     def fit_surfaces(self, speeds: Sequence[float]) -> None:
@@ -156,7 +162,10 @@ class Family:
                 vals = [pt.value(out) for pt in pts]
                 y = np.array([v for v, _ in vals], dtype=float)
                 sd = np.array([e if math.isfinite(e) else SURFACE_FLOOR * abs(v) for v, e in vals], dtype=float)
-                self.surfaces[(s, out)] = Surface(x, y, sd, degrees)
+                if self.emulator == "polynomial":
+                    self.surfaces[(s, out)] = Surface(x, y, sd, degrees)
+                else:
+                    self.surfaces[(s, out)] = Emulator(x, y, sd)
 
 
 def _targets(data: Measured, assumed_sd: float, precision: float) -> dict[float, dict[str, float]]:

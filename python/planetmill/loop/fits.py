@@ -14,6 +14,7 @@ from scipy import optimize, stats
 
 from ..config import MillConfig
 from ..measured import Measured
+from .defaults import UNRESOLVED_FRACTION
 from .design import Family
 from .effects import DRIVE_BOUND_W, DRIVE_TERMS, DRIVE_TRAIN, DRIVE_UNITS, KERNEL_EFFECTS
 from .error_model import DEFAULT_ERRORS, Errors, _sigma
@@ -39,6 +40,11 @@ class Fit:
     x: np.ndarray = field(default_factory=lambda: np.zeros(0))
     ci95: list[tuple[float, float]] = field(default_factory=list)
     effects: tuple[str, ...] = ()
+    #: Data points where the emulator's sd at the fit exceeds ``UNRESOLVED_FRACTION`` of the
+    #: measurement's: {speed_rpm, observable, emulator_sd, measurement_sd}.
+    unresolved: list[dict[str, Any]] = field(default_factory=list)
+    #: Covariance of the scaled parameters ``x`` (Jacobian, Birge-inflated).
+    cov: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def aicc(self) -> float:
@@ -175,13 +181,12 @@ def _residuals(model: Model, data: Measured, err: Errors) -> Callable[[np.ndarra
     measured = np.array([float(data.columns[out][i]) for i, out in index])
 
     def residuals(x: np.ndarray) -> np.ndarray:
-        y, sd = model.predict_many(x, keys)
-        # The surface's relative uncertainty applied to the measured value: taken at the
-        # prediction it would reward a fit for going where the prediction is large and
-        # uncertain (a wrong fit with a wide error bar).
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sd_surface = np.where(y != 0, sd / np.abs(y) * np.abs(measured), sd)
-        return (measured - y) / np.hypot(sig, sd_surface)
+        # One footing (issue 25, item 4): the emulator's own uncertainty is not in the
+        # denominator. There it rewarded a fit for going where the emulator knows least (the base
+        # fit ran to V = 0, the noisiest corner, with every speed low); it is a reason to run
+        # there, and ``unresolved`` says where it is too large to trust the comparison.
+        y, _ = model.predict_many(x, keys)
+        return (measured - y) / sig
 
     return residuals
 
@@ -212,6 +217,32 @@ def _least_squares(residuals: Callable[[np.ndarray], np.ndarray], lo: np.ndarray
     return best
 
 
+def parameter_sd(model: Model, fit: Fit, speed: float, out: str) -> float:
+    """sd of the prediction of ``out`` at ``speed`` from the uncertainty of the fitted
+    parameters alone (their covariance through the prediction's gradient, central differences)."""
+    if not fit.cov.size:
+        return 0.0
+    h = 1e-4 * np.maximum(1.0, np.abs(fit.x))
+    steps = np.vstack([fit.x + np.diag(h), fit.x - np.diag(h)])
+    lo, hi = model.scaled_bounds()
+    steps = np.clip(steps, lo, hi)
+    y, _ = model.predict_many(steps, [(speed, out)])
+    k = len(fit.x)
+    width = steps[np.arange(k), np.arange(k)] - steps[k + np.arange(k), np.arange(k)]
+    grad = np.where(width > 0, (y[:k, 0] - y[k:, 0]) / np.where(width > 0, width, 1.0), 0.0)
+    return float(math.sqrt(max(0.0, float(grad @ fit.cov @ grad))))
+
+
+def refit_chi2(model: Model, data: Measured, err: Errors, start: np.ndarray) -> float:
+    """The minimum chi^2 of ``model`` on ``data``, from ``start`` and from the middle of the
+    bounds (and for loss terms a tenth of the median power): the bootstrap's refits, which need
+    the minimum only, near a fit already found."""
+    residuals = _residuals(model, data, err)
+    lo, hi = model.scaled_bounds()
+    middle = np.r_[np.full(model.n_kernel, 0.5), np.full(len(model.drive_terms), 0.1 * float(np.median(data.columns["power_w"])))]
+    return float(2 * _least_squares(residuals, lo, hi, [start, np.clip(middle, lo, hi)]).cost)
+
+
 def fit_model(model: Model, data: Measured, err: Errors = DEFAULT_ERRORS, start: np.ndarray | None = None, profile: bool = True) -> Fit:
     """Weighted least squares of ``model`` on ``data`` (all observables present), from several
     starting points; sd from the Jacobian and 95 % intervals from the profile likelihood, both
@@ -237,6 +268,13 @@ def fit_model(model: Model, data: Measured, err: Errors = DEFAULT_ERRORS, start:
     predicted = {o: np.array([y for y, _ in v]) for o, v in at_best.items()}
     predicted_sd = {o: np.array([sd for _, sd in v]) for o, v in at_best.items()}
     values = model.unscale(best.x)
+    unresolved = []
+    for o in data.observables:
+        for i, s in enumerate(data.speeds):
+            meas = _sigma(data, o, i, err.assumed_sd, 0.0)
+            emu = float(predicted_sd[SUMMARY_OF[o]][i])
+            if not emu <= UNRESOLVED_FRACTION * meas:
+                unresolved.append({"speed_rpm": float(s), "observable": o, "emulator_sd": emu, "measurement_sd": meas})
     ci = [profile_interval(residuals, best.x, chi2, i, lo, hi, birge, model) for i in range(k)] if profile else []
     return Fit(
         effect=model.effect,
@@ -253,6 +291,8 @@ def fit_model(model: Model, data: Measured, err: Errors = DEFAULT_ERRORS, start:
         x=best.x,
         ci95=ci,
         effects=model.effects,
+        unresolved=unresolved,
+        cov=cov,
     )
 
 

@@ -13,6 +13,7 @@ from ..measured import Measured
 from .defaults import MILL_SPEED_RANGE, VIDEO_SD
 from .design import DesignPoint, _run_points
 from .error_model import Errors
+from .fits import parameter_sd
 from .observables import MEASURABLE
 from .selection import Candidate
 
@@ -37,7 +38,8 @@ def next_measurement(
     the mill's range that was not measured, power with twice the balls at the top measured
     speed, or a kinetic energy from high-speed video at a measured speed. Each rival's fitted
     model is run at the new conditions (stored, ``replicas`` seeds); separation_sigma =
-    |difference| / sqrt(measurement sd^2 + both predictions' sd^2)."""
+    |difference| / sqrt(measurement sd^2 + both predictions' sd^2), each prediction's sd its
+    runs' (or emulator's) and its fitted parameters' in quadrature."""
     if len(rivals) < 2:
         return None
     power_rel = (float(np.median(data.power_sd / data.columns["power_w"])) if data.power_sd is not None else err.assumed_sd)
@@ -61,13 +63,20 @@ def next_measurement(
             y, e = pt.value("power_w")
             assert cand.model is not None
             y += cand.model.loss(cand.fit.x, change["speed_rpm"])
-            preds.append((y, e))
+            # The fitted parameters' own uncertainty (issue 25), carried over as a relative sd
+            # from the nearest measured speed, where the emulators know the model.
+            near = int(np.argmin(np.abs(data.speeds - change["speed_rpm"])))
+            at = float(cand.fit.predicted["power_w"][near])
+            rel = parameter_sd(cand.model, cand.fit, float(data.speeds[near]), "power_w") / abs(at) if at else 0.0
+            preds.append((y, math.hypot(e, rel * y)))
         options.append((quantity, condition, preds, power_rel))
     for out in ("kinetic_per_ball_j", "kinetic_rel_per_ball_j"):
         if out in data.columns:
             continue
         for i, s in enumerate(data.speeds):
-            preds = [(float(c.fit.predicted[out][i]), float(c.fit.predicted_sd[out][i])) for c in rivals]
+            preds = [(float(c.fit.predicted[out][i]),
+                      math.hypot(float(c.fit.predicted_sd[out][i]), parameter_sd(c.model, c.fit, float(s), out) if c.model else 0.0))
+                     for c in rivals]
             options.append((out, f"{s:g} r/min", preds, VIDEO_SD))
     best = None
     for quantity, condition, preds, rel in options:

@@ -48,7 +48,8 @@ def format_report(result: LoopResult) -> str:
     lines.append(f"compared: steady values; model error {j['model_error_pct']:g} % in the likelihood")
     for row in j["candidates"][1:]:
         verdict = "supported" if row["supported"] else "not supported: " + "; ".join(row["not_supported_because"])
-        lines.append(f"  {row['effect']:<20} p = {row['lr_p_value']:.3g}  {verdict}")
+        boot = f", bootstrap p = {row['lr_bootstrap_p_value']:.3g}" if math.isfinite(row.get("lr_bootstrap_p_value", math.nan)) else ""
+        lines.append(f"  {row['effect']:<20} p = {row['lr_p_value']:.3g}{boot}  {verdict}")
         for note in row["notes"]:
             lines.append(f"  {'':<20} note: {note}")
     for hit in j["bounds_hit"]:
@@ -73,6 +74,22 @@ def format_report(result: LoopResult) -> str:
     lines.extend(format_steps(j))
     if j.get("still_missing"):
         lines.append(f"  {j['still_missing']}")
+    if j.get("withheld"):
+        lines.append(f"  not accepted: {j['withheld']['why']}")
+    for key, what in (("unresolved_before", "base model"), ("unresolved_after", "final model")):
+        if j.get(key):
+            pts = ", ".join(f"{u['observable']} at {u['speed_rpm']:g} r/min" for u in j[key])
+            lines.append(f"  unresolved ({what}): the emulator's sd exceeds 1/3 of the measurement's at {pts}: "
+                         "more or longer runs there would be needed to trust the comparison")
+    d = j.get("direct_runs")
+    if d:
+        lines.append(f"  direct runs at the fits: error {d['base']['error_pct']:.2f} -> {d['final']['error_pct']:.2f} % "
+                     f"(emulators {d['base']['emulator_error_pct']:.2f} -> {d['final']['emulator_error_pct']:.2f} %); "
+                     f"likelihood ratio {d['lr_statistic']:.2f}, p = {d['lr_p_value']:.3g}: "
+                     + ("the verdict holds on the simulator itself" if d["confirmed"] else "the verdict does NOT hold on direct runs"))
+        short = len(d["base"]["sem_short"]) + len(d["final"]["sem_short"])
+        if short:
+            lines.append(f"    {short} direct values missed SEM < 1/3 of the measurement sd at the replicas allowed")
     nm = j["next_measurement"]
     if nm:
         preds = ", ".join(f"{k} {v['value']:.4g} +- {v['sd']:.2g}" for k, v in nm["predicted"].items())

@@ -30,6 +30,11 @@ class LoopResult:
     base_on_bound: list[dict[str, Any]] = field(default_factory=list)
     #: Why the final model still lacks something (a base parameter it pushed onto a bound), or None.
     still_missing: str | None = None
+    #: An effect that passed the rules but was not accepted, because a plausible rival they did
+    #: not support predicts the left-out speeds better (issue 25), or None.
+    withheld: dict[str, Any] | None = None
+    #: The base and the final model run at their fits at every measured speed (``direct``), or None.
+    direct_runs: dict[str, Any] | None = None
 
     @property
     def effect(self) -> str:
@@ -68,6 +73,10 @@ class LoopResult:
             "bounds_hit": self.bounds_hit,
             "base_on_bound": self.base_on_bound,
             "still_missing": self.still_missing,
+            "withheld": self.withheld,
+            "direct_runs": self.direct_runs,
+            "unresolved_before": self.base.fit.unresolved,
+            "unresolved_after": after.fit.unresolved,
             "next_measurement": self.next_measurement,
             "effects": effects,
             "steps": self.steps,

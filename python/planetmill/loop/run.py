@@ -10,18 +10,22 @@ from typing import Any
 from ..config import MillConfig
 from ..exceptions import ConfigError
 from ..measured import Measured, load_measured
+from .bootstrap import BOOTSTRAP_DRAWS
 from .defaults import (
     AICC_MARGIN,
     ALPHA,
     ASSUMED_SD,
     DESIGN_SECONDS,
+    EMULATOR,
     MAX_EXTENSIONS,
     MAX_REPLICAS,
     MODEL_ERROR,
     PRECISION,
     PREMILL_SECONDS,
+    UNRESOLVED_FRACTION,
 )
 from .design import Family, _targets, build_families, extend_family, joint_family
+from .direct import direct_scores, direct_verdict
 from .effects import BASE_PARAMS, EFFECT_NAMES, KERNEL_EFFECTS, LOSS_EFFECTS
 from .error_model import Errors
 from .fits import Model
@@ -29,6 +33,7 @@ from .next_measurement import next_measurement
 from .result import LoopResult
 from .selection import (
     Candidate,
+    _better_loo_rival,
     _bound_hits,
     _choose,
     _drive_best,
@@ -57,6 +62,7 @@ def run_loop(
     max_effects: int = 2,
     extend_ranges: bool = True,
     propose: bool = True,
+    confirm: bool = True,
     store: Any = None,
     workers: int | None = None,
     scheduler: str | None = None,
@@ -154,15 +160,36 @@ def run_loop(
                 "still_on_bound": True,
             })
     for cand in scored.values():
-        judge(cand, _reference(cand, base_cand, data, err), data)
+        judge(cand, base_cand, data, err, off=_reference(cand, data, err))
     scored_list = [scored[e] for e in candidates if e in scored]
     chosen = _choose(scored_list)
     scorable = [c for c in scored_list if math.isfinite(c.fit.aicc)]
+    indistinguishable: list[dict[str, Any]] = []
+    rivals: list[Candidate] = []
+    # Never accept an effect that predicts the left-out speeds worse than a plausible rival the
+    # rules did not support (issue 25): the data cannot tell them apart; say so and what to measure.
+    withheld = None
+    rival = _better_loo_rival(chosen, scorable) if chosen is not None else None
+    if chosen is not None and rival is not None:
+        withheld = {
+            "effect": chosen.effect, "rival": rival.effect,
+            "loo_error_pct": 100 * float(chosen.loo.mean()), "rival_loo_error_pct": 100 * float(rival.loo.mean()),
+            "why": (f"{chosen.effect} passes the rules but its leave-one-out error {100 * float(chosen.loo.mean()):.2f} % is worse "
+                    f"than that of {rival.effect} ({100 * float(rival.loo.mean()):.2f} %), which they do not support: "
+                    "the data cannot tell the two apart"),
+        }
+        indistinguishable.append({
+            "effects": [chosen.effect, rival.effect],
+            "aicc_difference": rival.fit.aicc - chosen.fit.aicc,
+            "other_supported": rival.supported,
+            "why": withheld["why"],
+            "measurement_that_tells_them_apart": telling_measurement(chosen, rival, data),
+        })
+        rivals = [chosen, rival]
+        chosen = None
     best_unsupported = None
     if chosen is None and scorable:
         best_unsupported = min(scorable, key=lambda c: c.fit.aicc)
-    indistinguishable: list[dict[str, Any]] = []
-    rivals: list[Candidate] = []
     if chosen is not None:
         for other in scorable:
             if other is not chosen and other.fit.aicc - chosen.fit.aicc <= AICC_MARGIN:
@@ -175,7 +202,7 @@ def run_loop(
         close = [c for c in scorable if c is not chosen and c.fit.aicc - chosen.fit.aicc <= AICC_MARGIN]
         if close:
             rivals = [chosen, min(close, key=lambda c: c.fit.aicc)]
-    elif best_unsupported is not None and best_unsupported.fit.aicc <= base_cand.fit.aicc + AICC_MARGIN:
+    elif not rivals and best_unsupported is not None and best_unsupported.fit.aicc <= base_cand.fit.aicc + AICC_MARGIN:
         rivals = [base_cand, best_unsupported]
     # Forward selection (issue 16): every remaining candidate on top of the accepted ones.
     def joint(current: Candidate, effect: str) -> Family | None:
@@ -225,6 +252,34 @@ def run_loop(
             f"{b['param']} = {b['value']:.4g} sits on its {b['side']} bound, where the base fit did not put it" for b in base_on_bound)
             + "; no further candidate is supported")
     nm = next_measurement(rivals, data, base, seconds, err, sweep_kw) if propose and rivals else None
+    direct = None
+    if confirm and final is not None and final.model is not None:
+        # The verdict read against the simulator itself (issue 25, item 3): base and final model
+        # run at their fits at every measured speed, their own SEMs in the likelihood.
+        base_row, final_row = direct_scores([base_cand, final], data, base, seconds, err, targets, max_replicas, sweep_kw)
+        by_name = {p.name: p for p in final.model.family.params}
+        new = [n for n in final.fit.names if n not in base_cand.fit.names]
+        def off_at_bound(name: str) -> bool:
+            off = by_name[name].off if name in by_name else 0.0
+            return name not in by_name or (off is not None and off <= by_name[name].physical[0])
+
+        boundary = sum(1 for n in new if off_at_bound(n))
+        direct = {"base": base_row, "final": final_row, **direct_verdict(base_row, final_row, boundary, len(new) - boundary)}
+        if not direct["confirmed"]:
+            # The emulators' verdict does not hold on the simulator itself: their errors, not
+            # the data, made it (issue 25: on another code's null data every kernel family
+            # 'fitted better' on 0.15 s single-seed emulators, and no better on direct runs).
+            effects = "+".join(final.fit.effects)
+            why = (f"{effects} passes the rules on the emulators, but on direct runs at the fits its likelihood ratio "
+                   f"against the base model is {direct['lr_statistic']:.2f} (p = {direct['lr_p_value']:.3g}): "
+                   "not confirmed by the simulator; the emulators need more or longer runs there")
+            withheld = {"effect": effects, "rival": None, "why": why}
+            assert chosen is not None
+            chosen.supported = False
+            chosen.why_not = [why]
+            best_unsupported = chosen
+            chosen = final = None
+            steps = steps[:1]
     all_families = [f for name, f in families.items() if name not in LOSS_EFFECTS]  # a loss shares the base's points
     records = [r for f in all_families for r in f.records]
     design_rows = [pt.row(f, targets[pt.speed]) for f in all_families for pt in f.points]
@@ -239,6 +294,9 @@ def run_loop(
         "max_replicas": max_replicas,
         "max_effects": max_effects,
         "aicc_margin": AICC_MARGIN,
+        "emulator": EMULATOR,
+        "bootstrap_draws": BOOTSTRAP_DRAWS,
+        "unresolved_fraction": UNRESOLVED_FRACTION,
         "alpha": ALPHA,
         "design_runs": len({r.key for r in records}),
         "design_points_short_of_precision": sum(1 for r in design_rows if not r["precision_reached"]),
@@ -250,5 +308,6 @@ def run_loop(
     return LoopResult(
         data, base_cand, scored_list, chosen, indistinguishable, signature(base_cand, data, err), settings,
         bounds_hit=bounds_hit, next_measurement=nm, design_points=design_rows, best_unsupported=best_unsupported,
-        steps=steps, final=final, base_on_bound=base_on_bound, still_missing=still_missing,
+        steps=steps, final=final, base_on_bound=base_on_bound, still_missing=still_missing, withheld=withheld,
+        direct_runs=direct,
     )

@@ -13,7 +13,8 @@ import numpy as np
 from scipy import stats
 
 from ..measured import Measured
-from .defaults import AICC_MARGIN, ALPHA, ON_BOUND
+from .bootstrap import bootstrap_lr_p
+from .defaults import ALPHA, ON_BOUND
 from .design import Family
 from .effects import DRIVE_TERMS, DRIVE_TRAIN, EFFECTS, KERNEL_EFFECTS, LOSS_EFFECTS, SIGNATURES
 from .error_model import DEFAULT_ERRORS, Errors, _sigma
@@ -31,6 +32,11 @@ class Candidate:
     model: Model | None = None
     lr: float = math.nan
     lr_p_value: float = math.nan
+    #: The reference chi^2 the likelihood ratio is taken from (``judge``).
+    reference_chi2: float = math.nan
+    #: Parametric-bootstrap p-value of the likelihood ratio (NaN: not drawn, another rule failed).
+    lr_bootstrap_p_value: float = math.nan
+    bootstrap_draws: int = 0
     supported: bool = False
     why_not: list[str] = field(default_factory=list)
     plausible: bool = True
@@ -59,6 +65,10 @@ class Candidate:
             "params": params_dict(self.fit),
             "lr_statistic": self.lr,
             "lr_p_value": self.lr_p_value,
+            "lr_bootstrap_p_value": self.lr_bootstrap_p_value,
+            "bootstrap_draws": self.bootstrap_draws,
+            "reference_chi2": self.reference_chi2,
+            "unresolved": self.fit.unresolved,
             "supported": self.supported,
             "not_supported_because": self.why_not,
             "plausible": self.plausible,
@@ -86,8 +96,10 @@ def _drive_subsets(n: int, k_base: int) -> list[tuple[str, ...]]:
     return out
 
 
-def score(model: Model, data: Measured, err: Errors) -> Candidate:
-    fit = fit_model(model, data, err)
+def score(model: Model, data: Measured, err: Errors, profile: bool = True) -> Candidate:
+    """Fit ``model`` (with profile-likelihood intervals unless ``profile`` is False: they do
+    not enter any rule) and its leave-one-speed-out errors."""
+    fit = fit_model(model, data, err, profile=profile)
     return Candidate(fit=fit, errors=relative_errors(fit, data), loo=loo_errors(model, data, err, fit), model=model)
 
 
@@ -105,9 +117,22 @@ def chi_bar_square_sf(lr: float, boundary: int, interior: int = 0) -> float:
     return total
 
 
-def judge(cand: Candidate, ref: Candidate, data: Measured) -> None:
-    """The acceptance rules of issue 12 against the reference model ``ref`` (the base model, or
-    the model of the effects accepted so far), and the physical reading of the fit."""
+def judge(cand: Candidate, ref: Candidate, data: Measured, err: Errors = DEFAULT_ERRORS, off: Candidate | None = None,
+          bootstrap: bool = True) -> None:
+    """The acceptance rules (issues 12 and 25) against the reference model ``ref`` (the base
+    model at its own best fit, or the model of the effects accepted so far), and the physical
+    reading of the fit.
+
+    One footing (issue 25, item 4): every candidate is scored with the same error model
+    against the same reference. Where the candidate's own family has an 'off' model (``off``:
+    the same surfaces with the effect held off), the reference chi^2 is the lower of the two,
+    so neither a poor 'off' face of the family (which would make any effect look good) nor a
+    lucky one (its surface noise) moves the verdict. The rules: (a) the likelihood ratio
+    rejects 'off' at ``ALPHA`` with the boundary-valid chi-bar-square reference; (b) it does
+    so also against its parametric bootstrap under the fitted reference (``bootstrap_lr_p``;
+    this replaces issue 12's AICc margin, which forbids any second parameter at n = 4), and
+    (c) the leave-one-speed-out error is lower than the reference's by more than its standard
+    error."""
     model = cand.model
     assert model is not None
     by_name = {p.name: p for p in model.family.params}
@@ -119,21 +144,28 @@ def judge(cand: Candidate, ref: Candidate, data: Measured) -> None:
 
     boundary = sum(1 for _, name in new if on_bound(name))
     interior = len(new) - boundary
-    cand.lr = max(0.0, ref.fit.chi2 - cand.fit.chi2)
+    refs = [ref] + ([off] if off is not None and off is not ref else [])
+    cand.reference_chi2 = min(r.fit.chi2 for r in refs)
+    cand.lr = max(0.0, cand.reference_chi2 - cand.fit.chi2)
     cand.lr_p_value = chi_bar_square_sf(cand.lr, boundary, interior)
     why = []
+    if cand.fit.n <= cand.fit.k:
+        # With no residual degree of freedom the fit passes through every point: nothing is tested.
+        why.append(f"it cannot be scored with {len(data.speeds)} speeds ({cand.fit.n} measured values): its "
+                   f"{cand.fit.k} parameters need at least {cand.fit.k + 1}")
     if not cand.lr_p_value < ALPHA:
         why.append(f"its parameters do not exclude 'off' at 95 % (likelihood ratio {cand.lr:.2f}, p = {cand.lr_p_value:.3f})")
-    if not math.isfinite(cand.fit.aicc):
-        # AICc's small-sample term needs n > k + 1 measured values for k parameters.
-        why.append(f"it cannot be scored with {len(data.speeds)} speeds ({cand.fit.n} measured values): its "
-                   f"{cand.fit.k} parameters need at least {cand.fit.k + 2}")
-    elif not cand.fit.aicc < ref.fit.aicc - AICC_MARGIN:
-        why.append(f"AICc {cand.fit.aicc:.2f} is not more than {AICC_MARGIN:g} below {ref.fit.aicc:.2f}")
     gain = float(ref.loo.mean() - cand.loo.mean())
     if not gain > cand.loo_se:
         why.append(f"leave-one-out error {100 * cand.loo.mean():.2f} % is not lower than {100 * ref.loo.mean():.2f} % "
                    f"by more than its standard error {100 * cand.loo_se:.2f} %")
+    if not why and bootstrap and all(r.model is not None for r in refs):
+        boot = bootstrap_lr_p(cand.lr, ref.fit, [(r.model, r.fit) for r in refs if r.model is not None], (model, cand.fit),
+                              data, err, alpha=ALPHA, seed=len(data.speeds) + 7 * len(cand.fit.names))
+        cand.lr_bootstrap_p_value, cand.bootstrap_draws = boot["p_value"], boot["draws"]
+        if not cand.lr_bootstrap_p_value < ALPHA:
+            why.append(f"its likelihood ratio {cand.lr:.2f} is not beyond what the fitted reference gives by chance "
+                       f"(parametric bootstrap, p = {cand.lr_bootstrap_p_value:.3f} from {boot['draws']} draws)")
     cand.why_not = why
     cand.supported = not why
     notes = []
@@ -227,7 +259,8 @@ def _bound_hits(cand: Candidate) -> list[tuple[int, str]]:
     return out
 
 
-def _drive_best(family: Family, data: Measured, err: Errors, k_base: int, like: Model | None = None) -> Candidate | None:
+def _drive_best(family: Family, data: Measured, err: Errors, k_base: int, like: Model | None = None,
+                profile: bool = True) -> Candidate | None:
     """The drive-train loss (the subset of terms with the lowest AICc) on top of ``family``, or
     on top of the model ``like`` (its pins and effects kept, the loss added last)."""
     n = len(data.speeds) * len(data.observables)
@@ -237,16 +270,23 @@ def _drive_best(family: Family, data: Measured, err: Errors, k_base: int, like: 
             return Model(family, terms)
         return Model(family, terms, like.pinned, order=[*like.effects, DRIVE_TRAIN.name], tied=like.tied_names)
 
-    options = [score(model(terms), data, err) for terms in _drive_subsets(n, k_base)]
+    options = [score(model(terms), data, err, profile) for terms in _drive_subsets(n, k_base)]
     options = [o for o in options if math.isfinite(o.fit.aicc)]
     return min(options, key=lambda o: o.fit.aicc) if options else None
 
 
-def _reference(cand: Candidate, base_cand: Candidate, data: Measured, err: Errors) -> Candidate:
-    """The model a candidate is tested against: its own family with the effect held 'off' (so
-    that the test compares nested models on the same surfaces), or the base model."""
+def _reference(cand: Candidate, data: Measured, err: Errors) -> Candidate | None:
+    """The candidate's own family with the effect held 'off' (the nested model on the same
+    surfaces), scored; None where the family has no 'off' (a loss: its 'off' is the base)."""
     off = cand.model.off() if cand.model is not None else None
-    return score(off, data, err) if off is not None else base_cand
+    return score(off, data, err) if off is not None else None
+
+
+def _better_loo_rival(chosen: Candidate, cands: Sequence[Candidate]) -> Candidate | None:
+    """The plausible candidate the rules did not support whose leave-one-speed-out error is
+    lower than ``chosen``'s (the lowest such), or None."""
+    better = [c for c in cands if c is not chosen and not c.supported and c.plausible and c.loo.mean() < chosen.loo.mean()]
+    return min(better, key=lambda c: float(c.loo.mean())) if better else None
 
 
 def _choose(cands: Sequence[Candidate]) -> Candidate | None:
@@ -309,7 +349,7 @@ def _next_effect(
     for effect in candidates:
         if effect in have:
             continue
-        ref = current
+        off_cand = None
         if effect in LOSS_EFFECTS:
             cand = _drive_best(cur.family, data, err, len(cur.free_index), like=cur)
             if cand is None:
@@ -325,10 +365,10 @@ def _next_effect(
             cand = grow(score(Model(fam, cur.drive_terms, order=[*current.fit.effects, effect]), data, err))
             assert cand.model is not None
             off = cand.model.off(effect)
-            ref = score(off, data, err) if off is not None else current
+            off_cand = score(off, data, err) if off is not None else None
         else:
             continue
-        judge(cand, ref, data)
+        judge(cand, current, data, err, off=off_cand)
         options.append(cand)
         tried.append({"effect": effect, "tried": True, "supported": cand.supported, "lr_p_value": cand.lr_p_value,
                       "aicc": cand.fit.aicc, "error_pct": 100 * float(cand.errors.mean()),

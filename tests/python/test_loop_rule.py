@@ -1,0 +1,111 @@
+"""The loop's statistics of issue 25 on a closed-form stand-in for the simulator
+(``planetmill.loop.rates``: emulators fitted to design points of a known law, no runs): the
+emulators are the Gaussian-process prediction of the mean, the likelihood carries no emulator
+variance, points the emulator cannot resolve are flagged, the bootstrap reproduces the
+boundary reference where that is exact, and the rule finds a strong loss at n = 4."""
+
+import math
+
+import numpy as np
+import pytest
+from planetmill.loop import Errors, Model, chi_bar_square_sf, fit_model, judge, score
+from planetmill.loop.bootstrap import bootstrap_lr_p
+from planetmill.loop.emulators import Emulator, EmulatorStack
+from planetmill.loop.rates import analytic_family, draw, law
+from planetmill.measured import Measured
+
+ERR = Errors()
+
+
+def test_an_emulator_stack_is_the_gaussian_process_prediction_of_the_mean():
+    """EmulatorStack's value and sd are scikit-learn's GaussianProcessRegressor.predict at the
+    same points (another code's result), its sd without the white term the fit learned (the sd
+    of the mean response, not of one more run), for log-emulated and signed outputs."""
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 1, (14, 2))
+    positive = 30 * np.exp(-1.2 * x[:, 0] + 0.4 * x[:, 1] ** 2) * (1 + 0.02 * rng.standard_normal(14))
+    signed = x[:, 0] - 0.5 * x[:, 1] + 0.05 * rng.standard_normal(14)
+    ems = [Emulator(x, positive, 0.02 * positive), Emulator(x, signed, np.full(14, 0.05))]
+    points = rng.uniform(0, 1, (9, 2))
+    y, sd = EmulatorStack(ems)(points)
+    for k, e in enumerate(ems):
+        mu, std = e.gp.predict(points, return_std=True)
+        latent_sd = np.sqrt(std**2 - e.excess_sd**2)
+        if e.positive:
+            want_y, want_sd = np.exp(mu + e.mean), np.exp(mu + e.mean) * latent_sd
+        else:
+            want_y, want_sd = mu + e.mean, latent_sd
+        assert y[:, k] == pytest.approx(want_y, rel=1e-9)
+        assert sd[:, k] == pytest.approx(want_sd, rel=1e-6)
+    assert ems[0].positive and not ems[1].positive
+
+
+def test_the_likelihood_has_no_emulator_variance_and_unresolved_points_are_flagged():
+    """chi^2 of a fit is sum ((measured - prediction) / sigma)^2 with sigma the measurement's sd
+    and the model error only, worked out here by hand from the fit's own predictions; with
+    design points of 20 % SEM the emulator's sd exceeds a third of the 3 % measurement sd at
+    every speed and each is listed in ``unresolved``, with 0.01 % none is."""
+    speeds = [200.0, 300.0, 400.0, 500.0]
+    rng = np.random.default_rng(2)
+    data = draw(speeds, 0.0, rng, ERR)
+    for design_sem, flagged in ((0.20, 4), (1e-4, 0)):
+        fam = analytic_family(speeds, design_sem=design_sem, seed=3)
+        fit = fit_model(Model(fam), data, ERR, profile=False)
+        sigma = np.hypot(data.power_sd, ERR.model_error * data.columns["power_w"])
+        assert fit.chi2 == pytest.approx(float(np.sum(((data.columns["power_w"] - fit.predicted["power_w"]) / sigma) ** 2)), rel=1e-9)
+        assert len(fit.unresolved) == flagged, fit.unresolved
+        for u in fit.unresolved:
+            assert u["emulator_sd"] > u["measurement_sd"] / 3
+
+
+def test_the_bootstrap_reproduces_the_boundary_reference_where_it_is_exact():
+    """A loss c0 >= 0 added to an exactly known law whose only other parameter is a scale
+    (V enters as 1 / (1 + 0.8 V), far from its bounds at the null's fit): the likelihood ratio
+    of c0 is then a 50:50 mixture of chi^2_0 and chi^2_1 (Self & Liang 1987; the model is
+    nearly linear in its parameters), so the bootstrap's p of an observed ratio of 2.706 must
+    be chi-bar-square's 0.05 within the Monte-Carlo error of 199 draws (sd 0.015; 3 sd)."""
+    speeds = [200.0, 300.0, 400.0, 500.0, 600.0]
+    fam = analytic_family(speeds, design_sem=1e-5, seed=1)
+    data = draw(speeds, 0.0, np.random.default_rng(11), ERR)
+    base = fit_model(Model(fam), data, ERR, profile=False)
+    loss = Model(fam, ("c0_w",))
+    alt = fit_model(loss, data, ERR, profile=False)
+    lr = 2.706
+    assert chi_bar_square_sf(lr, 1) == pytest.approx(0.05, abs=1e-4)
+    boot = bootstrap_lr_p(lr, base, [(Model(fam), base)], (loss, alt), data, ERR, alpha=1.0, draws=199, seed=5)
+    assert boot["draws"] == 199
+    assert boot["p_value"] == pytest.approx(0.05, abs=3 * math.sqrt(0.05 * 0.95 / 199)), boot
+
+
+def test_a_strong_loss_is_found_at_four_speeds_and_null_data_give_nothing():
+    """Four speeds, a loss of 2 W (40 % of the power at 200 r/min): the drive train is supported
+    by every rule; on null data from the same law it is not."""
+    speeds = [200.0, 300.0, 400.0, 500.0]
+    fam = analytic_family(speeds)
+    for c0, want in ((2.0, True), (0.0, False)):
+        data = draw(speeds, c0, np.random.default_rng(21), ERR)
+        base = score(Model(fam), data, ERR)
+        cand = score(Model(fam, ("c0_w",)), data, ERR)
+        judge(cand, base, data, ERR)
+        assert cand.supported is want, (c0, cand.why_not, cand.lr_p_value, cand.lr_bootstrap_p_value)
+        if want:
+            assert cand.lr_bootstrap_p_value < 0.05
+            lo, hi = cand.fit.ci95[-1]
+            assert lo <= c0 <= hi
+    assert float(law(200.0, 0.3)) == pytest.approx(60 * 0.4**2.5 / 1.24)
+
+
+def test_measured_data_keep_their_speeds_in_a_bootstrap_draw():
+    from planetmill.loop.bootstrap import null_draws
+
+    speeds = [200.0, 350.0, 500.0]
+    data = Measured("x", np.array(speeds), {"power_w": np.array([5.0, 20.0, 50.0])}, np.array([0.2, 0.5, 1.0]))
+    fam = analytic_family(speeds)
+    fit = fit_model(Model(fam), data, ERR, profile=False)
+    draws = null_draws(fit, data, ERR, np.random.default_rng(0), 400)
+    assert all(np.array_equal(d.speeds, data.speeds) and np.array_equal(d.power_sd, data.power_sd) for d in draws)
+    values = np.array([d.columns["power_w"] for d in draws])
+    sigma = np.hypot(data.power_sd, ERR.model_error * data.columns["power_w"])
+    # The draws scatter about the fit's prediction with the likelihood's sd (400 draws: 5 % on an sd).
+    assert values.mean(axis=0) == pytest.approx(fit.predicted["power_w"], abs=float(4 * sigma.max() / 20))
+    assert values.std(axis=0) == pytest.approx(sigma, rel=0.15)
