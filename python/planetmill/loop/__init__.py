@@ -58,6 +58,7 @@ from .defaults import (
     PREMILL_SECONDS,
     SURFACE_FLOOR,
     VIDEO_SD,
+    WAVES,
 )
 from .design import (
     DesignPoint,
@@ -70,6 +71,7 @@ from .design import (
     extend_family,
     joint_family,
     milled_start,
+    refine_at_fits,
     run_observables,
 )
 from .direct import direct_scores
@@ -131,6 +133,7 @@ __all__ = [
     "SUMMARY_OF",
     "SURFACE_FLOOR",
     "VIDEO_SD",
+    "WAVES",
     "Candidate",
     "DesignPoint",
     "Effect",
@@ -171,6 +174,7 @@ __all__ = [
     "next_measurement",
     "params_dict",
     "profile_interval",
+    "refine_at_fits",
     "relative_errors",
     "run_loop",
     "run_observables",

@@ -38,3 +38,6 @@ EMULATOR = "gp"
 #: A data point is 'unresolved' where the emulator's sd at a fit exceeds this fraction of the
 #: measurement's sd (issue 25): the comparison there needs more runs, and the output says so.
 UNRESOLVED_FRACTION = 1.0 / 3.0
+#: Waves of runs at the fits after the first design (issue 25, item 2; ``design.refine_at_fits``):
+#: each adds a point at every unresolved candidate's best fit at every speed, then refits.
+WAVES = 2

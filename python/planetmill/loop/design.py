@@ -291,6 +291,39 @@ def extend_family(
     fam.fit_surfaces(speeds)
 
 
+def refine_at_fits(
+    fits: Sequence[tuple[Family, tuple[float, ...]]],
+    base: MillConfig,
+    speeds: Sequence[float],
+    seconds: float,
+    targets: dict[float, dict[str, float]],
+    max_replicas: int,
+    sweep_kw: dict[str, Any],
+) -> int:
+    """A wave of runs where the fits land (issue 25, item 2): for each (family, parameter values)
+    of ``fits``, a design point at those values at every speed (unless the family has one
+    there), replicated to precision as design points are, and the family's surfaces refitted.
+    The emulators then know the response where the likelihood reads it, instead of between
+    grid levels. Returns the number of new points."""
+    new_by_family: dict[int, tuple[Family, list[DesignPoint]]] = {}
+    for fam, values in fits:
+        have = {(pt.speed, pt.values) for pt in fam.points}
+        _, new = new_by_family.setdefault(id(fam), (fam, []))
+        have |= {(pt.speed, pt.values) for pt in new}
+        for s in speeds:
+            if (float(s), values) not in have:
+                new.append(DesignPoint(float(s), values, [fam.config(base, s, values)]))
+    todo = [pt for _, pts in new_by_family.values() for pt in pts]
+    if not todo:
+        return 0
+    bring_to_precision(todo, targets, seconds, max_replicas, sweep_kw, desc="loop wave: runs at the fits")
+    for fam, pts in new_by_family.values():
+        if pts:
+            fam.points.extend(pts)
+            fam.fit_surfaces(speeds)
+    return len(todo)
+
+
 def _bracket(levels: Sequence[float], value: float) -> tuple[float, float]:
     """The two adjacent design levels around ``value`` (the two nearest at either end)."""
     lv = sorted(levels)

@@ -90,6 +90,9 @@ def format_report(result: LoopResult) -> str:
         short = len(d["base"]["sem_short"]) + len(d["final"]["sem_short"])
         if short:
             lines.append(f"    {short} direct values missed SEM < 1/3 of the measurement sd at the replicas allowed")
+        for st in d.get("steps", [])[1:]:
+            lines.append(f"    step + {st['added']}: direct likelihood ratio {st['lr_statistic']:.2f}, p = {st['lr_p_value']:.3g}: "
+                         + ("confirmed" if st["confirmed"] else "NOT confirmed, not added"))
     nm = j["next_measurement"]
     if nm:
         preds = ", ".join(f"{k} {v['value']:.4g} +- {v['sd']:.2g}" for k, v in nm["predicted"].items())
@@ -133,4 +136,6 @@ def format_steps(j: dict[str, Any]) -> list[str]:
             else:
                 verdict = "supported" if t["supported"] else "not supported: " + "; ".join(t["not_supported_because"])
                 lines.append(f"    {t['effect']:<20} p = {t['lr_p_value']:.3g}, AICc {t['aicc']:.2f}: {verdict}")
+    if steps[-1].get("not_confirmed"):
+        lines.append(f"  not added: {steps[-1]['not_confirmed']['why']}")
     return lines

@@ -23,8 +23,9 @@ from .defaults import (
     PRECISION,
     PREMILL_SECONDS,
     UNRESOLVED_FRACTION,
+    WAVES,
 )
-from .design import Family, _targets, build_families, extend_family, joint_family
+from .design import Family, _targets, build_families, extend_family, joint_family, refine_at_fits
 from .direct import direct_scores, direct_verdict
 from .effects import BASE_PARAMS, EFFECT_NAMES, KERNEL_EFFECTS, LOSS_EFFECTS
 from .error_model import Errors
@@ -61,6 +62,7 @@ def run_loop(
     max_replicas: int = MAX_REPLICAS,
     max_effects: int = 2,
     extend_ranges: bool = True,
+    waves: int = WAVES,
     propose: bool = True,
     confirm: bool = True,
     store: Any = None,
@@ -88,6 +90,8 @@ def run_loop(
         raise ConfigError(f"invalid option: --precision = {precision:g}: a number > 0")
     if isinstance(max_replicas, bool) or not isinstance(max_replicas, int) or max_replicas < 1:
         raise ConfigError(f"invalid option: --max-replicas = {max_replicas!r}: a whole number >= 1")
+    if isinstance(waves, bool) or not isinstance(waves, int) or waves < 0:
+        raise ConfigError(f"invalid option: --waves = {waves!r}: a whole number >= 0")
     if not (math.isfinite(premill_seconds) and premill_seconds >= 0):
         raise ConfigError(f"invalid option: --premill = {premill_seconds:g}: a number of seconds >= 0")
     n_data = len(data.speeds) * len(data.observables)
@@ -135,6 +139,20 @@ def run_loop(
             if not grown:
                 break
             base_cand, scored = score_all()
+    # Waves (issue 25, item 2): runs where the fits land, as long as a fit's emulator is too
+    # uncertain there to trust the comparison with the data ('unresolved'), then refit.
+    wave_log: list[dict[str, Any]] = []
+    for wave in range(1, waves + 1):
+        unsettled = [c for c in [base_cand, *scored.values()] if c.fit.unresolved and c.model is not None]
+        fits = []
+        for c in unsettled:
+            assert c.model is not None
+            fits.append((c.model.family, tuple(float(f"{v:.4g}") for v in c.model.kernel_values(c.fit.x))))
+        new_points = refine_at_fits(fits, base, speeds, seconds, targets, max_replicas, sweep_kw) if fits else 0
+        wave_log.append({"wave": wave, "unresolved": [c.effect for c in unsettled], "new_points": new_points})
+        if not new_points:
+            break
+        base_cand, scored = score_all()
     bounds_hit = []
     for name, cand in [("none", base_cand)] + list(scored.items()):
         assert cand.model is not None
@@ -229,8 +247,52 @@ def run_loop(
             cand = score(Model(fam, model.drive_terms, model.pinned, order=model.effects, tied=model.tied_names), data, err)
         return cand
 
+    # Direct runs (issue 25, item 3): every step of the selection is confirmed on the simulator
+    # itself before it is taken, the model with the step against the model without it, both
+    # run at their fits at every measured speed. The emulators propose; the direct runs decide.
+    direct_rows: dict[int, dict[str, Any]] = {}
+
+    def direct_row(cand: Candidate) -> dict[str, Any]:
+        if id(cand) not in direct_rows:
+            (row,) = direct_scores([cand], data, base, seconds, err, targets, max_replicas, sweep_kw)
+            direct_rows[id(cand)] = row
+        return direct_rows[id(cand)]
+
+    def confirmed_step(before: Candidate, after: Candidate) -> dict[str, Any]:
+        """The direct runs' likelihood ratio of ``after`` against ``before``."""
+        assert after.model is not None
+        by_name = {p.name: p for p in after.model.family.params}
+        new = [n for n in after.fit.names if n not in before.fit.names]
+
+        def off_at_bound(name: str) -> bool:
+            off = by_name[name].off if name in by_name else 0.0
+            return name not in by_name or (off is not None and off <= by_name[name].physical[0])
+
+        boundary = sum(1 for n in new if off_at_bound(n))
+        row_before, row_after = direct_row(before), direct_row(after)
+        verdict = direct_verdict(row_before, row_after, boundary, len(new) - boundary)
+        return {"effects": list(after.fit.effects), "added": after.fit.effects[-1],
+                "chi2_before": row_before["chi2"], "chi2_after": row_after["chi2"], **verdict}
+
+    direct_steps: list[dict[str, Any]] = []
+    first_choice = chosen
     steps = [_step(base_cand, "none", data)]
     final = chosen
+    if chosen is not None and confirm:
+        first = confirmed_step(base_cand, chosen)
+        direct_steps.append(first)
+        if not first["confirmed"]:
+            # The emulators' verdict does not hold on the simulator itself: their errors, not
+            # the data, made it (issue 25: on another code's null data every kernel family
+            # 'fitted better' on 0.15 s single-seed emulators, and no better on direct runs).
+            why = (f"{chosen.effect} passes the rules on the emulators, but on direct runs at the fits its likelihood ratio "
+                   f"against the base model is {first['lr_statistic']:.2f} (p = {first['lr_p_value']:.3g}): "
+                   "not confirmed by the simulator; the emulators need more or longer runs there")
+            withheld = {"effect": chosen.effect, "rival": None, "why": why}
+            chosen.supported = False
+            chosen.why_not = [why]
+            best_unsupported = chosen
+            chosen = final = None
     if chosen is not None:
         steps.append(_step(chosen, chosen.effect, data, base_cand, k_base))
         # A base parameter pushed onto a bound by the accepted effects says the model still
@@ -240,6 +302,19 @@ def run_loop(
             steps[-1]["next_tried"] = tried
             if nxt is None:
                 break
+            if confirm:
+                step = confirmed_step(final, nxt)
+                direct_steps.append(step)
+                if not step["confirmed"]:
+                    # Forward steps are where the emulators' noise fakes a gain most easily: the
+                    # second effect is fitted to what the first left, on surfaces of single short runs.
+                    steps[-1]["not_confirmed"] = {
+                        "effect": nxt.fit.effects[-1],
+                        "why": (f"{nxt.fit.effects[-1]} on top of {'+'.join(final.fit.effects)} passes the rules on the emulators, "
+                                f"but on direct runs its likelihood ratio is {step['lr_statistic']:.2f} "
+                                f"(p = {step['lr_p_value']:.3g}): not confirmed by the simulator"),
+                    }
+                    break
             final = nxt
             steps.append(_step(nxt, nxt.fit.effects[-1], data, base_cand, k_base))
             if steps[-2]["base_on_bound"]:
@@ -253,33 +328,16 @@ def run_loop(
             + "; no further candidate is supported")
     nm = next_measurement(rivals, data, base, seconds, err, sweep_kw) if propose and rivals else None
     direct = None
-    if confirm and final is not None and final.model is not None:
-        # The verdict read against the simulator itself (issue 25, item 3): base and final model
-        # run at their fits at every measured speed, their own SEMs in the likelihood.
-        base_row, final_row = direct_scores([base_cand, final], data, base, seconds, err, targets, max_replicas, sweep_kw)
-        by_name = {p.name: p for p in final.model.family.params}
-        new = [n for n in final.fit.names if n not in base_cand.fit.names]
-        def off_at_bound(name: str) -> bool:
-            off = by_name[name].off if name in by_name else 0.0
-            return name not in by_name or (off is not None and off <= by_name[name].physical[0])
-
-        boundary = sum(1 for n in new if off_at_bound(n))
-        direct = {"base": base_row, "final": final_row, **direct_verdict(base_row, final_row, boundary, len(new) - boundary)}
-        if not direct["confirmed"]:
-            # The emulators' verdict does not hold on the simulator itself: their errors, not
-            # the data, made it (issue 25: on another code's null data every kernel family
-            # 'fitted better' on 0.15 s single-seed emulators, and no better on direct runs).
-            effects = "+".join(final.fit.effects)
-            why = (f"{effects} passes the rules on the emulators, but on direct runs at the fits its likelihood ratio "
-                   f"against the base model is {direct['lr_statistic']:.2f} (p = {direct['lr_p_value']:.3g}): "
-                   "not confirmed by the simulator; the emulators need more or longer runs there")
-            withheld = {"effect": effects, "rival": None, "why": why}
-            assert chosen is not None
-            chosen.supported = False
-            chosen.why_not = [why]
-            best_unsupported = chosen
-            chosen = final = None
-            steps = steps[:1]
+    if direct_steps:
+        # The verdict read against the simulator: the base and the final model (or the first
+        # choice, where the direct runs withheld it) at their fits, the whole model's test
+        # against the base, and each step's own.
+        top = final if final is not None else first_choice
+        assert top is not None
+        whole = direct_steps[0] if top is first_choice else confirmed_step(base_cand, top)
+        direct = {"base": direct_rows[id(base_cand)], "final": direct_row(top), "lr_statistic": whole["lr_statistic"],
+                  "lr_p_value": whole["lr_p_value"], "confirmed": final is not None and bool(whole["confirmed"]),
+                  "steps": direct_steps}
     all_families = [f for name, f in families.items() if name not in LOSS_EFFECTS]  # a loss shares the base's points
     records = [r for f in all_families for r in f.records]
     design_rows = [pt.row(f, targets[pt.speed]) for f in all_families for pt in f.points]
@@ -299,6 +357,7 @@ def run_loop(
         "unresolved_fraction": UNRESOLVED_FRACTION,
         "alpha": ALPHA,
         "design_runs": len({r.key for r in records}),
+        "waves": wave_log,
         "design_points_short_of_precision": sum(1 for r in design_rows if not r["precision_reached"]),
         "dt": sorted({r.config.dt for r in records}),
         "max_energy_residual": max(r.summary["energy_residual"] for r in records),
