@@ -145,11 +145,11 @@ def run_loop(
     for wave in range(1, waves + 1):
         unsettled = [c for c in [base_cand, *scored.values()] if c.fit.unresolved and c.model is not None]
         fits = []
-        for c in unsettled:
-            assert c.model is not None
-            fits.append((c.model.family, tuple(float(f"{v:.4g}") for v in c.model.kernel_values(c.fit.x))))
+        for u in unsettled:
+            assert u.model is not None
+            fits.append((u.model.family, tuple(float(f"{v:.4g}") for v in u.model.kernel_values(u.fit.x))))
         new_points = refine_at_fits(fits, base, speeds, seconds, targets, max_replicas, sweep_kw) if fits else 0
-        wave_log.append({"wave": wave, "unresolved": [c.effect for c in unsettled], "new_points": new_points})
+        wave_log.append({"wave": wave, "unresolved": [u.effect for u in unsettled], "new_points": new_points})
         if not new_points:
             break
         base_cand, scored = score_all()
