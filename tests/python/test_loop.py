@@ -59,6 +59,7 @@ def assert_intervals_physical(j):
             assert lo <= p["ci95"][0] <= p["value"] + 1e-9 and p["value"] - 1e-9 <= p["ci95"][1] <= hi, (row["effect"], name, p)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("effect", list(CASES))
 def test_the_loop_names_a_hidden_effect_and_recovers_it(store, effect):
     hidden, param, truth = CASES[effect]
@@ -86,6 +87,7 @@ def test_the_loop_names_a_hidden_effect_and_recovers_it(store, effect):
         assert [e["effect"] for e in j["effects"]] == [effect], j["steps"]
 
 
+@pytest.mark.slow
 def test_no_hidden_effect_gives_none(store):
     j = loop_on(store).to_json()
     assert j["effect"] == "none", j["candidates"]
@@ -96,6 +98,7 @@ def test_no_hidden_effect_gives_none(store):
     assert_intervals_physical(j)
 
 
+@pytest.mark.slow
 def test_another_model_form_without_an_effect_gives_none(store):
     """Null data made by the kernel under another dashpot law (mode 2) and no physical effect:
     the difference of model forms is model error, not a missing effect."""
@@ -103,6 +106,7 @@ def test_another_model_form_without_an_effect_gives_none(store):
     assert j["effect"] == "none", [(c["effect"], c["lr_p_value"], c["not_supported_because"]) for c in j["candidates"]]
 
 
+@pytest.mark.slow
 def test_a_hidden_effect_beyond_the_design_is_found_by_extending_the_range(store):
     """Rolling friction 0.2, twice the design's top level 0.1: the fit sits on 0.1, the loop adds
     levels beyond it and finds it."""
@@ -119,6 +123,7 @@ def test_a_hidden_effect_beyond_the_design_is_found_by_extending_the_range(store
         "rolling_resistance" in item["effects"] for item in j["indistinguishable"]), j["indistinguishable"]
 
 
+@pytest.mark.slow
 def test_json_contract(store):
     j = loop_on(store).to_json()
     for key in ("error_before_pct", "error_after_pct", "loo_error_before_pct", "loo_error_after_pct", "effect",
@@ -157,6 +162,7 @@ def test_loop_cli_refuses_bad_settings_before_running(option, value):
     assert r.returncode == 2 and option in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 def test_two_hidden_effects_are_both_found(store):
     """Issue 16: a charge damping of 70 1/s and a drive-train loss of 35 W at once. Forward
     selection must add both (in either order), each parameter inside its 95 % interval."""
@@ -173,6 +179,7 @@ def test_two_hidden_effects_are_both_found(store):
 DATA = Path(__file__).resolve().parents[1] / "data"
 
 
+@pytest.mark.slow
 def test_independent_code_without_an_effect_gives_none(store):
     """Data from LIGGGHTS (tests/data/liggghts_no_effect.csv, branch peer: its mill is L_d = 0,
     dashpot mode 2, V = 0.3, friction 0.3, 15 balls, no effect; steady windows of 0.5 s): the
@@ -186,6 +193,7 @@ def test_independent_code_without_an_effect_gives_none(store):
     assert j["best_unsupported"]["why"]
 
 
+@pytest.mark.slow
 def test_independent_code_with_its_own_rolling_friction_names_it(store):
     """Data from LIGGGHTS with its own rolling resistance (tests/data/liggghts_rolling_cdt.csv:
     `rolling_friction cdt`, coefficient 0.05, the same mill as the no-effect set): the loop must

@@ -51,6 +51,7 @@ def two_kernel(store):
     return data, run_loop(data, BASE, seconds=SECONDS, store=store, max_effects=1, **LOOP_KW)
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
     reason="known gap (docs/loop.md, 'More than one effect'): on 0.15 s single-seed design runs the "
@@ -72,6 +73,7 @@ def test_two_hidden_kernel_effects_are_both_found(two_kernel):
     assert j["steps"][-1]["loo_error_pct"] == pytest.approx(j["loo_error_after_pct"])
 
 
+@pytest.mark.slow
 def test_the_second_kernel_effect_is_tried_through_the_joint_design(two_kernel):
     """Whatever the verdict, the second kernel effect was scored on the joint family's surfaces,
     against the first effect alone on the same surfaces, with its own runs in design_points;
@@ -95,6 +97,7 @@ def test_the_second_kernel_effect_is_tried_through_the_joint_design(two_kernel):
     assert_intervals_physical(j)
 
 
+@pytest.mark.slow
 def test_a_base_parameter_pushed_onto_a_bound_takes_the_selection_one_step_further(two_kernel):
     """On the same data the first effect drives V (truth 0.3) onto its upper bound 1 where the
     base fit had it inside (0.58): with --max-effects 1 the selection still tries a next step,
@@ -113,6 +116,7 @@ def test_a_base_parameter_pushed_onto_a_bound_takes_the_selection_one_step_furth
         assert j["steps"][2]["reason"].startswith("tried because viscous")
 
 
+@pytest.mark.slow
 def test_without_a_push_max_effects_stops_the_selection(store):
     """A charge damping of 70 1/s alone (test_loop.py's data): the accepted effect leaves V inside
     its range, and --max-effects 1 ends the selection after the first step, as before."""
@@ -124,6 +128,7 @@ def test_without_a_push_max_effects_stops_the_selection(store):
     assert j["still_missing"] is None and j["base_on_bound"] == []
 
 
+@pytest.mark.slow
 def test_the_steps_are_in_the_text_report_and_the_figures(two_kernel, tmp_path):
     data, result = two_kernel
     j = result.to_json()

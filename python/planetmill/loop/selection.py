@@ -369,6 +369,13 @@ def _next_effect(
         else:
             continue
         judge(cand, current, data, err, off=off_cand)
+        if cand.supported and not cand.plausible:
+            # A second effect at a magnitude its physics does not allow is the first one's model
+            # error (or the emulators') given a name: it is not added (issue 25). The first step
+            # may still name a catch-all, flagged, where no plausible rival exists.
+            cand.supported = False
+            cand.why_not = [f"not added on top of {'+'.join(current.fit.effects)}: its fit is outside the range of the "
+                            "physical effect (" + "; ".join(cand.notes) + ")"]
         options.append(cand)
         tried.append({"effect": effect, "tried": True, "supported": cand.supported, "lr_p_value": cand.lr_p_value,
                       "aicc": cand.fit.aicc, "error_pct": 100 * float(cand.errors.mean()),

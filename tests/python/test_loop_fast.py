@@ -1,0 +1,58 @@
+"""The loop end to end on a small design, in the default suite (the full checks of test_loop.py
+and test_loop_steps.py are marked slow: `pytest -m slow`, and .ci/run runs them).
+
+Same 'measured' data as test_loop.py (planetmill's own kernel with an effect switched on and
+hidden, 2 % noise, 3 speeds, 0.15 s runs), but only one or two candidates, so the design is
+the base family (4 levels of V) and at most one kernel family: tens of runs, not hundreds.
+"""
+
+import pytest
+from planetmill.loop import run_loop
+from test_loop import BASE, LOOP_KW, SECONDS, assert_intervals_physical, data_for
+
+
+def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
+    """A drive-train loss of 35 W hidden in the data; candidates: the loss and air drag. The
+    loop must name the loss, hold c0 = 35 W inside its 95 % interval, halve the leave-one-out
+    error, confirm the step on direct runs, and add nothing on top of it."""
+    data = data_for(store, drive_train={"c0_w": 35.0})
+    j = run_loop(data, BASE, candidates=("drive_train", "air_drag"), seconds=SECONDS, store=store, **LOOP_KW).to_json()
+    assert j["effect"] == "drive_train", [(c["effect"], c["not_supported_because"]) for c in j["candidates"]]
+    lo, hi = j["effect_params"]["c0_w"]["ci95"]
+    assert lo <= 35.0 <= hi, j["effect_params"]
+    assert j["loo_error_after_pct"] <= 0.5 * j["loo_error_before_pct"]
+    assert [e["effect"] for e in j["effects"]] == ["drive_train"], j["steps"]
+    d = j["direct_runs"]
+    assert d["confirmed"] and d["steps"][0]["added"] == "drive_train" and d["steps"][0]["confirmed"], d["steps"]
+    # Each step's test is the chi-bar-square of its own direct likelihood ratio.
+    for st in d["steps"]:
+        assert st["lr_statistic"] == pytest.approx(max(0.0, st["chi2_before"] - st["chi2_after"]))
+        assert st["confirmed"] == (st["lr_p_value"] < 0.05)
+    assert_intervals_physical(j)
+
+
+def test_null_data_on_a_small_design_give_none(store):
+    """No effect hidden, the drive-train loss the only candidate: `none`, the errors unchanged."""
+    j = run_loop(data_for(store), BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **LOOP_KW).to_json()
+    assert j["effect"] == "none", [(c["effect"], c["not_supported_because"]) for c in j["candidates"]]
+    assert j["error_after_pct"] == j["error_before_pct"] and j["effects"] == []
+
+
+def test_waves_put_runs_at_the_fits(store):
+    """Each wave adds a design point at every unresolved candidate's best fit at every speed
+    (so the base family grows by 3 points a wave here), and stops once a wave adds nothing."""
+    data = data_for(store)
+    j = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, waves=2, **LOOP_KW).to_json()
+    none_points = [p for p in j["design_points"] if p["effect"] == "none"]
+    waves = j["settings"]["waves"]
+    grid = 4 * 3  # V levels x speeds
+    assert len(none_points) == grid + sum(w["new_points"] for w in waves)
+    for w in waves:
+        assert w["new_points"] % 3 == 0 and (w["new_points"] > 0) == bool(w["unresolved"])
+    fit_v = j["base_params"]["viscous"]["value"]
+    if waves and waves[0]["new_points"]:
+        # The last wave's points sit where some fit landed; the final base fit is near one of them.
+        added = {round(p["params"]["viscous"], 6) for p in none_points} - {0.0, 0.2, 0.5, 1.0}
+        assert added and min(abs(v - fit_v) for v in added) < 0.25, (added, fit_v)
+    j0 = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, waves=0, **LOOP_KW).to_json()
+    assert j0["settings"]["waves"] == [] and len([p for p in j0["design_points"] if p["effect"] == "none"]) == grid
