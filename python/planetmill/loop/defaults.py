@@ -40,4 +40,9 @@ EMULATOR = "gp"
 UNRESOLVED_FRACTION = 1.0 / 3.0
 #: Waves of runs at the fits after the first design (issue 25, item 2; ``design.refine_at_fits``):
 #: each adds a point at every unresolved candidate's best fit at every speed, then refits.
-WAVES = 2
+#: Off by default until the verdict tests agree with it (docs/loop.md, 'Waves'): with 2 waves
+#: the null data made under another dashpot law came back `liner`, confirmed on direct runs.
+WAVES = 0
+#: Direct runs (``direct.direct_scores``) place their balls with seeds from base seed + this,
+#: so they are independent of the design runs (seeds from the base seed up) they check.
+DIRECT_SEED_OFFSET = 1000

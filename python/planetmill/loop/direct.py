@@ -14,7 +14,7 @@ import numpy as np
 
 from ..config import MillConfig
 from ..measured import Measured
-from .defaults import ALPHA
+from .defaults import ALPHA, DIRECT_SEED_OFFSET
 from .design import DesignPoint, bring_to_precision
 from .error_model import Errors, _sigma
 from .observables import SUMMARY_OF
@@ -40,7 +40,10 @@ def direct_scores(
         model = cand.model
         assert model is not None
         values = model.kernel_values(cand.fit.x)
-        pts = [DesignPoint(float(s), (), [model.family.config(base, float(s), values)]) for s in data.speeds]
+        # Seeds of their own: a direct run that shared a design run's seed (a wave's point at the
+        # same fit) would be that run again, and confirm the emulator with its own noise.
+        pts = [DesignPoint(float(s), (), [model.family.config(base, float(s), values).with_(seed=base.seed + DIRECT_SEED_OFFSET)])
+               for s in data.speeds]
         all_points.append((cand, pts))
     bring_to_precision([p for _, pts in all_points for p in pts], targets, seconds, max_replicas, sweep_kw, desc="direct runs at the fits")
     for cand, pts in all_points:
