@@ -195,6 +195,16 @@ def damping_from_restitution(e: float) -> float:
     return -ln / math.sqrt(math.pi**2 + ln * ln)
 
 
+def with_restitution(cfg: MillConfig, e: float) -> MillConfig:
+    """``cfg`` with the restitution of every impact set to ``e`` (0 < e <= 1): under the linear
+    law as the dashpots' V_dn = V_ds = beta(e) (the binary restitution of a full dashpot, dashpot
+    mode 0), under Hertz–Mindlin as every material pair's own restitution."""
+    if cfg.contact_law == "hertz_mindlin":
+        return cfg.with_(ball_restitution=e, wall_restitution=e, lid_restitution=e)
+    beta = damping_from_restitution(e)
+    return cfg.with_(viscous_normal=beta, viscous_shear=beta)
+
+
 def format_impacts(s: Mapping[str, Any]) -> str:
     """A readable table of ``impact_summary``."""
     rows = [

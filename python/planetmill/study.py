@@ -28,7 +28,7 @@ from typing import Any
 
 from .config import MillConfig, check_run_time
 from .exceptions import ConfigError
-from .impacts import damping_from_restitution, impact_summary
+from .impacts import impact_summary, with_restitution
 from .motion import classify
 from .simulate import DEFAULT_SAMPLE_INTERVAL, SimulationResult, simulate_many
 
@@ -61,15 +61,6 @@ def _whole(v: float) -> str | None:
 
 def _restitution(v: float) -> str | None:
     return None if 0 < v <= 1 else "a number in (0, 1]"
-
-
-def _with_restitution(cfg: MillConfig, e: float) -> MillConfig:
-    """The restitution of every impact set to ``e``: under the linear law as the dashpots' beta(e)
-    (the binary restitution of a full dashpot), under Hertz–Mindlin as the materials' own."""
-    if cfg.contact_law == "hertz_mindlin":
-        return cfg.with_(ball_restitution=e, wall_restitution=e, lid_restitution=e)
-    beta = damping_from_restitution(e)
-    return cfg.with_(viscous_normal=beta, viscous_shear=beta)
 
 
 def _with_ball_diameter(cfg: MillConfig, d_mm: float, base: MillConfig, same_mass: bool) -> MillConfig:
@@ -107,7 +98,7 @@ FACTORS: dict[str, Factor] = {
         ),
         Factor(
             "restitution", "", "normal restitution e: V_dn = V_ds = beta(e) (linear law), every impact's e (hertz_mindlin)",
-            _restitution, lambda c, v, b: _with_restitution(c, v),
+            _restitution, lambda c, v, b: with_restitution(c, v),
         ),
     ]
 }

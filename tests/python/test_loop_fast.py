@@ -56,3 +56,25 @@ def test_waves_put_runs_at_the_fits(store):
         assert added and min(abs(v - fit_v) for v in added) < 0.25, (added, fit_v)
     j0 = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, waves=0, **LOOP_KW).to_json()
     assert j0["settings"]["waves"] == [] and len([p for p in j0["design_points"] if p["effect"] == "none"]) == grid
+
+
+def test_free_restitution_sets_every_impact_under_either_law():
+    """`--free restitution` (issue 22): the linear law's dashpots V_dn = V_ds = beta(e), with
+    beta = -ln e / sqrt(pi^2 + ln^2 e) (e = 0.5: 0.693147 / 3.217203 = 0.215454 by hand), and
+    Hertz–Mindlin's own restitution of every material pair."""
+    from planetmill import MillConfig
+    from planetmill.loop import BASE_PARAMS
+
+    p = BASE_PARAMS["restitution"]
+    linear = p.apply(MillConfig(), 0.5)
+    assert linear.viscous_normal == pytest.approx(0.215454, abs=2e-6) and linear.viscous_shear == linear.viscous_normal
+    hertz = p.apply(MillConfig(contact_law="hertz_mindlin"), 0.5)
+    assert (hertz.ball_restitution, hertz.wall_restitution, hertz.lid_restitution) == (0.5, 0.5, 0.5)
+
+
+def test_free_restitution_with_viscous_is_refused_before_any_run():
+    from planetmill.exceptions import ConfigError
+    from planetmill.measured import load_measured
+
+    with pytest.raises(ConfigError, match="restitution viscous: both set the dashpots"):
+        run_loop(load_measured(), BASE, free=("restitution", "viscous"), progress=False)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..config import MillConfig
+from ..impacts import with_restitution
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,9 @@ BASE_PARAMS = {
     "viscous_shear": Param("viscous_shear", (0.0, 0.2, 0.5, 1.0), (0.0, 1.0), "", _set("viscous_shear"), (0.0, 1.0)),
     "local_damping": Param("local_damping", (0.0, 0.2, 0.45, 0.7), (0.0, 0.7), "", _set("local_damping"), (0.0, 0.9)),
     "friction": Param("friction", (0.1, 0.3, 0.5), (0.1, 0.5), "", _set("ball_friction", "wall_friction"), (0.0, 1.0)),
+    # Every impact's restitution, as EDEM users calibrate it: the dashpots' beta(e) under the
+    # linear law, the materials' e under Hertz–Mindlin (planetmill.impacts.with_restitution).
+    "restitution": Param("restitution", (0.1, 0.3, 0.6, 0.9), (0.1, 0.9), "", with_restitution, (0.01, 1.0)),
 }
 
 #: Drive-train loss terms, P_loss = c0 + c1 n + c3 n^3 (n in r/min), added to the balls' power:

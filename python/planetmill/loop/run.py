@@ -81,6 +81,9 @@ def run_loop(
             raise ConfigError(f"invalid option: --free {name}: allowed: {', '.join(BASE_PARAMS)}")
     if not free:
         raise ConfigError("invalid option: --free: name at least one base parameter")
+    if "restitution" in free and (clash := [n for n in free if n.startswith("viscous")]):
+        raise ConfigError(f"invalid option: --free restitution {' '.join(clash)}: both set the dashpots "
+                          "(restitution through V = beta(e)); free one of them")
     for c in candidates:
         if c not in EFFECT_NAMES[1:]:
             raise ConfigError(f"invalid option: candidate {c!r}: allowed: {', '.join(EFFECT_NAMES[1:])}")
