@@ -9,7 +9,7 @@ from typing import Any
 
 from ..exceptions import ConfigError
 from ..measured import load_measured
-from .defaults import ASSUMED_SD, DESIGN_SECONDS, MAX_REPLICAS, MODEL_ERROR, PRECISION, PREMILL_SECONDS, WAVES
+from .defaults import ASSUMED_SD, DESIGN_SECONDS, DIRECT_REPLICAS, MAX_REPLICAS, MODEL_ERROR, PRECISION, PREMILL_SECONDS, WAVES
 from .effects import BASE_PARAMS, EFFECT_NAMES
 from .figures import write_figures
 from .report import format_report
@@ -43,6 +43,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid option: --precision = {args.precision}: a number > 0")
     if args.max_replicas is not None and args.max_replicas < 1:
         raise ConfigError(f"invalid option: --max-replicas = {args.max_replicas}: a whole number >= 1")
+    if args.direct_replicas is not None and args.direct_replicas < 1:
+        raise ConfigError(f"invalid option: --direct-replicas = {args.direct_replicas}: a whole number >= 1")
     if args.waves is not None and args.waves < 0:
         raise ConfigError(f"invalid option: --waves = {args.waves}: a whole number >= 0")
     if args.max_effects is not None and args.max_effects < 1:
@@ -61,6 +63,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         max_replicas=MAX_REPLICAS if args.max_replicas is None else args.max_replicas,
         max_effects=2 if args.max_effects is None else args.max_effects,
         waves=WAVES if args.waves is None else args.waves,
+        direct_replicas=DIRECT_REPLICAS if args.direct_replicas is None else args.direct_replicas,
         store=args.store,
         workers=args.workers,
         scheduler=args.scheduler,
@@ -96,6 +99,8 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
     p.add_argument("--max-replicas", type=int, metavar="N", help=f"at most N runs (seeds) per design point (default {MAX_REPLICAS})")
     p.add_argument("--waves", type=int, metavar="N",
                    help=f"waves of runs at the fits where an emulator is too uncertain to compare with the data (default {WAVES})")
+    p.add_argument("--direct-replicas", type=int, metavar="N",
+                   help=f"at most max(N, --max-replicas) runs (seeds) per speed of each direct run that confirms a step (default {DIRECT_REPLICAS})")
     p.add_argument("--max-effects", type=int, metavar="N", help="accept at most N effects by forward selection (default 2)")
     p.add_argument("--store", metavar="FILE", help="results store (SQLite) to reuse runs")
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: all cores)")

@@ -46,3 +46,7 @@ WAVES = 0
 #: Direct runs (``direct.direct_scores``) place their balls with seeds from base seed + this,
 #: so they are independent of the design runs (seeds from the base seed up) they check.
 DIRECT_SEED_OFFSET = 1000
+#: Direct runs are replicated up to max(--max-replicas, this) seeds until their SEM is below
+#: --precision x the measurement sd: they decide each step, so they get more seeds than a design
+#: point (a single 0.15-1 s run's steady SEM is 5-30 %, docs/loop.md).
+DIRECT_REPLICAS = 3

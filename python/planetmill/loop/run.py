@@ -16,6 +16,7 @@ from .defaults import (
     ALPHA,
     ASSUMED_SD,
     DESIGN_SECONDS,
+    DIRECT_REPLICAS,
     EMULATOR,
     MAX_EXTENSIONS,
     MAX_REPLICAS,
@@ -63,6 +64,7 @@ def run_loop(
     max_effects: int = 2,
     extend_ranges: bool = True,
     waves: int = WAVES,
+    direct_replicas: int = DIRECT_REPLICAS,
     propose: bool = True,
     confirm: bool = True,
     store: Any = None,
@@ -93,6 +95,8 @@ def run_loop(
         raise ConfigError(f"invalid option: --precision = {precision:g}: a number > 0")
     if isinstance(max_replicas, bool) or not isinstance(max_replicas, int) or max_replicas < 1:
         raise ConfigError(f"invalid option: --max-replicas = {max_replicas!r}: a whole number >= 1")
+    if isinstance(direct_replicas, bool) or not isinstance(direct_replicas, int) or direct_replicas < 1:
+        raise ConfigError(f"invalid option: --direct-replicas = {direct_replicas!r}: a whole number >= 1")
     if isinstance(waves, bool) or not isinstance(waves, int) or waves < 0:
         raise ConfigError(f"invalid option: --waves = {waves!r}: a whole number >= 0")
     if not (math.isfinite(premill_seconds) and premill_seconds >= 0):
@@ -257,7 +261,7 @@ def run_loop(
 
     def direct_row(cand: Candidate) -> dict[str, Any]:
         if id(cand) not in direct_rows:
-            (row,) = direct_scores([cand], data, base, seconds, err, targets, max_replicas, sweep_kw)
+            (row,) = direct_scores([cand], data, base, seconds, err, targets, max(max_replicas, direct_replicas), sweep_kw)
             direct_rows[id(cand)] = row
         return direct_rows[id(cand)]
 
@@ -306,7 +310,10 @@ def run_loop(
             if nxt is None:
                 break
             if confirm:
-                step = confirmed_step(final, nxt)
+                # Against the nested model fitted on the same (joint) surfaces: the joint design
+                # has points around the current fit that its own family lacks, so the current
+                # model at its own fit would lose to any model fitted on them, effect or none.
+                step = confirmed_step(nxt.nested or final, nxt)
                 direct_steps.append(step)
                 if not step["confirmed"]:
                     # Forward steps are where the emulators' noise fakes a gain most easily: the
@@ -361,6 +368,7 @@ def run_loop(
         "alpha": ALPHA,
         "design_runs": len({r.key for r in records}),
         "waves": wave_log,
+        "direct_replicas": max(max_replicas, direct_replicas),
         "design_points_short_of_precision": sum(1 for r in design_rows if not r["precision_reached"]),
         "dt": sorted({r.config.dt for r in records}),
         "max_energy_residual": max(r.summary["energy_residual"] for r in records),

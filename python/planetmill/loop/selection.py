@@ -41,6 +41,9 @@ class Candidate:
     why_not: list[str] = field(default_factory=list)
     plausible: bool = True
     notes: list[str] = field(default_factory=list)
+    #: The nested model a forward step's direct runs are compared with: the same family's
+    #: surfaces with the new effect 'off' (None: the model the step starts from).
+    nested: Candidate | None = None
 
     @property
     def effect(self) -> str:
@@ -369,6 +372,7 @@ def _next_effect(
         else:
             continue
         judge(cand, current, data, err, off=off_cand)
+        cand.nested = off_cand
         if cand.supported and not cand.plausible:
             # A second effect at a magnitude its physics does not allow is the first one's model
             # error (or the emulators') given a name: it is not added (issue 25). The first step
