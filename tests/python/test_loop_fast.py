@@ -78,3 +78,11 @@ def test_free_restitution_with_viscous_is_refused_before_any_run():
 
     with pytest.raises(ConfigError, match="restitution viscous: both set the dashpots"):
         run_loop(load_measured(), BASE, free=("restitution", "viscous"), progress=False)
+
+
+def test_an_unknown_emulator_is_refused_before_any_run():
+    from planetmill.exceptions import ConfigError
+    from planetmill.measured import load_measured
+
+    with pytest.raises(ConfigError, match="--emulator kriging: allowed: gp, polynomial"):
+        run_loop(load_measured(), BASE, emulator="kriging", progress=False)

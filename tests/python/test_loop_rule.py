@@ -75,6 +75,13 @@ def test_the_bootstrap_reproduces_the_boundary_reference_where_it_is_exact():
     boot = bootstrap_lr_p(lr, base, [(Model(fam), base)], (loss, alt), data, ERR, alpha=1.0, draws=199, seed=5)
     assert boot["draws"] == 199
     assert boot["p_value"] == pytest.approx(0.05, abs=3 * math.sqrt(0.05 * 0.95 / 199)), boot
+    # A ratio no draw reaches: the first stage's exact 39-draw test answers p = 1/40 and stops.
+    strong = bootstrap_lr_p(1e6, base, [(Model(fam), base)], (loss, alt), data, ERR, draws=199, seed=5)
+    assert (strong["draws"], strong["exceed"], strong["p_value"]) == (39, 0, 1 / 40)
+    # The two stages' size (docs/loop.md): 9/200 from the full test plus the nulls the first
+    # stage rejects that the full test would not, by exchangeability of the observed ratio's rank.
+    size = 9 / 200 + sum(math.comb(160, e) / math.comb(199, e) for e in range(9, 200)) / 200
+    assert 0.048 < size < 0.05
 
 
 def test_a_strong_loss_is_found_at_four_speeds_and_null_data_give_nothing():
@@ -109,3 +116,36 @@ def test_measured_data_keep_their_speeds_in_a_bootstrap_draw():
     # The draws scatter about the fit's prediction with the likelihood's sd (400 draws: 5 % on an sd).
     assert values.mean(axis=0) == pytest.approx(fit.predicted["power_w"], abs=float(4 * sigma.max() / 20))
     assert values.std(axis=0) == pytest.approx(sigma, rel=0.15)
+
+
+@pytest.mark.parametrize("design_sem", [1e-4, 0.05])
+def test_the_intervals_carry_the_emulators_sd_at_the_fit(design_sem):
+    """A fit read off emulators is known no better than they are: the sd of V is the linear
+    propagation 1 / sqrt(sum J_i^2 / (sigma_i^2 + e_i^2)) with J_i = dP/dV of the closed-form
+    law (differentiated by hand), sigma_i the likelihood's sd and e_i the emulator's sd at the
+    fit, times the Birge ratio's root; with precise design points (e_i ~ 0) that is the data's
+    sd alone, with 5 % design points it is wider by the hand-computed factor. chi^2, which
+    the rules use, stays the data's alone."""
+    speeds = [200.0, 300.0, 400.0, 500.0, 600.0]
+    data = draw(speeds, 0.0, np.random.default_rng(7), ERR)
+    fam = analytic_family(speeds, design_sem=design_sem, seed=2)
+    fit = fit_model(Model(fam), data, ERR)
+    v = float(fit.values[0])
+    s = np.asarray(speeds)
+    slope = -60.0 * (s / 500.0) ** 2.5 * 0.8 / (1.0 + 0.8 * v) ** 2
+    sigma = np.hypot(data.power_sd, ERR.model_error * data.columns["power_w"])
+    e = fit.predicted_sd["power_w"]
+    wide = sigma**2 + e**2
+    chi2_wide = float(np.sum((data.columns["power_w"] - fit.predicted["power_w"]) ** 2 / wide))
+    birge = max(1.0, chi2_wide / (len(speeds) - 1))
+    want = math.sqrt(birge / float(np.sum(slope**2 / wide)))
+    assert fit.sd[0] == pytest.approx(want, rel=0.05)
+    assert fit.chi2 == pytest.approx(float(np.sum(((data.columns["power_w"] - fit.predicted["power_w"]) / sigma) ** 2)), rel=1e-9)
+    lo, hi = fit.ci95[0]
+    # The profile interval of a near-linear model: about 1.96 sd each side, cut at V's bounds.
+    assert hi - lo == pytest.approx(min(v + 1.96 * want, 1.0) - max(v - 1.96 * want, 0.0), rel=0.15)
+    data_only = math.sqrt(max(1.0, fit.chi2 / (len(speeds) - 1)) / float(np.sum(slope**2 / sigma**2)))
+    if design_sem < 1e-3:
+        assert want == pytest.approx(data_only, rel=0.01)
+    else:
+        assert want > 1.1 * data_only

@@ -21,6 +21,13 @@ from .observables import SUMMARY_OF
 
 #: Bootstrap draws of the likelihood ratio (at most; fewer where the answer is certain sooner).
 BOOTSTRAP_DRAWS = 199
+#: A first stage: if none of the first EARLY_DRAWS drawn ratios reaches the observed one, the
+#: answer is p = 1 / (EARLY_DRAWS + 1) = 0.025 and drawing stops. A Monte-Carlo test of 39
+#: draws is exact at its own level (Besag & Clifford 1989); with the full 199-draw test behind
+#: it, a true null is rejected with probability 9/200 + sum_{e=9}^{199} C(160, e) / C(199, e) / 200
+#: = 0.0482, under 0.05 (exchangeability of the observed ratio among the draws). A strongly
+#: supported effect, the common case, then costs 39 draws instead of 199.
+EARLY_DRAWS = 39
 
 
 def null_draws(fit: Fit, data: Measured, err: Errors, rng: np.random.Generator, n: int) -> list[Measured]:
@@ -55,7 +62,8 @@ def bootstrap_lr_p(
     ``alternative`` (the same statistic as the observed one). Each model is refitted from its
     fit on the real data and from the middle of its bounds (``refit_chi2``). Returns {p_value, draws,
     exceed}; p = (exceed + 1) / (draws + 1), stopped early once the count of exceedances
-    already decides p against ``alpha`` either way."""
+    already decides p against ``alpha`` either way, or after ``EARLY_DRAWS`` draws none of
+    which reached ``lr``."""
     rng = np.random.default_rng(seed)
     limit = math.floor(alpha * (draws + 1))  # p < alpha needs fewer exceedances than this
     exceed = 0
@@ -69,4 +77,6 @@ def bootstrap_lr_p(
             exceed += 1
         if exceed >= limit:
             break  # p >= alpha whatever the remaining draws give
+        if done == EARLY_DRAWS and exceed == 0 and 1.0 / (EARLY_DRAWS + 1) < alpha:
+            break  # the first stage's exact test rejects already
     return {"p_value": (exceed + 1) / (done + 1), "draws": done, "exceed": exceed}

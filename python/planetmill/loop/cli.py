@@ -9,7 +9,18 @@ from typing import Any
 
 from ..exceptions import ConfigError
 from ..measured import load_measured
-from .defaults import ASSUMED_SD, DESIGN_SECONDS, DIRECT_REPLICAS, MAX_REPLICAS, MODEL_ERROR, PRECISION, PREMILL_SECONDS, WAVES
+from .defaults import (
+    ASSUMED_SD,
+    DESIGN_SECONDS,
+    DIRECT_REPLICAS,
+    EMULATOR,
+    EMULATORS,
+    MAX_REPLICAS,
+    MODEL_ERROR,
+    PRECISION,
+    PREMILL_SECONDS,
+    WAVES,
+)
 from .effects import BASE_PARAMS, EFFECT_NAMES
 from .figures import write_figures
 from .report import format_report
@@ -64,6 +75,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         max_effects=2 if args.max_effects is None else args.max_effects,
         waves=WAVES if args.waves is None else args.waves,
         direct_replicas=DIRECT_REPLICAS if args.direct_replicas is None else args.direct_replicas,
+        emulator=EMULATOR if args.emulator is None else args.emulator,
         store=args.store,
         workers=args.workers,
         scheduler=args.scheduler,
@@ -101,6 +113,9 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
                    help=f"waves of runs at the fits where an emulator is too uncertain to compare with the data (default {WAVES})")
     p.add_argument("--direct-replicas", type=int, metavar="N",
                    help=f"at most max(N, --max-replicas) runs (seeds) per speed of each direct run that confirms a step (default {DIRECT_REPLICAS})")
+    p.add_argument("--emulator", choices=list(EMULATORS),
+                   help=f"how each family's outputs are emulated between design runs: 'gp' (Gaussian processes of the mean "
+                        f"response) or 'polynomial' (weighted polynomial surfaces) (default {EMULATOR})")
     p.add_argument("--max-effects", type=int, metavar="N", help="accept at most N effects by forward selection (default 2)")
     p.add_argument("--store", metavar="FILE", help="results store (SQLite) to reuse runs")
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: all cores)")

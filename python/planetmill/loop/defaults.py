@@ -35,6 +35,8 @@ VIDEO_SD = 0.05
 #: How a family's outputs are emulated: 'gp' (Gaussian processes of the mean response, each design
 #: point's SEM its noise; docs/loop.md, 'Emulators') or 'polynomial' (issue 12's surfaces).
 EMULATOR = "gp"
+#: The emulators ``--emulator`` may name.
+EMULATORS = ("gp", "polynomial")
 #: A data point is 'unresolved' where the emulator's sd at a fit exceeds this fraction of the
 #: measurement's sd (issue 25): the comparison there needs more runs, and the output says so.
 UNRESOLVED_FRACTION = 1.0 / 3.0

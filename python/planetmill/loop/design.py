@@ -247,14 +247,15 @@ def build_families(
     scheduler: str | None = None,
     progress: bool = True,
     premill_seconds: float = 0.0,
+    emulator: str = EMULATOR,
 ) -> dict[str, Family]:
     """Run every design point of every family (stored sweeps, replicated to precision) and fit
     the surfaces. A loss effect's family (the drive train) reuses the base family's surfaces."""
     base_params = [BASE_PARAMS[name] for name in free]
-    families = {"none": Family("none", list(base_params), base=base)}
+    families = {"none": Family("none", list(base_params), base=base, emulator=emulator)}
     for effect in candidates:
         if effect in KERNEL_EFFECTS:
-            families[effect] = Family(effect, base_params + list(KERNEL_EFFECTS[effect]), base=base)
+            families[effect] = Family(effect, base_params + list(KERNEL_EFFECTS[effect]), base=base, emulator=emulator)
     targets = targets or {float(s): {} for s in speeds}
     for fam in families.values():
         fam.points = [DesignPoint(float(s), values, [fam.config(base, s, values)]) for values in fam.design() for s in speeds]
@@ -264,7 +265,8 @@ def build_families(
         fam.fit_surfaces(speeds)
     for effect in candidates:
         if effect in LOSS_EFFECTS:
-            families[effect] = Family(effect, list(base_params), families["none"].surfaces, families["none"].points)
+            families[effect] = Family(effect, list(base_params), families["none"].surfaces, families["none"].points,
+                                      emulator=emulator)
     return families
 
 
@@ -373,7 +375,7 @@ def joint_family(
             near = float(p.to_unit((hint or {}).get(p.name, on[-1])))
             distance = {v: abs(float(p.to_unit(v)) - near) for v in on}
             block[j] = tuple(sorted(sorted(on, key=distance.__getitem__)[:BLOCK_LEVELS]))
-    fam = Family(name, list(cur.params) + new_params, base=base, block=block)
+    fam = Family(name, list(cur.params) + new_params, base=base, block=block, emulator=cur.emulator)
     known = {(pt.speed, pt.configs[0]): pt for f in families.values() for pt in f.points if pt.configs}
     new: list[DesignPoint] = []
     for values_ in fam.design():

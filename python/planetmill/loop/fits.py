@@ -171,13 +171,17 @@ class Model:
         return Model(self.family, self.drive_terms, pinned, order=order, tied=tied)
 
 
-def _residuals(model: Model, data: Measured, err: Errors) -> Callable[[np.ndarray], np.ndarray]:
+def _residuals(model: Model, data: Measured, err: Errors, emulator_sd: np.ndarray | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """Weighted residuals of every speed and observable at scaled parameters ``x``; for the rows
-    of a 2-D ``x``, one row of residuals each (how ``_forward_jacobian`` takes its steps)."""
+    of a 2-D ``x``, one row of residuals each (how ``_forward_jacobian`` takes its steps).
+    ``emulator_sd`` (one per residual, speeds outer, observables inner) is added to sigma in
+    quadrature, held fixed: what the intervals carry (``fit_model``)."""
     outs = data.observables
     index = [(i, out) for i in range(len(data.speeds)) for out in outs]
     keys = [(float(data.speeds[i]), SUMMARY_OF[out]) for i, out in index]
     sig = np.array([_sigma(data, out, i, err.assumed_sd, err.model_error) for i, out in index])
+    if emulator_sd is not None:
+        sig = np.sqrt(sig**2 + np.asarray(emulator_sd, dtype=float) ** 2)
     measured = np.array([float(data.columns[out][i]) for i, out in index])
 
     def residuals(x: np.ndarray) -> np.ndarray:
@@ -261,12 +265,22 @@ def fit_model(model: Model, data: Measured, err: Errors = DEFAULT_ERRORS, start:
         starts = [start] + starts
     best = _least_squares(residuals, lo, hi, starts)
     chi2 = float(2 * best.cost)
-    birge = chi2 / (n - k) if n > k and chi2 / (n - k) > 1 else 1.0
-    cov = np.linalg.pinv(best.jac.T @ best.jac) * birge
-    sd_scaled = np.sqrt(np.clip(np.diag(cov), 0, None))
     at_best = {o: [model.predict(best.x, float(s), o) for s in data.speeds] for o in DIAGNOSTICS}
     predicted = {o: np.array([y for y, _ in v]) for o, v in at_best.items()}
     predicted_sd = {o: np.array([sd for _, sd in v]) for o, v in at_best.items()}
+    # The intervals are the data's AND the emulators': a fit read off emulators of finite
+    # precision is known no better than they are (Kennedy & O'Hagan 2001). The emulators' sd
+    # at the fit joins sigma in quadrature for the sd and the profile intervals, held at the
+    # fit's value, so that it widens the interval without drawing the fit (or the rules, which
+    # use chi2 above) toward where the emulators know least.
+    emulator_sd = np.array([predicted_sd[SUMMARY_OF[o]][i] for i in range(len(data.speeds)) for o in data.observables])
+    interval_residuals = _residuals(model, data, err, emulator_sd)
+    chi2_interval = float(np.sum(interval_residuals(best.x) ** 2))
+    birge = chi2_interval / (n - k) if n > k and chi2_interval / (n - k) > 1 else 1.0
+    sig = np.array([_sigma(data, o, i, err.assumed_sd, err.model_error) for i in range(len(data.speeds)) for o in data.observables])
+    jac = best.jac * (sig / np.sqrt(sig**2 + emulator_sd**2))[:, None]
+    cov = np.linalg.pinv(jac.T @ jac) * birge
+    sd_scaled = np.sqrt(np.clip(np.diag(cov), 0, None))
     values = model.unscale(best.x)
     unresolved = []
     for o in data.observables:
@@ -275,7 +289,7 @@ def fit_model(model: Model, data: Measured, err: Errors = DEFAULT_ERRORS, start:
             emu = float(predicted_sd[SUMMARY_OF[o]][i])
             if not emu <= UNRESOLVED_FRACTION * meas:
                 unresolved.append({"speed_rpm": float(s), "observable": o, "emulator_sd": emu, "measurement_sd": meas})
-    ci = [profile_interval(residuals, best.x, chi2, i, lo, hi, birge, model) for i in range(k)] if profile else []
+    ci = [profile_interval(interval_residuals, best.x, chi2_interval, i, lo, hi, birge, model) for i in range(k)] if profile else []
     return Fit(
         effect=model.effect,
         names=model.names,

@@ -18,6 +18,7 @@ from .defaults import (
     DESIGN_SECONDS,
     DIRECT_REPLICAS,
     EMULATOR,
+    EMULATORS,
     MAX_EXTENSIONS,
     MAX_REPLICAS,
     MODEL_ERROR,
@@ -65,6 +66,7 @@ def run_loop(
     extend_ranges: bool = True,
     waves: int = WAVES,
     direct_replicas: int = DIRECT_REPLICAS,
+    emulator: str = EMULATOR,
     propose: bool = True,
     confirm: bool = True,
     store: Any = None,
@@ -99,6 +101,8 @@ def run_loop(
         raise ConfigError(f"invalid option: --direct-replicas = {direct_replicas!r}: a whole number >= 1")
     if isinstance(waves, bool) or not isinstance(waves, int) or waves < 0:
         raise ConfigError(f"invalid option: --waves = {waves!r}: a whole number >= 0")
+    if emulator not in EMULATORS:
+        raise ConfigError(f"invalid option: --emulator {emulator}: allowed: {', '.join(EMULATORS)}")
     if not (math.isfinite(premill_seconds) and premill_seconds >= 0):
         raise ConfigError(f"invalid option: --premill = {premill_seconds:g}: a number of seconds >= 0")
     n_data = len(data.speeds) * len(data.observables)
@@ -111,7 +115,7 @@ def run_loop(
     targets = _targets(data, assumed_sd, precision)
     sweep_kw = {"store": store, "workers": workers, "scheduler": scheduler, "progress": progress}
     families = build_families(base, free, speeds, candidates, seconds, targets=targets, max_replicas=max_replicas,
-                              premill_seconds=premill_seconds, **sweep_kw)
+                              premill_seconds=premill_seconds, emulator=emulator, **sweep_kw)
     sweep_kw["premill"] = (base, premill_seconds)
     k_base = len(free)
 
@@ -362,7 +366,7 @@ def run_loop(
         "max_replicas": max_replicas,
         "max_effects": max_effects,
         "aicc_margin": AICC_MARGIN,
-        "emulator": EMULATOR,
+        "emulator": emulator,
         "bootstrap_draws": BOOTSTRAP_DRAWS,
         "unresolved_fraction": UNRESOLVED_FRACTION,
         "alpha": ALPHA,
