@@ -11,10 +11,10 @@ from planetmill.loop import run_loop
 from test_loop import BASE, LOOP_KW, SECONDS, assert_intervals_physical, data_for
 
 
-def test_a_hidden_drive_train_is_named_and_alone(store):
+def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
     """A drive-train loss of 35 W hidden in the data; candidates: the loss and air drag. The
     loop must name the loss, hold c0 = 35 W inside its 95 % interval, halve the leave-one-out
-    error, and add nothing on top of it."""
+    error, confirm the step on direct runs, and add nothing on top of it."""
     data = data_for(store, drive_train={"c0_w": 35.0})
     j = run_loop(data, BASE, candidates=("drive_train", "air_drag"), seconds=SECONDS, store=store, **LOOP_KW).to_json()
     assert j["effect"] == "drive_train", [(c["effect"], c["not_supported_because"]) for c in j["candidates"]]
@@ -22,10 +22,16 @@ def test_a_hidden_drive_train_is_named_and_alone(store):
     assert lo <= 35.0 <= hi, j["effect_params"]
     assert j["loo_error_after_pct"] <= 0.5 * j["loo_error_before_pct"]
     assert [e["effect"] for e in j["effects"]] == ["drive_train"], j["steps"]
+    d = j["direct_runs"]
+    assert d["confirmed"] and d["steps"][0]["added"] == "drive_train" and d["steps"][0]["confirmed"], d["steps"]
+    # Each step's test is the chi-bar-square of its own direct likelihood ratio.
+    for st in d["steps"]:
+        assert st["lr_statistic"] == pytest.approx(max(0.0, st["chi2_before"] - st["chi2_after"]))
+        assert st["confirmed"] == (st["lr_p_value"] < 0.05)
     assert_intervals_physical(j)
     for key in ("error_before_pct", "error_after_pct", "loo_error_before_pct", "loo_error_after_pct", "effect",
                 "effect_params", "candidates", "indistinguishable", "model_error_pct", "bounds_hit", "next_measurement",
-                "effects", "steps"):
+                "effects", "steps", "direct_runs"):
         assert key in j
 
 
@@ -34,6 +40,26 @@ def test_null_data_on_a_small_design_give_none(store):
     j = run_loop(data_for(store), BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **LOOP_KW).to_json()
     assert j["effect"] == "none", [(c["effect"], c["not_supported_because"]) for c in j["candidates"]]
     assert j["error_after_pct"] == j["error_before_pct"] and j["effects"] == []
+
+
+def test_waves_put_runs_at_the_fits(store):
+    """Each wave adds a design point at every unresolved candidate's best fit at every speed
+    (so the base family grows by 3 points a wave here), and stops once a wave adds nothing."""
+    data = data_for(store)
+    j = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, waves=2, **LOOP_KW).to_json()
+    none_points = [p for p in j["design_points"] if p["effect"] == "none"]
+    waves = j["settings"]["waves"]
+    grid = 4 * 3  # V levels x speeds
+    assert len(none_points) == grid + sum(w["new_points"] for w in waves)
+    for w in waves:
+        assert w["new_points"] % 3 == 0 and (w["new_points"] > 0) == bool(w["unresolved"])
+    fit_v = j["base_params"]["viscous"]["value"]
+    if waves and waves[0]["new_points"]:
+        # The last wave's points sit where some fit landed; the final base fit is near one of them.
+        added = {round(p["params"]["viscous"], 6) for p in none_points} - {0.0, 0.2, 0.5, 1.0}
+        assert added and min(abs(v - fit_v) for v in added) < 0.25, (added, fit_v)
+    j0 = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, waves=0, **LOOP_KW).to_json()
+    assert j0["settings"]["waves"] == [] and len([p for p in j0["design_points"] if p["effect"] == "none"]) == grid
 
 
 def test_free_restitution_sets_every_impact_under_either_law():
@@ -56,3 +82,11 @@ def test_free_restitution_with_viscous_is_refused_before_any_run():
 
     with pytest.raises(ConfigError, match="restitution viscous: both set the dashpots"):
         run_loop(load_measured(), BASE, free=("restitution", "viscous"), progress=False)
+
+
+def test_an_unknown_emulator_is_refused_before_any_run():
+    from planetmill.exceptions import ConfigError
+    from planetmill.measured import load_measured
+
+    with pytest.raises(ConfigError, match="--emulator kriging: allowed: gp, polynomial"):
+        run_loop(load_measured(), BASE, emulator="kriging", progress=False)

@@ -17,8 +17,8 @@ PREMILL_SECONDS = 0.5
 DESIGN_SECONDS = 1.0
 #: Floor of a response surface's relative uncertainty [-].
 SURFACE_FLOOR = 0.01
-#: AICc must drop by more than this for an effect to be accepted; candidates within it of the
-#: best are indistinguishable (Burnham & Anderson's rule of thumb).
+#: Candidates within this AICc of the chosen one are listed as indistinguishable (Burnham & Anderson's
+#: rule of thumb); since issue 25 no longer an acceptance rule (the bootstrap replaced it).
 AICC_MARGIN = 2.0
 #: Level of the test that the effect's parameter is not 'off'.
 ALPHA = 0.05
@@ -32,3 +32,23 @@ BLOCK_LEVELS = 3
 MILL_SPEED_RANGE = (100.0, 650.0)
 #: Relative error of a kinetic energy from high-speed video of the balls, where the data do not say.
 VIDEO_SD = 0.05
+#: How a family's outputs are emulated: 'gp' (Gaussian processes of the mean response, each design
+#: point's SEM its noise; docs/loop.md, 'Emulators') or 'polynomial' (issue 12's surfaces).
+EMULATOR = "gp"
+#: The emulators ``--emulator`` may name.
+EMULATORS = ("gp", "polynomial")
+#: A data point is 'unresolved' where the emulator's sd at a fit exceeds this fraction of the
+#: measurement's sd (issue 25): the comparison there needs more runs, and the output says so.
+UNRESOLVED_FRACTION = 1.0 / 3.0
+#: Waves of runs at the fits after the first design (issue 25, item 2; ``design.refine_at_fits``):
+#: each adds a point at every unresolved candidate's best fit at every speed, then refits.
+#: Off by default until the verdict tests agree with it (docs/loop.md, 'Waves'): with 2 waves
+#: the null data made under another dashpot law came back `liner`, confirmed on direct runs.
+WAVES = 0
+#: Direct runs (``direct.direct_scores``) place their balls with seeds from base seed + this,
+#: so they are independent of the design runs (seeds from the base seed up) they check.
+DIRECT_SEED_OFFSET = 1000
+#: Direct runs are replicated up to max(--max-replicas, this) seeds until their SEM is below
+#: --precision x the measurement sd: they decide each step, so they get more seeds than a design
+#: point (a single 0.15-1 s run's steady SEM is 5-30 %, docs/loop.md).
+DIRECT_REPLICAS = 3

@@ -17,8 +17,9 @@ from ..config import MillConfig
 from ..measured import Measured
 from ..simulate import MAY_DIFFER_FROM_MILLED, MilledStart
 from ..steady import samples, steady_observables
-from .defaults import BLOCK_LEVELS, MAX_REPLICAS, SURFACE_FLOOR
+from .defaults import BLOCK_LEVELS, EMULATOR, MAX_REPLICAS, SURFACE_FLOOR
 from .effects import BASE_PARAMS, EFFECTS, KERNEL_EFFECTS, LOSS_EFFECTS, Param
+from .emulators import Emulator, EmulatorStack
 from .error_model import _sigma
 from .observables import DIAGNOSTICS, SINK_SERIES, STEADY_OF, SUMMARY_OF
 from .surfaces import Surface, SurfaceStack
@@ -85,7 +86,7 @@ class Family:
 
     effect: str
     params: list[Param]
-    surfaces: dict[tuple[float, str], Surface] = field(default_factory=dict)
+    surfaces: dict[tuple[float, str], Any] = field(default_factory=dict)
     points: list[DesignPoint] = field(default_factory=list)
     extensions: list[dict[str, Any]] = field(default_factory=list)
     base: MillConfig | None = None
@@ -94,7 +95,10 @@ class Family:
     #: but 'off'). None: a single family, a full factorial.
     block: dict[int, tuple[float, ...]] | None = None
     #: ``stack``'s cache: the surfaces of a list of (speed, output) keys as one SurfaceStack.
-    _stacks: dict[tuple[tuple[float, str], ...], SurfaceStack] = field(default_factory=dict, repr=False, compare=False)
+    _stacks: dict[tuple[tuple[float, str], ...], Any] = field(default_factory=dict, repr=False, compare=False)
+    #: 'gp': Gaussian-process emulators of the mean response (``emulators``, the default);
+    #: 'polynomial': the weighted polynomial surfaces of issue 12 (``surfaces``).
+    emulator: str = EMULATOR
 
     @property
     def kernel_effects(self) -> tuple[str, ...]:
@@ -137,13 +141,15 @@ class Family:
     def records(self) -> list[Any]:
         return [r for pt in self.points for r in pt.records]
 
-    def stack(self, keys: Sequence[tuple[float, str]]) -> SurfaceStack:
-        """The surfaces of ``keys`` (speed, output) as one ``SurfaceStack``, made again only
-        when a surface has been refitted since (a range extension)."""
+    def stack(self, keys: Sequence[tuple[float, str]]) -> SurfaceStack | EmulatorStack:
+        """The surfaces of ``keys`` (speed, output) as one ``SurfaceStack`` or
+        ``EmulatorStack``, made again only when a surface has been refitted since (a range
+        extension)."""
         surfaces = tuple(self.surfaces[k] for k in keys)
         stack = self._stacks.get(tuple(keys))
         if stack is None or any(a is not b for a, b in zip(stack.surfaces, surfaces)):
-            stack = self._stacks[tuple(keys)] = SurfaceStack(surfaces)
+            make = EmulatorStack if isinstance(surfaces[0], Emulator) else SurfaceStack
+            stack = self._stacks[tuple(keys)] = make(surfaces)  # type: ignore[arg-type]
         return stack
 
     def fit_surfaces(self, speeds: Sequence[float]) -> None:
@@ -156,7 +162,10 @@ class Family:
                 vals = [pt.value(out) for pt in pts]
                 y = np.array([v for v, _ in vals], dtype=float)
                 sd = np.array([e if math.isfinite(e) else SURFACE_FLOOR * abs(v) for v, e in vals], dtype=float)
-                self.surfaces[(s, out)] = Surface(x, y, sd, degrees)
+                if self.emulator == "polynomial":
+                    self.surfaces[(s, out)] = Surface(x, y, sd, degrees)
+                else:
+                    self.surfaces[(s, out)] = Emulator(x, y, sd)
 
 
 def _targets(data: Measured, assumed_sd: float, precision: float) -> dict[float, dict[str, float]]:
@@ -238,14 +247,15 @@ def build_families(
     scheduler: str | None = None,
     progress: bool = True,
     premill_seconds: float = 0.0,
+    emulator: str = EMULATOR,
 ) -> dict[str, Family]:
     """Run every design point of every family (stored sweeps, replicated to precision) and fit
     the surfaces. A loss effect's family (the drive train) reuses the base family's surfaces."""
     base_params = [BASE_PARAMS[name] for name in free]
-    families = {"none": Family("none", list(base_params), base=base)}
+    families = {"none": Family("none", list(base_params), base=base, emulator=emulator)}
     for effect in candidates:
         if effect in KERNEL_EFFECTS:
-            families[effect] = Family(effect, base_params + list(KERNEL_EFFECTS[effect]), base=base)
+            families[effect] = Family(effect, base_params + list(KERNEL_EFFECTS[effect]), base=base, emulator=emulator)
     targets = targets or {float(s): {} for s in speeds}
     for fam in families.values():
         fam.points = [DesignPoint(float(s), values, [fam.config(base, s, values)]) for values in fam.design() for s in speeds]
@@ -255,7 +265,8 @@ def build_families(
         fam.fit_surfaces(speeds)
     for effect in candidates:
         if effect in LOSS_EFFECTS:
-            families[effect] = Family(effect, list(base_params), families["none"].surfaces, families["none"].points)
+            families[effect] = Family(effect, list(base_params), families["none"].surfaces, families["none"].points,
+                                      emulator=emulator)
     return families
 
 
@@ -280,6 +291,39 @@ def extend_family(
     bring_to_precision(new, targets, seconds, max_replicas, sweep_kw, desc=f"loop design ({fam.effect}: {old.name} extended)")
     fam.points.extend(new)
     fam.fit_surfaces(speeds)
+
+
+def refine_at_fits(
+    fits: Sequence[tuple[Family, tuple[float, ...]]],
+    base: MillConfig,
+    speeds: Sequence[float],
+    seconds: float,
+    targets: dict[float, dict[str, float]],
+    max_replicas: int,
+    sweep_kw: dict[str, Any],
+) -> int:
+    """A wave of runs where the fits land (issue 25, item 2): for each (family, parameter values)
+    of ``fits``, a design point at those values at every speed (unless the family has one
+    there), replicated to precision as design points are, and the family's surfaces refitted.
+    The emulators then know the response where the likelihood reads it, instead of between
+    grid levels. Returns the number of new points."""
+    new_by_family: dict[int, tuple[Family, list[DesignPoint]]] = {}
+    for fam, values in fits:
+        have = {(pt.speed, pt.values) for pt in fam.points}
+        _, new = new_by_family.setdefault(id(fam), (fam, []))
+        have |= {(pt.speed, pt.values) for pt in new}
+        for s in speeds:
+            if (float(s), values) not in have:
+                new.append(DesignPoint(float(s), values, [fam.config(base, s, values)]))
+    todo = [pt for _, pts in new_by_family.values() for pt in pts]
+    if not todo:
+        return 0
+    bring_to_precision(todo, targets, seconds, max_replicas, sweep_kw, desc="loop wave: runs at the fits")
+    for fam, pts in new_by_family.values():
+        if pts:
+            fam.points.extend(pts)
+            fam.fit_surfaces(speeds)
+    return len(todo)
 
 
 def _bracket(levels: Sequence[float], value: float) -> tuple[float, float]:
@@ -331,7 +375,7 @@ def joint_family(
             near = float(p.to_unit((hint or {}).get(p.name, on[-1])))
             distance = {v: abs(float(p.to_unit(v)) - near) for v in on}
             block[j] = tuple(sorted(sorted(on, key=distance.__getitem__)[:BLOCK_LEVELS]))
-    fam = Family(name, list(cur.params) + new_params, base=base, block=block)
+    fam = Family(name, list(cur.params) + new_params, base=base, block=block, emulator=cur.emulator)
     known = {(pt.speed, pt.configs[0]): pt for f in families.values() for pt in f.points if pt.configs}
     new: list[DesignPoint] = []
     for values_ in fam.design():

@@ -10,18 +10,25 @@ from typing import Any
 from ..config import MillConfig
 from ..exceptions import ConfigError
 from ..measured import Measured, load_measured
+from .bootstrap import BOOTSTRAP_DRAWS
 from .defaults import (
     AICC_MARGIN,
     ALPHA,
     ASSUMED_SD,
     DESIGN_SECONDS,
+    DIRECT_REPLICAS,
+    EMULATOR,
+    EMULATORS,
     MAX_EXTENSIONS,
     MAX_REPLICAS,
     MODEL_ERROR,
     PRECISION,
     PREMILL_SECONDS,
+    UNRESOLVED_FRACTION,
+    WAVES,
 )
-from .design import Family, _targets, build_families, extend_family, joint_family
+from .design import Family, _targets, build_families, extend_family, joint_family, refine_at_fits
+from .direct import direct_scores, direct_verdict
 from .effects import BASE_PARAMS, EFFECT_NAMES, KERNEL_EFFECTS, LOSS_EFFECTS
 from .error_model import Errors
 from .fits import Model
@@ -29,6 +36,7 @@ from .next_measurement import next_measurement
 from .result import LoopResult
 from .selection import (
     Candidate,
+    _better_loo_rival,
     _bound_hits,
     _choose,
     _drive_best,
@@ -56,7 +64,11 @@ def run_loop(
     max_replicas: int = MAX_REPLICAS,
     max_effects: int = 2,
     extend_ranges: bool = True,
+    waves: int = WAVES,
+    direct_replicas: int = DIRECT_REPLICAS,
+    emulator: str = EMULATOR,
     propose: bool = True,
+    confirm: bool = True,
     store: Any = None,
     workers: int | None = None,
     scheduler: str | None = None,
@@ -85,6 +97,12 @@ def run_loop(
         raise ConfigError(f"invalid option: --precision = {precision:g}: a number > 0")
     if isinstance(max_replicas, bool) or not isinstance(max_replicas, int) or max_replicas < 1:
         raise ConfigError(f"invalid option: --max-replicas = {max_replicas!r}: a whole number >= 1")
+    if isinstance(direct_replicas, bool) or not isinstance(direct_replicas, int) or direct_replicas < 1:
+        raise ConfigError(f"invalid option: --direct-replicas = {direct_replicas!r}: a whole number >= 1")
+    if isinstance(waves, bool) or not isinstance(waves, int) or waves < 0:
+        raise ConfigError(f"invalid option: --waves = {waves!r}: a whole number >= 0")
+    if emulator not in EMULATORS:
+        raise ConfigError(f"invalid option: --emulator {emulator}: allowed: {', '.join(EMULATORS)}")
     if not (math.isfinite(premill_seconds) and premill_seconds >= 0):
         raise ConfigError(f"invalid option: --premill = {premill_seconds:g}: a number of seconds >= 0")
     n_data = len(data.speeds) * len(data.observables)
@@ -97,7 +115,7 @@ def run_loop(
     targets = _targets(data, assumed_sd, precision)
     sweep_kw = {"store": store, "workers": workers, "scheduler": scheduler, "progress": progress}
     families = build_families(base, free, speeds, candidates, seconds, targets=targets, max_replicas=max_replicas,
-                              premill_seconds=premill_seconds, **sweep_kw)
+                              premill_seconds=premill_seconds, emulator=emulator, **sweep_kw)
     sweep_kw["premill"] = (base, premill_seconds)
     k_base = len(free)
 
@@ -132,6 +150,20 @@ def run_loop(
             if not grown:
                 break
             base_cand, scored = score_all()
+    # Waves (issue 25, item 2): runs where the fits land, as long as a fit's emulator is too
+    # uncertain there to trust the comparison with the data ('unresolved'), then refit.
+    wave_log: list[dict[str, Any]] = []
+    for wave in range(1, waves + 1):
+        unsettled = [c for c in [base_cand, *scored.values()] if c.fit.unresolved and c.model is not None]
+        fits = []
+        for u in unsettled:
+            assert u.model is not None
+            fits.append((u.model.family, tuple(float(f"{v:.4g}") for v in u.model.kernel_values(u.fit.x))))
+        new_points = refine_at_fits(fits, base, speeds, seconds, targets, max_replicas, sweep_kw) if fits else 0
+        wave_log.append({"wave": wave, "unresolved": [u.effect for u in unsettled], "new_points": new_points})
+        if not new_points:
+            break
+        base_cand, scored = score_all()
     bounds_hit = []
     for name, cand in [("none", base_cand)] + list(scored.items()):
         assert cand.model is not None
@@ -157,15 +189,36 @@ def run_loop(
                 "still_on_bound": True,
             })
     for cand in scored.values():
-        judge(cand, _reference(cand, base_cand, data, err), data)
+        judge(cand, base_cand, data, err, off=_reference(cand, data, err))
     scored_list = [scored[e] for e in candidates if e in scored]
     chosen = _choose(scored_list)
     scorable = [c for c in scored_list if math.isfinite(c.fit.aicc)]
+    indistinguishable: list[dict[str, Any]] = []
+    rivals: list[Candidate] = []
+    # Never accept an effect that predicts the left-out speeds worse than a plausible rival the
+    # rules did not support (issue 25): the data cannot tell them apart; say so and what to measure.
+    withheld = None
+    rival = _better_loo_rival(chosen, scorable) if chosen is not None else None
+    if chosen is not None and rival is not None:
+        withheld = {
+            "effect": chosen.effect, "rival": rival.effect,
+            "loo_error_pct": 100 * float(chosen.loo.mean()), "rival_loo_error_pct": 100 * float(rival.loo.mean()),
+            "why": (f"{chosen.effect} passes the rules but its leave-one-out error {100 * float(chosen.loo.mean()):.2f} % is worse "
+                    f"than that of {rival.effect} ({100 * float(rival.loo.mean()):.2f} %), which they do not support: "
+                    "the data cannot tell the two apart"),
+        }
+        indistinguishable.append({
+            "effects": [chosen.effect, rival.effect],
+            "aicc_difference": rival.fit.aicc - chosen.fit.aicc,
+            "other_supported": rival.supported,
+            "why": withheld["why"],
+            "measurement_that_tells_them_apart": telling_measurement(chosen, rival, data),
+        })
+        rivals = [chosen, rival]
+        chosen = None
     best_unsupported = None
     if chosen is None and scorable:
         best_unsupported = min(scorable, key=lambda c: c.fit.aicc)
-    indistinguishable: list[dict[str, Any]] = []
-    rivals: list[Candidate] = []
     if chosen is not None:
         for other in scorable:
             if other is not chosen and other.fit.aicc - chosen.fit.aicc <= AICC_MARGIN:
@@ -178,7 +231,7 @@ def run_loop(
         close = [c for c in scorable if c is not chosen and c.fit.aicc - chosen.fit.aicc <= AICC_MARGIN]
         if close:
             rivals = [chosen, min(close, key=lambda c: c.fit.aicc)]
-    elif best_unsupported is not None and best_unsupported.fit.aicc <= base_cand.fit.aicc + AICC_MARGIN:
+    elif not rivals and best_unsupported is not None and best_unsupported.fit.aicc <= base_cand.fit.aicc + AICC_MARGIN:
         rivals = [base_cand, best_unsupported]
     # Forward selection (issue 16): every remaining candidate on top of the accepted ones.
     def joint(current: Candidate, effect: str) -> Family | None:
@@ -205,8 +258,52 @@ def run_loop(
             cand = score(Model(fam, model.drive_terms, model.pinned, order=model.effects, tied=model.tied_names), data, err)
         return cand
 
+    # Direct runs (issue 25, item 3): every step of the selection is confirmed on the simulator
+    # itself before it is taken, the model with the step against the model without it, both
+    # run at their fits at every measured speed. The emulators propose; the direct runs decide.
+    direct_rows: dict[int, dict[str, Any]] = {}
+
+    def direct_row(cand: Candidate) -> dict[str, Any]:
+        if id(cand) not in direct_rows:
+            (row,) = direct_scores([cand], data, base, seconds, err, targets, max(max_replicas, direct_replicas), sweep_kw)
+            direct_rows[id(cand)] = row
+        return direct_rows[id(cand)]
+
+    def confirmed_step(before: Candidate, after: Candidate) -> dict[str, Any]:
+        """The direct runs' likelihood ratio of ``after`` against ``before``."""
+        assert after.model is not None
+        by_name = {p.name: p for p in after.model.family.params}
+        new = [n for n in after.fit.names if n not in before.fit.names]
+
+        def off_at_bound(name: str) -> bool:
+            off = by_name[name].off if name in by_name else 0.0
+            return name not in by_name or (off is not None and off <= by_name[name].physical[0])
+
+        boundary = sum(1 for n in new if off_at_bound(n))
+        row_before, row_after = direct_row(before), direct_row(after)
+        verdict = direct_verdict(row_before, row_after, boundary, len(new) - boundary)
+        return {"effects": list(after.fit.effects), "added": after.fit.effects[-1],
+                "chi2_before": row_before["chi2"], "chi2_after": row_after["chi2"], **verdict}
+
+    direct_steps: list[dict[str, Any]] = []
+    first_choice = chosen
     steps = [_step(base_cand, "none", data)]
     final = chosen
+    if chosen is not None and confirm:
+        first = confirmed_step(base_cand, chosen)
+        direct_steps.append(first)
+        if not first["confirmed"]:
+            # The emulators' verdict does not hold on the simulator itself: their errors, not
+            # the data, made it (issue 25: on another code's null data every kernel family
+            # 'fitted better' on 0.15 s single-seed emulators, and no better on direct runs).
+            why = (f"{chosen.effect} passes the rules on the emulators, but on direct runs at the fits its likelihood ratio "
+                   f"against the base model is {first['lr_statistic']:.2f} (p = {first['lr_p_value']:.3g}): "
+                   "not confirmed by the simulator; the emulators need more or longer runs there")
+            withheld = {"effect": chosen.effect, "rival": None, "why": why}
+            chosen.supported = False
+            chosen.why_not = [why]
+            best_unsupported = chosen
+            chosen = final = None
     if chosen is not None:
         steps.append(_step(chosen, chosen.effect, data, base_cand, k_base))
         # A base parameter pushed onto a bound by the accepted effects says the model still
@@ -216,6 +313,22 @@ def run_loop(
             steps[-1]["next_tried"] = tried
             if nxt is None:
                 break
+            if confirm:
+                # Against the nested model fitted on the same (joint) surfaces: the joint design
+                # has points around the current fit that its own family lacks, so the current
+                # model at its own fit would lose to any model fitted on them, effect or none.
+                step = confirmed_step(nxt.nested or final, nxt)
+                direct_steps.append(step)
+                if not step["confirmed"]:
+                    # Forward steps are where the emulators' noise fakes a gain most easily: the
+                    # second effect is fitted to what the first left, on surfaces of single short runs.
+                    steps[-1]["not_confirmed"] = {
+                        "effect": nxt.fit.effects[-1],
+                        "why": (f"{nxt.fit.effects[-1]} on top of {'+'.join(final.fit.effects)} passes the rules on the emulators, "
+                                f"but on direct runs its likelihood ratio is {step['lr_statistic']:.2f} "
+                                f"(p = {step['lr_p_value']:.3g}): not confirmed by the simulator"),
+                    }
+                    break
             final = nxt
             steps.append(_step(nxt, nxt.fit.effects[-1], data, base_cand, k_base))
             if steps[-2]["base_on_bound"]:
@@ -228,6 +341,17 @@ def run_loop(
             f"{b['param']} = {b['value']:.4g} sits on its {b['side']} bound, where the base fit did not put it" for b in base_on_bound)
             + "; no further candidate is supported")
     nm = next_measurement(rivals, data, base, seconds, err, sweep_kw) if propose and rivals else None
+    direct = None
+    if direct_steps:
+        # The verdict read against the simulator: the base and the final model (or the first
+        # choice, where the direct runs withheld it) at their fits, the whole model's test
+        # against the base, and each step's own.
+        top = final if final is not None else first_choice
+        assert top is not None
+        whole = direct_steps[0] if top is first_choice else confirmed_step(base_cand, top)
+        direct = {"base": direct_rows[id(base_cand)], "final": direct_row(top), "lr_statistic": whole["lr_statistic"],
+                  "lr_p_value": whole["lr_p_value"], "confirmed": final is not None and bool(whole["confirmed"]),
+                  "steps": direct_steps}
     all_families = [f for name, f in families.items() if name not in LOSS_EFFECTS]  # a loss shares the base's points
     records = [r for f in all_families for r in f.records]
     design_rows = [pt.row(f, targets[pt.speed]) for f in all_families for pt in f.points]
@@ -242,8 +366,13 @@ def run_loop(
         "max_replicas": max_replicas,
         "max_effects": max_effects,
         "aicc_margin": AICC_MARGIN,
+        "emulator": emulator,
+        "bootstrap_draws": BOOTSTRAP_DRAWS,
+        "unresolved_fraction": UNRESOLVED_FRACTION,
         "alpha": ALPHA,
         "design_runs": len({r.key for r in records}),
+        "waves": wave_log,
+        "direct_replicas": max(max_replicas, direct_replicas),
         "design_points_short_of_precision": sum(1 for r in design_rows if not r["precision_reached"]),
         "dt": sorted({r.config.dt for r in records}),
         "max_energy_residual": max(r.summary["energy_residual"] for r in records),
@@ -253,5 +382,6 @@ def run_loop(
     return LoopResult(
         data, base_cand, scored_list, chosen, indistinguishable, signature(base_cand, data, err), settings,
         bounds_hit=bounds_hit, next_measurement=nm, design_points=design_rows, best_unsupported=best_unsupported,
-        steps=steps, final=final, base_on_bound=base_on_bound, still_missing=still_missing,
+        steps=steps, final=final, base_on_bound=base_on_bound, still_missing=still_missing, withheld=withheld,
+        direct_runs=direct,
     )
