@@ -53,6 +53,9 @@ BLOCKS = 8
 AGREE_SIGMAS = 2.0
 #: MSER batch size [samples] of the steady-state truncation (MSER-5, White 1997).
 MSER_BATCH = 5
+#: Young's modulus [Pa] above which the Hertz input says ``hard_particles yes`` (LIGGGHTS 3.8
+#: refuses larger moduli without it).
+HARD_PARTICLES_ABOVE = 1e9
 #: Sokal's window factor c of the integrated autocorrelation time (the window M >= c tau).
 SOKAL_C = 5.0
 
@@ -319,7 +322,10 @@ def mill_values(
     if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) != cfg["n_balls"]:
         raise ValueError(f"positions: shape {positions.shape}, expected ({cfg['n_balls']}, 3)")
     atoms = "\n".join(f"create_atoms    1 single {float(x)!r} {float(y)!r} {float(z)!r} units box" for x, y, z in positions)
-    v = {k: getattr(cc, k) for k in ("kn_bb", "kn_bw", "kt_bb", "kt_bw", "gn_bb", "gn_bw", "gt_bb", "gt_bw", "mu_bb", "mu_bw")}
+    if contact_law(cfg) == "hertz_mindlin":
+        v: dict[str, Any] = hertz_values(cfg)
+    else:
+        v = {k: getattr(cc, k) for k in ("kn_bb", "kn_bw", "kt_bb", "kt_bw", "gn_bb", "gn_bw", "gt_bb", "gt_bw", "mu_bb", "mu_bw")}
     v.update(rolling_values(cfg))
     v.update(
         common="common.in",
@@ -338,6 +344,53 @@ def mill_values(
         steps=steps,
     )
     return v
+
+
+#: LIGGGHTS contact model of each planetmill ``contact_law``, and the mill input it runs.
+LIGGGHTS_MODELS = {"linear": ("hooke/stiffness", "mill.in"), "hertz_mindlin": ("hertz", "mill_hertz.in")}
+
+
+def contact_law(cfg: dict[str, Any]) -> str:
+    """planetmill's contact law of ``cfg`` ("linear" when the key is absent), checked to be one
+    the peer knows."""
+    law = str(cfg.get("contact_law", "linear"))
+    if law not in LIGGGHTS_MODELS:
+        raise ValueError(f"contact_law = {law!r}: one of {', '.join(LIGGGHTS_MODELS)}")
+    return law
+
+
+def hertz_values(cfg: dict[str, Any]) -> dict[str, Any]:
+    """The ``mill_hertz.in`` fields of a ``contact_law = "hertz_mindlin"`` config: Young's
+    modulus and Poisson's ratio per atom type (1 balls, 2 the bowl), restitution and friction per
+    type pair. LIGGGHTS' mesh is one type, so the lid must be of the cylinder's material
+    (``lid_*`` = ``wall_*``), and the lid takes the wall's friction in planetmill too. The
+    liner's friction override (``liner_friction``) applies as for the linear law; a
+    ``liner_viscous`` has no Hertz meaning and is refused. ``hard_particles yes`` is written when
+    a modulus exceeds 1e9 Pa: LIGGGHTS 3.8 refuses such moduli in SI units without it ("ERROR:
+    youngsModulus <= 1e9 required for SI units (use command 'hard_particles yes' to override)",
+    global_properties.cpp); it changes nothing else."""
+    if contact_law(cfg) != "hertz_mindlin":
+        raise ValueError(f"hertz_values: contact_law = {cfg.get('contact_law')!r}, not 'hertz_mindlin'")
+    for key in ("young", "poisson", "restitution"):
+        if cfg[f"lid_{key}"] != cfg[f"wall_{key}"]:
+            raise ValueError(f"lid_{key} = {cfg[f'lid_{key}']} differs from wall_{key} = {cfg[f'wall_{key}']}: "
+                             "LIGGGHTS' bowl mesh is one material")
+    if cfg.get("liner_viscous") is not None:
+        raise ValueError("liner_viscous: no meaning under hertz_mindlin (the dashpots follow the restitutions)")
+    mu_w = cfg.get("liner_friction")
+    mu_w = cfg["wall_friction"] if mu_w is None else mu_w
+    hard = max(cfg["ball_young"], cfg["wall_young"]) > HARD_PARTICLES_ABOVE
+    return {
+        "hard_particles": "hard_particles  yes" if hard else "# (soft particles: LIGGGHTS' default)",
+        "young_b": float(cfg["ball_young"]),
+        "young_w": float(cfg["wall_young"]),
+        "poisson_b": float(cfg["ball_poisson"]),
+        "poisson_w": float(cfg["wall_poisson"]),
+        "e_bb": float(cfg["ball_restitution"]),
+        "e_bw": float(cfg["wall_restitution"]),
+        "mu_bb": float(cfg["ball_friction"]),
+        "mu_bw": float(min(cfg["ball_friction"], mu_w)),
+    }
 
 
 def rolling_values(cfg: dict[str, Any]) -> dict[str, str]:
@@ -369,7 +422,8 @@ def write_inputs(run_dir: Path, cfg: dict[str, Any], dt: float, which: str, **kw
     else:
         values = mill_values(cfg, kw["positions"], kw["steps"], kw["every"], kw["mesh_every"], kw.get("velocities"), kw.get("spins"))
     path = run_dir / f"{which}.in"
-    path.write_text(fill((TEMPLATES / f"{which}.in").read_text(), values))
+    template = LIGGGHTS_MODELS[contact_law(cfg)][1] if which == "mill" else f"{which}.in"
+    path.write_text(fill((TEMPLATES / template).read_text(), values))
     return path
 
 
@@ -722,6 +776,17 @@ def power_per_interval(time_s: np.ndarray, work: np.ndarray) -> np.ndarray:
     return np.diff(work) / np.diff(time_s)
 
 
+def hertz_dt(sample: float) -> float:
+    """The step of a Hertz-Mindlin peer run [s]: planetmill's recommended dt for the default
+    materials (``MillConfig(contact_law="hertz_mindlin", dt=None)``, docs/validation.md "The
+    Hertz-Mindlin time step"), shortened to the next whole number of steps per ``sample``
+    interval so that both codes sample at the same steps."""
+    from planetmill import MillConfig
+
+    recommended = MillConfig(contact_law="hertz_mindlin", dt=None).resolved().dt
+    return sample / math.ceil(sample / recommended - 1e-9)
+
+
 def parse_speeds(text: str) -> list[float]:
     """Disc speeds [r/min] from a comma-separated list ("200,300,400,500"); each finite and > 0,
     no repeats."""
@@ -798,6 +863,9 @@ def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, ru
     facts = {
         "command": "nice -n 10 python benches/liggghts_peer.py " + " ".join(argv or []),
         "speed_rpm": cfg["speed_rpm"],
+        "contact_law": contact_law(cfg),
+        "hertz_damping": cfg.get("hertz_damping") if contact_law(cfg) == "hertz_mindlin" else None,
+        "dt": args.dt,
         "seconds": seconds,
         "planetmill_seconds": pm_seconds,
         "start_turns": turns,
@@ -910,6 +978,9 @@ def csv_comments(rows: list[dict[str, Any]], cfg: dict[str, Any], args: argparse
     keys = ("n_balls", "ball_radius", "ball_density", "ball_kn", "ball_ks", "wall_kn", "wall_ks", "ball_friction", "wall_friction",
             "viscous_normal", "viscous_shear", "dashpot_mode", "local_damping", "rolling_friction", "speed_ratio", "kinematics",
             "disc_radius", "bowl_radius", "bowl_height", "gravity", "seed")
+    if contact_law(cfg) == "hertz_mindlin":
+        keys += ("contact_law", "ball_young", "ball_poisson", "ball_restitution", "wall_young", "wall_poisson", "wall_restitution",
+                 "hertz_damping")
     config = ", ".join(f"{k}={cfg[k]}" for k in keys if k in cfg)
     out = [
         "Made by an independent DEM code: LIGGGHTS, the paper's 15-ball mill, no effect of planetmill's loop"
@@ -919,7 +990,10 @@ def csv_comments(rows: list[dict[str, Any]], cfg: dict[str, Any], args: argparse
         *sorted({f"run: {r['command']}" for r in rows if r.get("command")}),
         "reduced by: python benches/liggghts_peer.py " + " ".join(argv),
         f"mill: {config}",
-        f"LIGGGHTS contact: model hooke/stiffness, tangential history, absolute_damping on, limitForce {limit_force(cfg['dashpot_mode'])}"
+        (f"LIGGGHTS contact: model hooke/stiffness, tangential history, absolute_damping on, limitForce {limit_force(cfg['dashpot_mode'])}"
+         if contact_law(cfg) == "linear" else
+         f"LIGGGHTS contact: model hertz, tangential history, limitForce {limit_force(cfg['dashpot_mode'])} (planetmill: hertz_mindlin, "
+         f"hertz_damping {cfg['hertz_damping']}; E, nu, e per type as ball_young, ball_poisson, ball_restitution, wall_*)")
         + (", rolling_friction cdt" if cfg.get("rolling_friction") else "") + "; bowl: STL mesh of 576 triangles moved by move/mesh",
         f"dt = {args.dt:g} s; LIGGGHTS milled {rows[0]['seconds']:g} s per speed from "
         + (f"planetmill's charge (seed {cfg.get('seed')}) after whole disc turns of milling (positions and velocities; spins and contact"
@@ -995,7 +1069,14 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=0.6, help="milled time [s] (default 0.6)")
-    p.add_argument("--dt", type=float, default=2.5e-7, help="time step of both codes [s] (default 2.5e-7)")
+    p.add_argument("--dt", type=float, default=None,
+                   help="time step of both codes [s] (default 2.5e-7 for the linear law; for hertz_mindlin planetmill's recommended dt "
+                        "rounded down to a whole number of steps per --sample)")
+    p.add_argument("--contact-law", choices=sorted(LIGGGHTS_MODELS), default="linear",
+                   help="'linear' (LIGGGHTS hooke/stiffness, absolute dashpots; the default) or 'hertz_mindlin' (LIGGGHTS hertz, "
+                        "planetmill's materials)")
+    p.add_argument("--hertz-damping", choices=["liggghts", "exact"], default="liggghts",
+                   help="planetmill's hertz_damping under --contact-law hertz_mindlin (default liggghts: LIGGGHTS' own coefficient)")
     p.add_argument("--speed", type=float, default=400.0, help="disc speed [r/min] (default 400)")
     p.add_argument("--speeds", type=str, default=None, help="several disc speeds [r/min], comma-separated (overrides --speed)")
     p.add_argument("--viscous", type=float, default=0.3, help="V_dn = V_ds, critical-damping ratio (default 0.3)")
@@ -1020,6 +1101,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --reduce: also compare LIGGGHTS with these --planetmill-only results (long steady runs), one table row per speed")
     p.add_argument("--csv", type=Path, default=None, help="write LIGGGHTS' steady values as a measured-data CSV (planetmill loop format)")
     args = p.parse_args(argv)
+    if args.dt is None:
+        args.dt = 2.5e-7 if args.contact_law == "linear" else hertz_dt(args.sample)
     for name in ("seconds", "dt", "speed", "sample", "path_dt"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
@@ -1059,6 +1142,9 @@ def main(argv: list[str] | None = None) -> int:
     from planetmill import MillConfig
     from planetmill.exceptions import PlanetmillError
 
+    law_settings: dict[str, Any] = {}
+    if args.contact_law == "hertz_mindlin":
+        law_settings = {"contact_law": "hertz_mindlin", "hertz_damping": args.hertz_damping}
     cfgs = []
     for speed in speeds:
         try:
@@ -1072,6 +1158,7 @@ def main(argv: list[str] | None = None) -> int:
                 dt=args.dt,
                 settle_seconds=args.settle,
                 seed=args.seed,
+                **law_settings,
                 **extra,
             ).resolved()
         except (PlanetmillError, TypeError) as e:
@@ -1084,7 +1171,8 @@ def main(argv: list[str] | None = None) -> int:
     run_dirs = [workdir / f"speed_{speed:g}" for speed in speeds]
     if not args.reduce:
         binary = ensure_liggghts()
-        print(f"planetmill vs LIGGGHTS: {', '.join(f'{s:g}' for s in speeds)} r/min, V = {args.viscous:g}, dt = {args.dt:g} s, "
+        law = ("linear" if args.contact_law == "linear" else f"hertz_mindlin, hertz_damping {args.hertz_damping}")
+        print(f"planetmill vs LIGGGHTS: {', '.join(f'{s:g}' for s in speeds)} r/min, {law}, V = {args.viscous:g}, dt = {args.dt:g} s, "
               f"{args.seconds:g} s milled, dashpot mode {args.dashpot_mode} (limitForce {limit_force(args.dashpot_mode)}), "
               f"rolling friction {args.rolling_friction:g}; files in {workdir}", flush=True)
         for cfg, run_dir in zip(cfgs, run_dirs):

@@ -527,3 +527,121 @@ def test_compare_table_gap_by_hand():
     line = lp.compare_table(rows, pm, "x.json").splitlines()[-1]
     # (33 - 30) / 30 = +10 %; error 100 * hypot(1/30, 33 * 0.3 / 900) = 3.5 %.
     assert "| 400 | 33.00 +- 1.00 | 30.00 +- 0.30 | +10.0 +- 3.5 |" in line
+
+
+# ----------------------------------------------------------------------------- Hertz-Mindlin
+
+
+def hertz_cfg(**kw):
+    """A Hertz-Mindlin config with materials unlike the defaults, so that every number in the
+    input can be traced to one setting."""
+    base = {"contact_law": "hertz_mindlin", "hertz_damping": "liggghts", "ball_young": 6.5e10, "ball_poisson": 0.2,
+            "ball_restitution": 0.7, "wall_young": 2.1e11, "wall_poisson": 0.3, "wall_restitution": 0.6,
+            "lid_young": 2.1e11, "lid_poisson": 0.3, "lid_restitution": 0.6, "wall_friction": 0.2, "dt": 7.8e-7}
+    base.update(kw)
+    return paper_cfg(**base)
+
+
+def _hertz_fix(text, fix_id, name, kind):
+    """The values of ``fix ID all property/global NAME KIND [2] ...``, checking NAME and KIND."""
+    words = next(l for l in text.splitlines() if l.split()[:2] == ["fix", fix_id]).split()
+    assert words[2:6] == ["all", "property/global", name, kind]
+    start = 7 if kind == "peratomtypepair" else 6
+    if kind == "peratomtypepair":
+        assert words[6] == "2"
+    return [float(x) for x in words[start:]]
+
+
+@pytest.mark.parametrize("mode", [2, 3])
+def test_hertz_input_carries_the_models_and_the_materials(tmp_path, mode):
+    pos = np.random.default_rng(3).uniform(-0.05, 0.05, size=(15, 3))
+    inp = lp.write_inputs(tmp_path, hertz_cfg(dashpot_mode=mode), 7.8e-7, "mill", positions=pos, steps=4000, every=400, mesh_every=2000)
+    text = inp.read_text()
+    assert inp.name == "mill.in" and "@{" not in text
+    lines = text.splitlines()
+    limit = "on" if mode == 3 else "off"
+    # LIGGGHTS' Hertz-Mindlin law between balls and at the mesh, no linear-law coefficients.
+    assert f"pair_style      gran model hertz tangential history limitForce {limit}" in lines
+    assert f"fix             walls all wall/gran model hertz tangential history mesh n_meshes 1 meshes bowl limitForce {limit}" in lines
+    assert "pair_coeff      * *" in lines
+    for word in ("hooke", "absolute_damping", "gamman_abs", " kn ", "property/global kt"):
+        assert word not in text
+    # Per type (1 balls, 2 the bowl): the config's moduli and ratios.
+    assert _hertz_fix(text, "m1", "youngsModulus", "peratomtype") == [6.5e10, 2.1e11]
+    assert _hertz_fix(text, "m2", "poissonsRatio", "peratomtype") == [0.2, 0.3]
+    # Per type pair (11, 12, 21, 22): ball-ball 0.7, ball-wall 0.6; friction 0.3 between balls,
+    # min(0.3, 0.2) = 0.2 at the wall.
+    assert _hertz_fix(text, "m3", "coefficientRestitution", "peratomtypepair") == [0.7, 0.6, 0.6, 0.6]
+    assert _hertz_fix(text, "m4", "coefficientFriction", "peratomtypepair") == [0.3, 0.2, 0.2, 0.2]
+    # 2.1e11 Pa > 1e9 Pa: LIGGGHTS needs hard_particles, before the materials are read.
+    assert lines.index("hard_particles  yes") < next(i for i, l in enumerate(lines) if "youngsModulus" in l)
+    # The rest of the run as the linear input: the charge, the dt, the run length.
+    atoms = [l.split() for l in lines if l.startswith("create_atoms")]
+    assert np.array_equal(np.array([a[3:6] for a in atoms], dtype=float), pos)
+    assert "run             4000" in lines
+    assert "timestep        7.8e-07" in (tmp_path / "common.in").read_text()
+
+
+def test_hertz_input_of_soft_materials_has_no_hard_particles(tmp_path):
+    pos = np.random.default_rng(3).uniform(-0.05, 0.05, size=(15, 3))
+    soft = hertz_cfg(ball_young=5e8, wall_young=1e9, lid_young=1e9)
+    text = lp.write_inputs(tmp_path, soft, 7.8e-7, "mill", positions=pos, steps=10, every=1, mesh_every=5).read_text()
+    assert "hard_particles  yes" not in text
+    assert _hertz_fix(text, "m1", "youngsModulus", "peratomtype") == [5e8, 1e9]
+
+
+def test_hertz_input_follows_the_liner_friction_and_rolling_resistance(tmp_path):
+    pos = np.random.default_rng(3).uniform(-0.05, 0.05, size=(15, 3))
+    cfg = hertz_cfg(liner_friction=0.1, rolling_friction=0.05)
+    text = lp.write_inputs(tmp_path, cfg, 7.8e-7, "mill", positions=pos, steps=10, every=1, mesh_every=5).read_text()
+    assert _hertz_fix(text, "m4", "coefficientFriction", "peratomtypepair") == [0.3, 0.1, 0.1, 0.1]
+    assert text.count("model hertz tangential history rolling_friction cdt ") == 2
+    assert _fix_values(text, "mur") == [0.05] * 4
+
+
+def test_hertz_input_refuses_what_one_mesh_type_cannot_carry():
+    with pytest.raises(ValueError, match="lid_young"):
+        lp.hertz_values(hertz_cfg(lid_young=7e10))
+    with pytest.raises(ValueError, match="lid_restitution"):
+        lp.hertz_values(hertz_cfg(lid_restitution=0.5))
+    with pytest.raises(ValueError, match="liner_viscous"):
+        lp.hertz_values(hertz_cfg(liner_viscous=0.5))
+    with pytest.raises(ValueError, match="hertz_mindlin"):
+        lp.hertz_values(paper_cfg())
+
+
+def test_linear_input_is_byte_identical_to_the_one_before_hertz(tmp_path):
+    # sha256 of mill.in + common.in as written by the script before the Hertz path existed
+    # (commit 82e8956) for this config and charge: the linear peer's inputs did not change.
+    pos = np.random.default_rng(3).uniform(-0.05, 0.05, size=(15, 3))
+    vel = np.random.default_rng(4).normal(size=(15, 3))
+    import hashlib
+
+    for kw, digest in (({}, "c69ce5e43995c6b2b94f239a8e594e5f1189c7ebb613e5a1d24629a9ab4b5cbe"),
+                       ({"rolling_friction": 0.05}, "3f02990955d8aa78c96a9a930507073f96e4e59890415183ae8bbca0dfb55fb4")):
+        d = tmp_path / str(len(kw))
+        inp = lp.write_inputs(d, paper_cfg(**kw), 2.5e-7, "mill", positions=pos, steps=4000, every=400, mesh_every=2000, velocities=vel)
+        assert hashlib.sha256(inp.read_bytes() + (d / "common.in").read_bytes()).hexdigest() == digest
+        assert "hertz" not in inp.read_text() and "youngsModulus" not in inp.read_text()
+
+
+def test_hertz_dt_is_the_recommended_step_in_whole_steps_per_sample():
+    # The shortest contact, ball-ball at 10 m/s (Hertz; Johnson §11.1), of agate (E 70 GPa,
+    # nu 0.17, 2650 kg/m^3, r 10 mm): t_c = 2.868 (m*^2 / (R* Y*^2 v))^(1/5), 50 steps in it.
+    m = 2650.0 * 4.0 / 3.0 * math.pi * 0.01**3
+    y = 70e9 / (2.0 * (1.0 - 0.17**2))
+    t_c = 2.868 * ((m / 2) ** 2 / (0.005 * y * y * 10.0)) ** 0.2
+    assert t_c == pytest.approx(3.9e-5, rel=0.01)  # docs/validation.md
+    dt = lp.hertz_dt(1e-3)
+    n = round(1e-3 / dt)
+    assert 1e-3 / n == pytest.approx(dt, rel=1e-12)
+    assert dt <= t_c / 50 * (1 + 1e-9) and dt > 1e-3 / (math.ceil(1e-3 / (t_c / 50)) + 1)
+
+
+def test_contact_law_option(capsys):
+    with pytest.raises(SystemExit) as e:
+        lp.main(["--contact-law", "jkr"])
+    assert e.value.code == 2 and "--contact-law" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="contact_law"):
+        lp.contact_law({"contact_law": "jkr"})
+    assert lp.contact_law({}) == "linear"
