@@ -15,6 +15,10 @@ Steps (issue 5, "A peer, measured in the same run"):
    their mean power and kinetic energy (lab and relative to the bowl) with block-average errors
    over the second half, and whether the two agree within error.
 
+``--contact-law hertz_mindlin`` runs both under Hertz-Mindlin instead (LIGGGHTS ``model hertz
+tangential history`` from the config's materials, planetmill ``hertz_mindlin`` with LIGGGHTS'
+damping coefficient, at planetmill's recommended Hertz step).
+
 The contact laws differ in details neither code lets the other copy; they are listed in
 docs/peer.md. The pure-Python parts (mesh, STL, input files, path check, power and energy
 reductions) are tested in tests/python/test_liggghts_inputs.py without LIGGGHTS.
@@ -368,7 +372,7 @@ def hertz_values(cfg: dict[str, Any]) -> dict[str, Any]:
     ``liner_viscous`` has no Hertz meaning and is refused. ``hard_particles yes`` is written when
     a modulus exceeds 1e9 Pa: LIGGGHTS 3.8 refuses such moduli in SI units without it ("ERROR:
     youngsModulus <= 1e9 required for SI units (use command 'hard_particles yes' to override)",
-    global_properties.cpp); it changes nothing else."""
+    global_properties.cpp)."""
     if contact_law(cfg) != "hertz_mindlin":
         raise ValueError(f"hertz_values: contact_law = {cfg.get('contact_law')!r}, not 'hertz_mindlin'")
     for key in ("young", "poisson", "restitution"):
