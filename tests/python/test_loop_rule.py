@@ -123,7 +123,7 @@ def test_the_intervals_carry_the_emulators_sd_at_the_fit(design_sem):
     """A fit read off emulators is known no better than they are: the sd of V is the linear
     propagation 1 / sqrt(sum J_i^2 / (sigma_i^2 + e_i^2)) with J_i = dP/dV of the closed-form
     law (differentiated by hand), sigma_i the likelihood's sd and e_i the emulator's sd at the
-    fit, times the Birge ratio's root; with precise design points (e_i ~ 0) that is the data's
+    fit, times the root of the data's own Birge ratio; with precise design points (e_i ~ 0) that is the data's
     sd alone, with 5 % design points it is wider by the hand-computed factor. chi^2, which
     the rules use, stays the data's alone."""
     speeds = [200.0, 300.0, 400.0, 500.0, 600.0]
@@ -136,8 +136,7 @@ def test_the_intervals_carry_the_emulators_sd_at_the_fit(design_sem):
     sigma = np.hypot(data.power_sd, ERR.model_error * data.columns["power_w"])
     e = fit.predicted_sd["power_w"]
     wide = sigma**2 + e**2
-    chi2_wide = float(np.sum((data.columns["power_w"] - fit.predicted["power_w"]) ** 2 / wide))
-    birge = max(1.0, chi2_wide / (len(speeds) - 1))
+    birge = max(1.0, fit.chi2 / (len(speeds) - 1))  # the data's own misfit
     want = math.sqrt(birge / float(np.sum(slope**2 / wide)))
     assert fit.sd[0] == pytest.approx(want, rel=0.05)
     assert fit.chi2 == pytest.approx(float(np.sum(((data.columns["power_w"] - fit.predicted["power_w"]) / sigma) ** 2)), rel=1e-9)

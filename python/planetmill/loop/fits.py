@@ -276,7 +276,11 @@ def fit_model(model: Model, data: Measured, err: Errors = DEFAULT_ERRORS, start:
     emulator_sd = np.array([predicted_sd[SUMMARY_OF[o]][i] for i in range(len(data.speeds)) for o in data.observables])
     interval_residuals = _residuals(model, data, err, emulator_sd)
     chi2_interval = float(np.sum(interval_residuals(best.x) ** 2))
-    birge = chi2_interval / (n - k) if n > k and chi2_interval / (n - k) > 1 else 1.0
+    # The Birge ratio stays the data's own (chi2 without the emulators): a misfit the stated
+    # errors do not explain widens the interval whatever its source, so the emulators' sd can
+    # only widen an interval, never narrow it (in the linear limit the wider sigma flattens the
+    # profile under the same threshold).
+    birge = chi2 / (n - k) if n > k and chi2 / (n - k) > 1 else 1.0
     sig = np.array([_sigma(data, o, i, err.assumed_sd, err.model_error) for i in range(len(data.speeds)) for o in data.observables])
     jac = best.jac * (sig / np.sqrt(sig**2 + emulator_sd**2))[:, None]
     cov = np.linalg.pinv(jac.T @ jac) * birge

@@ -366,6 +366,7 @@ POWER_USED = {
     "calibrated / global V": "steady (compared with the measured power)",
     "long run": "time series (Figs. 10, 12)",
     "loop design": "the loop's fitted model power (docs/loop.md)",
+    "loop direct runs": "steady (the loop's model at its fits, run to check them: docs/loop.md)",
     "Burgio comparison": "mean (the Burgio table's 'DEM mean power')",
     "ball picture": "positions only",
 }

@@ -171,10 +171,11 @@ def run_study(
             **LOOP_DESIGN.get(settings.name, {}),
         )
     listed = {r.key for _, r in runs}
-    for _, r in loop_runs:  # the loop's design runs, each once, unless the study made it already
+    for desc, r in loop_runs:  # the loop's runs, each once, unless the study made it already
         if r.key not in listed:
             listed.add(r.key)
-            runs.append(("loop design", r))
+            # Direct runs check the fits (docs/loop.md); they are not design runs.
+            runs.append(("loop direct runs" if desc.startswith("direct runs") else "loop design", r))
     # The Burgio comparison's runs are made here, so that they are listed with the rest.
     burgio_base = base.with_(settle_seconds=settings.settle_seconds)
     burgio_seconds = BURGIO_SECONDS.get(settings.name, 0.5)
