@@ -171,15 +171,24 @@ class Model:
         return Model(self.family, self.drive_terms, pinned, order=order, tied=tied)
 
 
+def _residual_index(data: Measured) -> list[tuple[int, str]]:
+    """(speed index, observable) of each residual, in the order ``_residuals`` returns them."""
+    return [(i, out) for i in range(len(data.speeds)) for out in data.observables]
+
+
+def _sigma_vector(data: Measured, err: Errors) -> np.ndarray:
+    """The likelihood's sd of each residual (measurement and model error in quadrature)."""
+    return np.array([_sigma(data, out, i, err.assumed_sd, err.model_error) for i, out in _residual_index(data)])
+
+
 def _residuals(model: Model, data: Measured, err: Errors, emulator_sd: np.ndarray | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """Weighted residuals of every speed and observable at scaled parameters ``x``; for the rows
     of a 2-D ``x``, one row of residuals each (how ``_forward_jacobian`` takes its steps).
     ``emulator_sd`` (one per residual, speeds outer, observables inner) is added to sigma in
     quadrature, held fixed: what the intervals carry (``fit_model``)."""
-    outs = data.observables
-    index = [(i, out) for i in range(len(data.speeds)) for out in outs]
+    index = _residual_index(data)
     keys = [(float(data.speeds[i]), SUMMARY_OF[out]) for i, out in index]
-    sig = np.array([_sigma(data, out, i, err.assumed_sd, err.model_error) for i, out in index])
+    sig = _sigma_vector(data, err)
     if emulator_sd is not None:
         sig = np.sqrt(sig**2 + np.asarray(emulator_sd, dtype=float) ** 2)
     measured = np.array([float(data.columns[out][i]) for i, out in index])
@@ -273,7 +282,7 @@ def fit_model(model: Model, data: Measured, err: Errors = DEFAULT_ERRORS, start:
     # at the fit joins sigma in quadrature for the sd and the profile intervals, held at the
     # fit's value, so that it widens the interval without drawing the fit (or the rules, which
     # use chi2 above) toward where the emulators know least.
-    emulator_sd = np.array([predicted_sd[SUMMARY_OF[o]][i] for i in range(len(data.speeds)) for o in data.observables])
+    emulator_sd = np.array([predicted_sd[SUMMARY_OF[o]][i] for i, o in _residual_index(data)])
     interval_residuals = _residuals(model, data, err, emulator_sd)
     chi2_interval = float(np.sum(interval_residuals(best.x) ** 2))
     # The Birge ratio stays the data's own (chi2 without the emulators): a misfit the stated
@@ -281,7 +290,7 @@ def fit_model(model: Model, data: Measured, err: Errors = DEFAULT_ERRORS, start:
     # only widen an interval, never narrow it (in the linear limit the wider sigma flattens the
     # profile under the same threshold).
     birge = chi2 / (n - k) if n > k and chi2 / (n - k) > 1 else 1.0
-    sig = np.array([_sigma(data, o, i, err.assumed_sd, err.model_error) for i in range(len(data.speeds)) for o in data.observables])
+    sig = _sigma_vector(data, err)
     jac = best.jac * (sig / np.sqrt(sig**2 + emulator_sd**2))[:, None]
     cov = np.linalg.pinv(jac.T @ jac) * birge
     sd_scaled = np.sqrt(np.clip(np.diag(cov), 0, None))
