@@ -6,6 +6,8 @@ hidden, 2 % noise, 3 speeds, 0.15 s runs), but only one or two candidates, so th
 the base family (4 levels of V) and at most one kernel family: tens of runs, not hundreds.
 """
 
+import math
+
 import pytest
 from planetmill.loop import run_loop
 from test_loop import BASE, LOOP_KW, SECONDS, assert_intervals_physical, data_for
@@ -28,6 +30,14 @@ def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
     for st in d["steps"]:
         assert st["lr_statistic"] == pytest.approx(max(0.0, st["chi2_before"] - st["chi2_after"]))
         assert st["confirmed"] == (st["lr_p_value"] < 0.05)
+    # Every scorable candidate is run at its fit, whatever the emulators said of it, and tested
+    # against the base's direct runs the same way.
+    table = {t["effect"]: t for t in d["candidates"]}
+    assert set(table) == {c["effect"] for c in j["candidates"] if c["effect"] != "none" and math.isfinite(c["aicc"])}
+    for t in table.values():
+        assert t["lr_statistic"] == pytest.approx(max(0.0, d["base"]["chi2"] - t["chi2"]))
+        assert t["beats_base"] == (t["lr_p_value"] < 0.05)
+    assert table["drive_train"]["beats_base"] and table["drive_train"]["supported_on_emulators"]
     assert_intervals_physical(j)
     for key in ("error_before_pct", "error_after_pct", "loo_error_before_pct", "loo_error_after_pct", "effect",
                 "effect_params", "candidates", "indistinguishable", "model_error_pct", "bounds_hit", "next_measurement",
@@ -40,6 +50,10 @@ def test_null_data_on_a_small_design_give_none(store):
     j = run_loop(data_for(store), BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **LOOP_KW).to_json()
     assert j["effect"] == "none", [(c["effect"], c["not_supported_because"]) for c in j["candidates"]]
     assert j["error_after_pct"] == j["error_before_pct"] and j["effects"] == []
+    # Nothing was accepted, yet the base and the loss were run at their fits and reported.
+    d = j["direct_runs"]
+    assert [t["effect"] for t in d["candidates"]] == ["drive_train"]
+    assert ("final" in d) == bool(d["steps"]) and all(not st["confirmed"] for st in d["steps"])
 
 
 def test_waves_put_runs_at_the_fits(store):

@@ -148,3 +148,65 @@ def test_the_intervals_carry_the_emulators_sd_at_the_fit(design_sem):
         assert want == pytest.approx(data_only, rel=0.01)
     else:
         assert want > 1.1 * data_only
+
+
+def _stand_in(effect, aicc, loo, supported=True, plausible=True):
+    """A scored candidate as ``first_step`` reads it: its effect, AICc, leave-one-out errors
+    and the rules' verdicts (the fit itself plays no part in the first step's order)."""
+    from types import SimpleNamespace
+
+    from planetmill.loop.selection import Candidate
+
+    fit = SimpleNamespace(effect=effect, aicc=aicc)
+    return Candidate(fit=fit, errors=np.array(loo), loo=np.array(loo), supported=supported, plausible=plausible)
+
+
+def test_a_refuted_first_choice_hands_the_step_to_the_next_supported_candidate():
+    """Issue 25, item 3: the supported candidates are tried in the rules' order (plausible
+    first, then AICc) until one holds on direct runs; the refuted one loses its support, says
+    why, and is no rival to the next (its leave-one-out error is better, yet it does not stop
+    the step)."""
+    from planetmill.loop.selection import _supported_in_order, first_step
+
+    liner = _stand_in("liner", 10.0, [0.05, 0.05])
+    charge = _stand_in("charge_damping", 9.0, [0.04, 0.04])
+    drag = _stand_in("air_drag", 8.0, [0.02, 0.02], plausible=False)  # a catch-all: tried last
+    rolling = _stand_in("rolling_resistance", 12.0, [0.30, 0.30], supported=False)
+    ordered = _supported_in_order([liner, charge, drag, rolling])
+    assert [c.effect for c in ordered] == ["charge_damping", "liner", "air_drag"]
+    verdicts = {"charge_damping": False, "liner": True, "air_drag": True}
+    asked = []
+
+    def confirm(c):
+        asked.append(c.effect)
+        return {"added": c.effect, "confirmed": verdicts[c.effect], "lr_statistic": 0.4, "lr_p_value": 0.26}
+
+    out = first_step(ordered, [liner, charge, drag, rolling], confirm)
+    assert out.chosen is liner and asked == ["charge_damping", "liner"] and out.withheld is None
+    assert [c.effect for c in out.refuted] == ["charge_damping"] and not charge.supported
+    assert "not confirmed by the simulator" in charge.why_not[0] and "0.40" in charge.why_not[0]
+    assert [s["added"] for s in out.steps] == ["charge_damping", "liner"]
+
+
+def test_when_every_supported_candidate_is_refuted_nothing_is_accepted_and_each_reason_is_kept():
+    from planetmill.loop.selection import first_step
+
+    a, b = _stand_in("liner", 10.0, [0.05]), _stand_in("air_drag", 11.0, [0.06])
+    out = first_step([a, b], [a, b], lambda c: {"confirmed": False, "lr_statistic": 0.0, "lr_p_value": 1.0})
+    assert out.chosen is None and out.withheld is not None
+    assert out.withheld["refuted"] == ["liner", "air_drag"] and out.withheld["why"].count("not confirmed") == 2
+    # Without direct runs the emulators decide: the first in order, nothing asked.
+    a.supported = b.supported = True
+    assert first_step([a, b], [a, b], None).chosen is a
+
+
+def test_a_plausible_unsupported_rival_with_the_better_leave_one_out_error_stops_the_step():
+    """The rule of issue 25 (never accept an effect predicting the left-out speeds worse than a
+    plausible rival the rules did not support) is applied before any direct run is spent."""
+    from planetmill.loop.selection import first_step
+
+    chosen = _stand_in("liner", 10.0, [0.08, 0.08])
+    rival = _stand_in("drive_train", 11.0, [0.03, 0.03], supported=False)
+    out = first_step([chosen], [chosen, rival], lambda c: pytest.fail("no direct run before the rival rule"))
+    assert out.chosen is None and out.rival == (chosen, rival)
+    assert out.withheld["rival"] == "drive_train" and out.withheld["rival_loo_error_pct"] == pytest.approx(3.0)

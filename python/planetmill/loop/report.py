@@ -82,7 +82,7 @@ def format_report(result: LoopResult) -> str:
             lines.append(f"  unresolved ({what}): the emulator's sd exceeds 1/3 of the measurement's at {pts}: "
                          "more or longer runs there would be needed to trust the comparison")
     d = j.get("direct_runs")
-    if d:
+    if d and d.get("final"):
         lines.append(f"  direct runs at the fits: error {d['base']['error_pct']:.2f} -> {d['final']['error_pct']:.2f} % "
                      f"(emulators {d['base']['emulator_error_pct']:.2f} -> {d['final']['emulator_error_pct']:.2f} %); "
                      f"likelihood ratio {d['lr_statistic']:.2f}, p = {d['lr_p_value']:.3g}: "
@@ -93,6 +93,15 @@ def format_report(result: LoopResult) -> str:
         for st in d.get("steps", [])[1:]:
             lines.append(f"    step + {st['added']}: direct likelihood ratio {st['lr_statistic']:.2f}, p = {st['lr_p_value']:.3g}: "
                          + ("confirmed" if st["confirmed"] else "NOT confirmed, not added"))
+    if d and d.get("candidates"):
+        lines.append(f"  every candidate on direct runs (base chi^2 {d['base']['chi2']:.1f}):")
+        for t in d["candidates"]:
+            said = "refuted" if t["refuted"] else ("supported" if t["supported_on_emulators"] else "not supported")
+            lines.append(f"    {t['effect']:<20} chi^2 {t['chi2']:.1f} (emulators {t['emulator_chi2']:.1f}), error {t['error_pct']:.2f} %, "
+                         f"likelihood ratio {t['lr_statistic']:.2f}, p = {t['lr_p_value']:.3g}; emulators: {said}")
+        for effect in d.get("beat_base_not_supported_on_emulators", []):
+            lines.append(f"    {effect} beats the base on direct runs though the emulators did not support it: "
+                         "its family needs more or longer design runs before it can be judged")
     nm = j["next_measurement"]
     if nm:
         preds = ", ".join(f"{k} {v['value']:.4g} +- {v['sd']:.2g}" for k, v in nm["predicted"].items())

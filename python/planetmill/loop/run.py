@@ -36,13 +36,13 @@ from .next_measurement import next_measurement
 from .result import LoopResult
 from .selection import (
     Candidate,
-    _better_loo_rival,
     _bound_hits,
-    _choose,
     _drive_best,
     _next_effect,
     _reference,
     _step,
+    _supported_in_order,
+    first_step,
     judge,
     score,
     signature,
@@ -191,33 +191,64 @@ def run_loop(
     for cand in scored.values():
         judge(cand, base_cand, data, err, off=_reference(cand, data, err))
     scored_list = [scored[e] for e in candidates if e in scored]
-    chosen = _choose(scored_list)
     scorable = [c for c in scored_list if math.isfinite(c.fit.aicc)]
+
+    # Direct runs (issue 25, item 3): the base and every scorable candidate are run at their
+    # best fits at every measured speed, and every step of the selection is confirmed on the
+    # simulator itself before it is taken (the model with the step against the model without
+    # it). The emulators propose; the direct runs decide.
+    direct_rows: dict[int, dict[str, Any]] = {}
+
+    def run_direct(cands: Sequence[Candidate]) -> None:
+        todo = list({id(c): c for c in cands if id(c) not in direct_rows}.values())
+        # One batch, so the process pool runs every model's speeds and seeds at once.
+        for cand, row in zip(todo, direct_scores(todo, data, base, seconds, err, targets, max(max_replicas, direct_replicas), sweep_kw)):
+            direct_rows[id(cand)] = row
+
+    def direct_row(cand: Candidate) -> dict[str, Any]:
+        run_direct([cand])
+        return direct_rows[id(cand)]
+
+    def confirmed_step(before: Candidate, after: Candidate) -> dict[str, Any]:
+        """The direct runs' likelihood ratio of ``after`` against ``before``."""
+        assert after.model is not None
+        by_name = {p.name: p for p in after.model.family.params}
+        new = [n for n in after.fit.names if n not in before.fit.names]
+
+        def off_at_bound(name: str) -> bool:
+            off = by_name[name].off if name in by_name else 0.0
+            return name not in by_name or (off is not None and off <= by_name[name].physical[0])
+
+        boundary = sum(1 for n in new if off_at_bound(n))
+        row_before, row_after = direct_row(before), direct_row(after)
+        verdict = direct_verdict(row_before, row_after, boundary, len(new) - boundary)
+        return {"effects": list(after.fit.effects), "added": after.fit.effects[-1],
+                "chi2_before": row_before["chi2"], "chi2_after": row_after["chi2"], **verdict}
+
+    if confirm:
+        run_direct([base_cand, *scorable])
+    # The first step: the supported candidates in the rules' order, each put to the simulator
+    # until one holds there (``first_step``).
+    ordered = _supported_in_order(scored_list)
+    first_choice = ordered[0] if ordered else None
+    first = first_step(ordered, scorable, (lambda c: confirmed_step(base_cand, c)) if confirm else None)
+    chosen, refuted, withheld, direct_steps = first.chosen, first.refuted, first.withheld, first.steps
     indistinguishable: list[dict[str, Any]] = []
     rivals: list[Candidate] = []
-    # Never accept an effect that predicts the left-out speeds worse than a plausible rival the
-    # rules did not support (issue 25): the data cannot tell them apart; say so and what to measure.
-    withheld = None
-    rival = _better_loo_rival(chosen, scorable) if chosen is not None else None
-    if chosen is not None and rival is not None:
-        withheld = {
-            "effect": chosen.effect, "rival": rival.effect,
-            "loo_error_pct": 100 * float(chosen.loo.mean()), "rival_loo_error_pct": 100 * float(rival.loo.mean()),
-            "why": (f"{chosen.effect} passes the rules but its leave-one-out error {100 * float(chosen.loo.mean()):.2f} % is worse "
-                    f"than that of {rival.effect} ({100 * float(rival.loo.mean()):.2f} %), which they do not support: "
-                    "the data cannot tell the two apart"),
-        }
+    if first.rival is not None:
+        cand, rival = first.rival
         indistinguishable.append({
-            "effects": [chosen.effect, rival.effect],
-            "aicc_difference": rival.fit.aicc - chosen.fit.aicc,
+            "effects": [cand.effect, rival.effect],
+            "aicc_difference": rival.fit.aicc - cand.fit.aicc,
             "other_supported": rival.supported,
-            "why": withheld["why"],
-            "measurement_that_tells_them_apart": telling_measurement(chosen, rival, data),
+            "why": first.withheld["why"] if first.withheld else "",
+            "measurement_that_tells_them_apart": telling_measurement(cand, rival, data),
         })
-        rivals = [chosen, rival]
-        chosen = None
+        rivals = [cand, rival]
     best_unsupported = None
-    if chosen is None and scorable:
+    if chosen is None and refuted:
+        best_unsupported = refuted[0]
+    if chosen is None and scorable and best_unsupported is None:
         best_unsupported = min(scorable, key=lambda c: c.fit.aicc)
     if chosen is not None:
         for other in scorable:
@@ -258,52 +289,8 @@ def run_loop(
             cand = score(Model(fam, model.drive_terms, model.pinned, order=model.effects, tied=model.tied_names), data, err)
         return cand
 
-    # Direct runs (issue 25, item 3): every step of the selection is confirmed on the simulator
-    # itself before it is taken, the model with the step against the model without it, both
-    # run at their fits at every measured speed. The emulators propose; the direct runs decide.
-    direct_rows: dict[int, dict[str, Any]] = {}
-
-    def direct_row(cand: Candidate) -> dict[str, Any]:
-        if id(cand) not in direct_rows:
-            (row,) = direct_scores([cand], data, base, seconds, err, targets, max(max_replicas, direct_replicas), sweep_kw)
-            direct_rows[id(cand)] = row
-        return direct_rows[id(cand)]
-
-    def confirmed_step(before: Candidate, after: Candidate) -> dict[str, Any]:
-        """The direct runs' likelihood ratio of ``after`` against ``before``."""
-        assert after.model is not None
-        by_name = {p.name: p for p in after.model.family.params}
-        new = [n for n in after.fit.names if n not in before.fit.names]
-
-        def off_at_bound(name: str) -> bool:
-            off = by_name[name].off if name in by_name else 0.0
-            return name not in by_name or (off is not None and off <= by_name[name].physical[0])
-
-        boundary = sum(1 for n in new if off_at_bound(n))
-        row_before, row_after = direct_row(before), direct_row(after)
-        verdict = direct_verdict(row_before, row_after, boundary, len(new) - boundary)
-        return {"effects": list(after.fit.effects), "added": after.fit.effects[-1],
-                "chi2_before": row_before["chi2"], "chi2_after": row_after["chi2"], **verdict}
-
-    direct_steps: list[dict[str, Any]] = []
-    first_choice = chosen
     steps = [_step(base_cand, "none", data)]
     final = chosen
-    if chosen is not None and confirm:
-        first = confirmed_step(base_cand, chosen)
-        direct_steps.append(first)
-        if not first["confirmed"]:
-            # The emulators' verdict does not hold on the simulator itself: their errors, not
-            # the data, made it (issue 25: on another code's null data every kernel family
-            # 'fitted better' on 0.15 s single-seed emulators, and no better on direct runs).
-            why = (f"{chosen.effect} passes the rules on the emulators, but on direct runs at the fits its likelihood ratio "
-                   f"against the base model is {first['lr_statistic']:.2f} (p = {first['lr_p_value']:.3g}): "
-                   "not confirmed by the simulator; the emulators need more or longer runs there")
-            withheld = {"effect": chosen.effect, "rival": None, "why": why}
-            chosen.supported = False
-            chosen.why_not = [why]
-            best_unsupported = chosen
-            chosen = final = None
     if chosen is not None:
         steps.append(_step(chosen, chosen.effect, data, base_cand, k_base))
         # A base parameter pushed onto a bound by the accepted effects says the model still
@@ -341,17 +328,33 @@ def run_loop(
             f"{b['param']} = {b['value']:.4g} sits on its {b['side']} bound, where the base fit did not put it" for b in base_on_bound)
             + "; no further candidate is supported")
     nm = next_measurement(rivals, data, base, seconds, err, sweep_kw) if propose and rivals else None
-    direct = None
-    if direct_steps:
+    direct: dict[str, Any] | None = None
+    if confirm and direct_rows:
         # The verdict read against the simulator: the base and the final model (or the first
         # choice, where the direct runs withheld it) at their fits, the whole model's test
-        # against the base, and each step's own.
+        # against the base, each step's own, and every scorable candidate's own test against
+        # the base (run whatever the emulators said of it).
         top = final if final is not None else first_choice
-        assert top is not None
-        whole = direct_steps[0] if top is first_choice else confirmed_step(base_cand, top)
-        direct = {"base": direct_rows[id(base_cand)], "final": direct_row(top), "lr_statistic": whole["lr_statistic"],
-                  "lr_p_value": whole["lr_p_value"], "confirmed": final is not None and bool(whole["confirmed"]),
-                  "steps": direct_steps}
+        table = []
+        for scored_cand in scorable:
+            test = confirmed_step(base_cand, scored_cand)
+            row = direct_rows[id(scored_cand)]
+            was_refuted = any(scored_cand is r for r in refuted)
+            table.append({"effect": scored_cand.effect, "chi2": row["chi2"], "error_pct": row["error_pct"],
+                          "emulator_chi2": row["emulator_chi2"], "emulator_error_pct": row["emulator_error_pct"],
+                          "lr_statistic": test["lr_statistic"], "lr_p_value": test["lr_p_value"],
+                          "beats_base": test["confirmed"],
+                          "supported_on_emulators": scored_cand.supported or was_refuted,
+                          "refuted": was_refuted, "sem_short": len(row["sem_short"])})
+        # What the emulators missed: a candidate they did not support that beats the base on
+        # the simulator itself is a reason to run its family more densely, not an answer.
+        missed = [t["effect"] for t in table if t["beats_base"] and not t["supported_on_emulators"]]
+        direct = {"base": direct_rows[id(base_cand)], "steps": direct_steps, "candidates": table,
+                  "beat_base_not_supported_on_emulators": missed}
+        if top is not None:
+            whole = confirmed_step(base_cand, top)
+            direct.update({"final": direct_row(top), "lr_statistic": whole["lr_statistic"], "lr_p_value": whole["lr_p_value"],
+                           "confirmed": final is not None and bool(whole["confirmed"])})
     all_families = [f for name, f in families.items() if name not in LOSS_EFFECTS]  # a loss shares the base's points
     records = [r for f in all_families for r in f.records]
     design_rows = [pt.row(f, targets[pt.speed]) for f in all_families for pt in f.points]

@@ -292,13 +292,76 @@ def _better_loo_rival(chosen: Candidate, cands: Sequence[Candidate]) -> Candidat
     return min(better, key=lambda c: float(c.loo.mean())) if better else None
 
 
+def _supported_in_order(cands: Sequence[Candidate]) -> list[Candidate]:
+    """The supported candidates, physically plausible ones first, each group by AICc."""
+    return sorted((c for c in cands if c.supported), key=lambda c: (not c.plausible, c.fit.aicc))
+
+
 def _choose(cands: Sequence[Candidate]) -> Candidate | None:
     """The supported candidate with the lowest AICc, physically plausible ones first."""
-    ok = [c for c in cands if c.supported]
-    if not ok:
-        return None
-    plausible = [c for c in ok if c.plausible]
-    return min(plausible or ok, key=lambda c: c.fit.aicc)
+    ok = _supported_in_order(cands)
+    return ok[0] if ok else None
+
+
+@dataclass
+class FirstStep:
+    """The outcome of ``first_step``."""
+
+    chosen: Candidate | None
+    #: Supported on the emulators, refuted on direct runs, in the order tried.
+    refuted: list[Candidate]
+    #: Why no effect was accepted although the emulators supported one (None: nothing withheld).
+    withheld: dict[str, Any] | None
+    #: The direct runs' test of each candidate tried (``confirm``'s rows).
+    steps: list[dict[str, Any]]
+    #: (candidate, rival) where a rival with the better leave-one-out error stopped the step.
+    rival: tuple[Candidate, Candidate] | None = None
+
+
+def first_step(
+    ordered: Sequence[Candidate],
+    scorable: Sequence[Candidate],
+    confirm: Callable[[Candidate], dict[str, Any]] | None,
+) -> FirstStep:
+    """The first effect of the selection: the emulators' supported candidates ``ordered`` as
+    the rules rank them, each put to the simulator (``confirm``: its direct runs' test against
+    the base, a row with ``confirmed``, ``lr_statistic`` and ``lr_p_value``; None: the
+    emulators decide) until one holds there.
+
+    A candidate the direct runs refute is the emulators' error, not the data's answer (issue
+    25: on another code's null data every kernel family 'fitted better' on 0.15 s single-seed
+    emulators, and no better on direct runs), so it loses its support and the next is tried.
+    Before each is tried, a plausible candidate the rules did not support that predicts the
+    left-out speeds better stops the step (the data cannot tell the two apart); a refuted
+    candidate is never that rival."""
+    refuted: list[Candidate] = []
+    steps: list[dict[str, Any]] = []
+    for cand in ordered:
+        rival = _better_loo_rival(cand, [c for c in scorable if all(c is not r for r in refuted)])
+        if rival is not None:
+            why = (f"{cand.effect} passes the rules but its leave-one-out error {100 * float(cand.loo.mean()):.2f} % is worse "
+                   f"than that of {rival.effect} ({100 * float(rival.loo.mean()):.2f} %), which they do not support: "
+                   "the data cannot tell the two apart")
+            withheld: dict[str, Any] = {"effect": cand.effect, "rival": rival.effect, "loo_error_pct": 100 * float(cand.loo.mean()),
+                        "rival_loo_error_pct": 100 * float(rival.loo.mean()), "why": why,
+                        "refuted": [c.effect for c in refuted]}
+            return FirstStep(None, refuted, withheld, steps, (cand, rival))
+        if confirm is None:
+            return FirstStep(cand, refuted, None, steps)
+        step = confirm(cand)
+        steps.append(step)
+        if step["confirmed"]:
+            return FirstStep(cand, refuted, None, steps)
+        cand.supported = False
+        cand.why_not = [(f"{cand.effect} passes the rules on the emulators, but on direct runs at the fits its likelihood ratio "
+                         f"against the base model is {step['lr_statistic']:.2f} (p = {step['lr_p_value']:.3g}): "
+                         "not confirmed by the simulator; the emulators need more or longer runs there")]
+        refuted.append(cand)
+    if not refuted:
+        return FirstStep(None, refuted, None, steps)
+    withheld = {"effect": refuted[0].effect, "rival": None, "refuted": [c.effect for c in refuted],
+                "why": "; ".join(c.why_not[0] for c in refuted)}
+    return FirstStep(None, refuted, withheld, steps)
 
 
 def _step(cand: Candidate, added: str, data: Measured, base_cand: Candidate | None = None, k_base: int = 0) -> dict[str, Any]:
