@@ -189,12 +189,26 @@ def test_a_refuted_first_choice_hands_the_step_to_the_next_supported_candidate()
 
 
 def test_when_every_supported_candidate_is_refuted_nothing_is_accepted_and_each_reason_is_kept():
+    """... and a catch-all (a fit outside its physics' range) is never the fallback for refuted
+    plausible candidates: it is tried only where it is the sole kind supported."""
     from planetmill.loop.selection import first_step
 
     a, b = _stand_in("liner", 10.0, [0.05]), _stand_in("air_drag", 11.0, [0.06])
-    out = first_step([a, b], [a, b], lambda c: {"confirmed": False, "lr_statistic": 0.0, "lr_p_value": 1.0})
-    assert out.chosen is None and out.withheld is not None
+    catch_all = _stand_in("charge_damping", 5.0, [0.01], plausible=False)
+    asked = []
+
+    def refute(c):
+        asked.append(c.effect)
+        return {"confirmed": False, "lr_statistic": 0.0, "lr_p_value": 1.0}
+
+    out = first_step([a, b, catch_all], [a, b, catch_all], refute)
+    assert out.chosen is None and out.withheld is not None and asked == ["liner", "air_drag"]
     assert out.withheld["refuted"] == ["liner", "air_drag"] and out.withheld["why"].count("not confirmed") == 2
+    assert catch_all.supported
+    # Where only catch-alls are supported, the first of them is tried, and no second.
+    other = _stand_in("rolling_resistance", 6.0, [0.01], plausible=False)
+    asked.clear()
+    assert first_step([catch_all, other], [catch_all, other], refute).chosen is None and asked == ["charge_damping"]
     # Without direct runs the emulators decide: the first in order, nothing asked.
     a.supported = b.supported = True
     assert first_step([a, b], [a, b], None).chosen is a

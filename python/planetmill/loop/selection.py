@@ -333,10 +333,13 @@ def first_step(
     emulators, and no better on direct runs), so it loses its support and the next is tried.
     Before each is tried, a plausible candidate the rules did not support that predicts the
     left-out speeds better stops the step (the data cannot tell the two apart); a refuted
-    candidate is never that rival."""
+    candidate is never that rival. An effect is named only at a magnitude its physics allows:
+    a catch-all (implausible fit) is tried only where no plausible candidate is supported, as
+    ``_choose`` has it, never as the fallback for refuted plausible ones."""
     refuted: list[Candidate] = []
     steps: list[dict[str, Any]] = []
-    for cand in ordered:
+    to_try = [c for c in ordered if c.plausible] or list(ordered[:1])
+    for cand in to_try:
         rival = _better_loo_rival(cand, [c for c in scorable if all(c is not r for r in refuted)])
         if rival is not None:
             why = (f"{cand.effect} passes the rules but its leave-one-out error {100 * float(cand.loo.mean()):.2f} % is worse "
