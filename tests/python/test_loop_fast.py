@@ -38,6 +38,11 @@ def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
         assert t["lr_statistic"] == pytest.approx(max(0.0, d["base"]["chi2"] - t["chi2"]))
         assert t["beats_base"] == (t["lr_p_value"] < 0.05)
     assert table["drive_train"]["beats_base"] and table["drive_train"]["supported_on_emulators"]
+    # Each kernel family's region not ruled out is read, waves or not (a loss has no region of its own).
+    regions = {r["effect"]: r for r in j["settings"]["history_matching"]}
+    assert set(regions) == {"none", "air_drag"}
+    for r in regions.values():
+        assert 0.0 <= r["not_ruled_out_fraction"] <= 1.0 and r["ruled_out_everywhere"] == (r["not_ruled_out_fraction"] == 0.0)
     assert_intervals_physical(j)
     for key in ("error_before_pct", "error_after_pct", "loo_error_before_pct", "loo_error_after_pct", "effect",
                 "effect_params", "candidates", "indistinguishable", "model_error_pct", "bounds_hit", "next_measurement",
@@ -66,7 +71,9 @@ def test_waves_put_runs_at_the_fits(store):
     grid = 4 * 3  # V levels x speeds
     assert len(none_points) == grid + sum(w["new_points"] for w in waves)
     for w in waves:
-        assert w["new_points"] % 3 == 0 and (w["new_points"] > 0) == bool(w["unresolved"])
+        # Points at the unresolved fits and in each family's unresolved region (history matching).
+        assert w["new_points"] % 3 == 0 and (w["new_points"] > 0) == bool(w["unresolved"] or w["region_points_asked"])
+        assert bool(w["region_points_asked"]) == bool(w["unresolved_regions"])
     fit_v = j["base_params"]["viscous"]["value"]
     if waves and waves[0]["new_points"]:
         # The last wave's points sit where some fit landed; the final base fit is near one of them.

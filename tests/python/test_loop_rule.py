@@ -224,3 +224,45 @@ def test_a_plausible_unsupported_rival_with_the_better_leave_one_out_error_stops
     out = first_step([chosen], [chosen, rival], lambda c: pytest.fail("no direct run before the rival rule"))
     assert out.chosen is None and out.rival == (chosen, rival)
     assert out.withheld["rival"] == "drive_train" and out.withheld["rival_loo_error_pct"] == pytest.approx(3.0)
+
+
+def test_history_matching_rules_out_what_the_closed_form_rules_out():
+    """Implausibility I(V) = max_i |z_i - P(n_i, V)| / sigma_i on emulators of near-exact design
+    points equals the closed form's own (the law, not the emulator, on the right), within 1 %;
+    the truth V = 0.3 is not ruled out, V = 1 (31 % less power, ~7 sigma) is."""
+    from planetmill.loop.history_matching import IMPLAUSIBILITY_CUTOFF, implausibility, screen
+
+    speeds = [200.0, 300.0, 400.0, 500.0]
+    data = draw(speeds, 0.0, np.random.default_rng(5), ERR)
+    model = Model(analytic_family(speeds, design_sem=1e-4, seed=3))
+    sigma = np.hypot(data.power_sd, ERR.model_error * data.columns["power_w"])
+    vs = np.array([0.0, 0.15, 0.3, 0.6, 1.0])
+    x = np.array([model.family.scale([v]) for v in vs])
+    imp, resolution = implausibility(model, data, ERR, x)
+    by_hand = [np.max(np.abs(data.columns["power_w"] - law(np.array(speeds), v)) / sigma) for v in vs]
+    assert imp == pytest.approx(by_hand, rel=0.01)
+    assert imp[2] < IMPLAUSIBILITY_CUTOFF < imp[4]
+    assert np.all(resolution < 1 / 3)  # design points of 0.01 % SEM: the emulators know the law
+    region = screen(model, data, ERR)
+    lo, hi = region.row(model)["ranges"]["viscous"]
+    assert lo < 0.3 < hi < 1.0 and region.resolved
+
+
+def test_a_wave_goes_where_the_region_is_not_resolved():
+    """Design points of 20 % SEM leave the emulator's sd above a third of the 3 % measurement sd
+    all over the region not ruled out: the region is unresolved, and a wave asks for k + 1
+    distinct points inside it, the least resolved first; with 0.01 % SEM it asks for none."""
+    from planetmill.loop.history_matching import screen, wave_points
+
+    speeds = [200.0, 300.0, 400.0, 500.0]
+    data = draw(speeds, 0.0, np.random.default_rng(5), ERR)
+    noisy = Model(analytic_family(speeds, design_sem=0.20, seed=3))
+    region = screen(noisy, data, ERR)
+    assert not region.resolved and region.row(noisy)["worst_resolution"] > 1 / 3
+    pts = wave_points(region, 2)
+    assert len(pts) == 2 and not np.allclose(pts[0], pts[1])
+    inside = {tuple(x) for x in region.samples[region.unresolved]}
+    assert all(tuple(p) in inside for p in pts)
+    assert np.allclose(pts[0], region.samples[region.unresolved][np.argmax(region.resolution[region.unresolved])])
+    exact = Model(analytic_family(speeds, design_sem=1e-4, seed=3))
+    assert wave_points(screen(exact, data, ERR), 2) == []

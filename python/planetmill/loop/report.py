@@ -81,6 +81,14 @@ def format_report(result: LoopResult) -> str:
             pts = ", ".join(f"{u['observable']} at {u['speed_rpm']:g} r/min" for u in j[key])
             lines.append(f"  unresolved ({what}): the emulator's sd exceeds 1/3 of the measurement's at {pts}: "
                          "more or longer runs there would be needed to trust the comparison")
+    for r in j["settings"].get("history_matching", []):
+        if r["ruled_out_everywhere"]:
+            lines.append(f"  history matching: {r['effect']} is ruled out everywhere in its design box "
+                         f"(smallest implausibility {r['smallest_implausibility']:.1f})")
+        elif not r["resolved"]:
+            lines.append(f"  history matching: {r['effect']}'s region not ruled out ({100 * r['not_ruled_out_fraction']:.0f} % of its box) "
+                         f"is not resolved: the emulators' sd reaches {r['worst_resolution']:.2f} of the measurement sd there "
+                         "(target 1/3); more waves (--waves) would run there")
     d = j.get("direct_runs")
     if d and d.get("final"):
         lines.append(f"  direct runs at the fits: error {d['base']['error_pct']:.2f} -> {d['final']['error_pct']:.2f} % "

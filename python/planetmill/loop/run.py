@@ -32,6 +32,7 @@ from .direct import direct_scores, direct_verdict
 from .effects import BASE_PARAMS, EFFECT_NAMES, KERNEL_EFFECTS, LOSS_EFFECTS
 from .error_model import Errors
 from .fits import Model
+from .history_matching import IMPLAUSIBILITY_CUTOFF, Region, screen, wave_points
 from .next_measurement import next_measurement
 from .result import LoopResult
 from .selection import (
@@ -48,6 +49,11 @@ from .selection import (
     signature,
     telling_measurement,
 )
+
+
+def _rounded(values: Any) -> tuple[float, ...]:
+    """Parameter values to 4 significant figures: a design point's key in the store."""
+    return tuple(float(f"{v:.4g}") for v in values)
 
 
 def run_loop(
@@ -151,19 +157,31 @@ def run_loop(
                 break
             base_cand, scored = score_all()
     # Waves (issue 25, item 2): runs where the fits land, as long as a fit's emulator is too
-    # uncertain there to trust the comparison with the data ('unresolved'), then refit.
+    # uncertain there to trust the comparison with the data ('unresolved'), and in each kernel
+    # family's region not yet ruled out by the data (history matching) where the emulators
+    # know too little to judge it; then refit.
+    def regions() -> list[tuple[Model, Region]]:
+        models = [c.model for name, c in [("none", base_cand), *scored.items()] if name not in LOSS_EFFECTS]
+        return [(m, screen(m, data, err, seed=k)) for k, m in enumerate(models) if m is not None]
+
     wave_log: list[dict[str, Any]] = []
     for wave in range(1, waves + 1):
         unsettled = [c for c in [base_cand, *scored.values()] if c.fit.unresolved and c.model is not None]
         fits = []
         for u in unsettled:
             assert u.model is not None
-            fits.append((u.model.family, tuple(float(f"{v:.4g}") for v in u.model.kernel_values(u.fit.x))))
-        new_points = refine_at_fits(fits, base, speeds, seconds, targets, max_replicas, sweep_kw) if fits else 0
-        wave_log.append({"wave": wave, "unresolved": [u.effect for u in unsettled], "new_points": new_points})
+            fits.append((u.model.family, _rounded(u.model.kernel_values(u.fit.x))))
+        screened = regions()
+        region_fits = [(m.family, _rounded(m.kernel_values(x))) for m, r in screened
+                       for x in wave_points(r, len(m.free_index) + 1)]
+        new_points = refine_at_fits(fits + region_fits, base, speeds, seconds, targets, max_replicas, sweep_kw) if fits or region_fits else 0
+        wave_log.append({"wave": wave, "unresolved": [u.effect for u in unsettled], "new_points": new_points,
+                         "unresolved_regions": [m.effect for m, r in screened if not r.resolved],
+                         "region_points_asked": len(region_fits)})
         if not new_points:
             break
         base_cand, scored = score_all()
+    history = [r.row(m) for m, r in regions()]
     bounds_hit = []
     for name, cand in [("none", base_cand)] + list(scored.items()):
         assert cand.model is not None
@@ -375,6 +393,8 @@ def run_loop(
         "alpha": ALPHA,
         "design_runs": len({r.key for r in records}),
         "waves": wave_log,
+        "history_matching": history,
+        "implausibility_cutoff": IMPLAUSIBILITY_CUTOFF,
         "direct_replicas": max(max_replicas, direct_replicas),
         "design_points_short_of_precision": sum(1 for r in design_rows if not r["precision_reached"]),
         "dt": sorted({r.config.dt for r in records}),
