@@ -268,18 +268,21 @@ def run_loop(
         best_unsupported = refuted[0]
     if chosen is None and scorable and best_unsupported is None:
         best_unsupported = min(scorable, key=lambda c: c.fit.aicc)
-    if chosen is not None:
+    # The candidates the emulators cannot tell from the one accepted (or, where the direct runs
+    # refuted every supported one, from the emulators' first choice).
+    lead = chosen if chosen is not None else (refuted[0] if refuted and first.rival is None else None)
+    if lead is not None:
         for other in scorable:
-            if other is not chosen and other.fit.aicc - chosen.fit.aicc <= AICC_MARGIN:
+            if other is not lead and other.fit.aicc - lead.fit.aicc <= AICC_MARGIN:
                 indistinguishable.append({
-                    "effects": [chosen.effect, other.effect],
-                    "aicc_difference": other.fit.aicc - chosen.fit.aicc,
+                    "effects": [lead.effect, other.effect],
+                    "aicc_difference": other.fit.aicc - lead.fit.aicc,
                     "other_supported": other.supported,
-                    "measurement_that_tells_them_apart": telling_measurement(chosen, other, data),
+                    "measurement_that_tells_them_apart": telling_measurement(lead, other, data),
                 })
-        close = [c for c in scorable if c is not chosen and c.fit.aicc - chosen.fit.aicc <= AICC_MARGIN]
+        close = [c for c in scorable if c is not lead and c.fit.aicc - lead.fit.aicc <= AICC_MARGIN]
         if close:
-            rivals = [chosen, min(close, key=lambda c: c.fit.aicc)]
+            rivals = [lead, min(close, key=lambda c: c.fit.aicc)]
     elif not rivals and best_unsupported is not None and best_unsupported.fit.aicc <= base_cand.fit.aicc + AICC_MARGIN:
         rivals = [base_cand, best_unsupported]
     # Forward selection (issue 16): every remaining candidate on top of the accepted ones.
