@@ -1,7 +1,8 @@
 //! Mills of one shape stepped in lockstep: lane k of a SIMD register holds mill k.
 //!
 //! A group of up to [`LANES`] mills with the same ball count, ball, bowl, time step and code path
-//! of the contact law (their speeds, damping, friction, stiffness and seeds may differ) steps
+//! of the contact law (their speeds, damping, friction, stiffness, rolling resistance, air drag,
+//! charge damping and seeds may differ) steps
 //! together. Walls and ball pairs are the same slots in every lane, so nothing is padded: the
 //! pairs of a union of the lanes' Verlet lists are tested in the single mill's (i, j) order, all
 //! three walls of every ball near a wall in some lane, and a contact that touches in some lanes only is applied through masks (a select,
@@ -11,8 +12,14 @@
 //! operations in the same order: every lane is bit-identical to its own single run (tested).
 //! Contact starts and ends, impact events, histories and failures stay per lane, in f64.
 //!
+//! Rolling resistance, air drag and charge damping run in lanes too, through the same code
+//! ([`crate::step::Rolling`], [`crate::step::advance_balls`]): each lane has its own mu_r, drag
+//! factor and charge damping rate, zero or not, and where an effect is off in a lane its torque,
+//! force and energy terms are not added there (masks, as for contacts that touch in some lanes
+//! only), so that lane's sums are those of a mill without the effect bit for bit.
+//!
 //! What runs in lanes ([`lane_shape`]): the linear contact law, up to [`MAX_LANE_BALLS`] balls,
-//! no rolling resistance, air drag or charge damping, no settle that ends at rest, one thread. Everything else, and
+//! no settle that ends at rest, one thread. Everything else, and
 //! a group in which any lane fails (an overlap, a blow-up, the energy check), runs the plain
 //! path from the group's start, so that errors and results are the single runs' own.
 //!
@@ -36,9 +43,9 @@ use crate::math::Vec3;
 use crate::mill::{Mill, SETTLE_DRAG_RATE, SETTLE_LOCAL_DAMPING};
 use crate::neighbors::NeighborList;
 use crate::step::{
-    BallRun, BallTerms, BodyParams, BodyScratch, PairContact, StepParams, StepSums, WallExtras, WallTouch, add_ball_energy,
-    add_dissipation, end_contact, pair_dissipation, pair_geometry, scatter_pair, scatter_wall, start_contact, wall_dissipation,
-    wall_geometry, wall_work,
+    BallRun, BallTerms, BodyParams, BodyScratch, PairContact, Rolling, StepParams, StepSums, WallTouch, add_ball_energy, add_dissipation,
+    end_contact, pair_dissipation, pair_geometry, pair_record, scatter_pair, scatter_wall, start_contact, wall_dissipation, wall_extras,
+    wall_geometry,
 };
 use crate::walls::WALLS;
 use nalgebra::Vector3;
@@ -51,12 +58,28 @@ pub type Lanes = F64x4;
 
 /// A lane type of four f64 for a group: [`F64x4`] (any CPU) or [`F64x4Avx`] (AVX2 CPUs only:
 /// its arithmetic must run inside a function compiled for AVX2, see its docs).
-trait Wide: Lane + Default + From<[f64; LANES]> + Into<[f64; LANES]> {}
+trait Wide: Lane + Default + From<[f64; LANES]> + Into<[f64; LANES]> {
+    /// The mask of the lanes where `on` is true, made through memory (no AVX instruction, so
+    /// that the settings can be made outside the group step's AVX2 copy).
+    fn mask(on: [bool; LANES]) -> <Self as SimdValue>::SimdBool;
+}
 
-impl Wide for F64x4 {}
+impl Wide for F64x4 {
+    fn mask(on: [bool; LANES]) -> crate::f64x4::M64x4 {
+        on.into()
+    }
+}
 
 #[cfg(target_arch = "x86_64")]
-impl Wide for F64x4Avx {}
+impl Wide for F64x4Avx {
+    fn mask(on: [bool; LANES]) -> crate::f64x4::avx::M64x4Avx {
+        let mut mask = crate::f64x4::avx::M64x4Avx::splat(false);
+        for (l, &b) in on.iter().enumerate() {
+            mask.replace(l, b);
+        }
+        mask
+    }
+}
 
 /// The lanes of `x` as an array.
 #[inline(always)]
@@ -111,11 +134,7 @@ pub struct LaneShape {
 /// The lane shape of `mill` (see [`LaneShape`]), or `None` if it must run the plain path.
 pub fn lane_shape(mill: &Mill) -> Option<LaneShape> {
     let p = mill.step_params(mill.cfg.local_damping, 0.0, linear_laws(mill)?);
-    let supported = mill.x.len() <= MAX_LANE_BALLS
-        && p.rolling_friction == 0.0
-        && !p.has_body_forces()
-        && (mill.milling || mill.cfg.settle_rest_speed == 0.0)
-        && mill.pool.is_none();
+    let supported = mill.x.len() <= MAX_LANE_BALLS && (mill.milling || mill.cfg.settle_rest_speed == 0.0) && mill.pool.is_none();
     if !supported {
         return None;
     }
@@ -228,6 +247,7 @@ struct WallSlot<W: Wide> {
     touch: WallTouch<W>,
     dashpot_normal: Vector3<W>,
     dashpot_shear: Vector3<W>,
+    rolling: Vector3<W>,
 }
 
 /// The state of a group in lanes and the step's scratch.
@@ -399,7 +419,9 @@ struct Settings<W: Wide> {
     motion: [crate::kinematics::BowlMotion; LANES],
     law_ball_ball: LinearContactLaw<W>,
     law_ball_wall: LinearContactLaw<W>,
-    /// The ball update's settings (the bowl's frame set at each step) and the weight -m g.
+    /// The rolling resistance, the ball update's settings (the bowl's frame set at each step)
+    /// and the weight -m g.
+    rolling: Rolling<W>,
     body: BodyParams<W>,
     weight: W,
 }
@@ -425,12 +447,21 @@ impl<W: Wide> Settings<W> {
             kick_w: lanes_of_params(&|p| (1.0 / p.inertia) * p.dt),
             spin_drag: lanes_of_params(&|p| p.drag_rate * p.inertia),
             has_spin_drag: params.iter().any(|p| p.drag_rate > 0.0),
-            drag_factor: W::splat(0.0),
-            charge_rate: W::splat(0.0),
-            has_body_forces: false,
+            drag_factor: lanes_of_params(&|p| p.drag_factor),
+            charge_rate: lanes_of_params(&|p| p.charge_rate),
+            body_forces: W::mask(params.each_ref().map(|p| p.has_body_forces())),
+            has_body_forces: params.iter().any(|p| p.has_body_forces()),
             bowl: BowlFrame { centre: Vector3::zeros(), velocity: Vector3::zeros(), spin: W::splat(0.0) },
         };
+        let rolling = params.map(|p| p.rolling());
         Self {
+            rolling: Rolling {
+                mu_r: gather(rolling.map(|r| r.mu_r)),
+                on: W::mask(rolling.map(|r| r.on)),
+                radius: gather(rolling.map(|r| r.radius)),
+                inertia: gather(rolling.map(|r| r.inertia)),
+                dt: gather(rolling.map(|r| r.dt)),
+            },
             law_ball_ball: law_lanes(params.map(|p| p.laws.ball_ball)),
             law_ball_wall: law_lanes(params.map(|p| p.laws.ball_wall)),
             motion: std::array::from_fn(|l| mills[source(l, k)].motion),
@@ -526,21 +557,8 @@ fn step_group<W: Wide>(g: &mut Group<W>, s: &mut Settings<W>, mills: &mut [&mut 
             }
         }
         let o = law_in_lanes(&s.law_ball_ball, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
-        let pc = PairContact {
-            slot: slot as u32,
-            a: i as u32,
-            b: j as u32,
-            lever_a: touch.lever_a,
-            lever_b: touch.lever_b,
-            force: o.force,
-            rolling: Vector3::zeros(),
-            dashpot_normal: o.dashpot_normal,
-            dashpot_shear: o.dashpot_shear,
-            friction: o.friction,
-            strain: o.strain_energy,
-            dissipation: [zero; 3],
-        };
-        scatter_pair(&pc, touching, force, torque, false, &mut sums);
+        let pc = pair_record(&s.rolling, slot, i, j, &touch, &o, &w[i], &w[j]);
+        scatter_pair(&pc, touching, force, torque, s.rolling.on, &mut sums);
         pair_contacts.push((touching, pc));
     }
 
@@ -577,12 +595,12 @@ fn step_group<W: Wide>(g: &mut Group<W>, s: &mut Settings<W>, mills: &mut [&mut 
             }
             let touch = wall_geometry(&cw, r, &x[i], &v[i], &w[i], &frame);
             let law = law_in_lanes(&s.law_ball_wall, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
-            let extras = WallExtras { work: [wall_work(&touch, &law, dt), zero], rolling: Vector3::zeros() };
+            let extras = wall_extras(&s.rolling, &touch, &law, &w[i], frame.spin);
             // Scattered at once: the walls' additions still come after the pairs', ball by
             // ball, wall by wall, as in the single mill.
-            scatter_wall(i, touching, &touch, &law, &extras, force, torque, false, &mut sums);
-            let (dashpot_normal, dashpot_shear) = (law.dashpot_normal, law.dashpot_shear);
-            walls.push(WallSlot { ball: i, wall: wi, mask: touching, touch, dashpot_normal, dashpot_shear });
+            scatter_wall(i, touching, &touch, &law, &extras, force, torque, s.rolling.on, &mut sums);
+            let (dashpot_normal, dashpot_shear, rolling) = (law.dashpot_normal, law.dashpot_shear, extras.rolling);
+            walls.push(WallSlot { ball: i, wall: wi, mask: touching, touch, dashpot_normal, dashpot_shear, rolling });
         }
     }
 
@@ -593,7 +611,7 @@ fn step_group<W: Wide>(g: &mut Group<W>, s: &mut Settings<W>, mills: &mut [&mut 
         let bad = |l: usize| !(v[ball].norm_squared() + w[ball].norm_squared()).extract(l).is_finite();
         return Err((0..LANES).find(|&l| bad(l)).unwrap_or(0));
     }
-    add_ball_energy(false, terms, &mut sums);
+    add_ball_energy(body.body_forces, terms, &mut sums);
 
     // Dissipation at the mid-step velocities, pairs then walls.
     let omega_bowl = Vector3::new(zero, zero, frame.spin);
@@ -607,7 +625,7 @@ fn step_group<W: Wide>(g: &mut Group<W>, s: &mut Settings<W>, mills: &mut [&mut 
         }
     }
     for c in walls.iter() {
-        let e = wall_dissipation(c.ball, &c.touch, &c.dashpot_normal, &c.dashpot_shear, &Vector3::zeros(), v_mid, w_mid, &omega_bowl, dt);
+        let e = wall_dissipation(c.ball, &c.touch, &c.dashpot_normal, &c.dashpot_shear, &c.rolling, v_mid, w_mid, &omega_bowl, dt);
         add_dissipation(&mut sums, c.mask, e);
         let e = e.map(arr);
         let hist = &mut wall_history[3 * c.ball + c.wall];
@@ -861,14 +879,22 @@ mod tests {
         assert!(seen.iter().all(|&c| c > 100), "{seen:?}");
     }
 
-    /// Four settled paper mills (other speeds and seeds), 5 ms of milling each in a group of
-    /// lane type `run`, against each mill's own single run: ledger and state bit for bit.
-    fn assert_group_equals_single_runs(run: impl Fn(&mut [&mut Mill], u64) -> std::result::Result<(), usize>) {
+    /// Four settled paper mills (other speeds and seeds; with `effects`, rolling resistance,
+    /// air drag and charge damping on in some lanes, off in others, at other values), 5 ms of
+    /// milling each in a group of lane type `run`, against each mill's own single run: ledger
+    /// and state bit for bit.
+    fn assert_group_equals_single_runs(effects: bool, run: impl Fn(&mut [&mut Mill], u64) -> std::result::Result<(), usize>) {
         let dt = 2.5e-7;
         let settled: Vec<Mill> = (0..4)
             .map(|k| {
                 let speed_rpm = 200.0 + 100.0 * k as f64;
-                let cfg = crate::MillConfig { speed_rpm, seed: 1 + k, settle_seconds: 0.005, dt: Some(dt), ..Default::default() };
+                let mut cfg = crate::MillConfig { speed_rpm, seed: 1 + k, settle_seconds: 0.005, dt: Some(dt), ..Default::default() };
+                if effects {
+                    let k = k as usize;
+                    cfg.rolling_friction = [0.05, 0.0, 0.02, 0.1][k];
+                    cfg.air_drag_cd = [0.0, 800.0, 0.0, 1600.0][k];
+                    cfg.charge_damping = [0.0, 0.0, 25.0, 50.0][k];
+                }
                 let mut m = Mill::new(cfg).expect("valid");
                 m.settle().expect("stable");
                 m
@@ -888,16 +914,23 @@ mod tests {
             let mut single = start.clone();
             single.run(n_steps as f64 * dt, 0.0).expect("stable");
             assert_eq!(state_bits(m), state_bits(&mut single), "lane {l}");
+            // The effects acted where they are on, and only there.
+            let (cfg, ledger) = (&start.cfg, m.ledger());
+            assert_eq!(ledger[Term::Rolling] != 0.0, cfg.rolling_friction > 0.0, "lane {l}");
+            assert_eq!(ledger[Term::AirDrag] != 0.0, cfg.air_drag_cd > 0.0, "lane {l}");
+            assert_eq!(ledger[Term::ChargeDamping] != 0.0, cfg.charge_damping > 0.0, "lane {l}");
         }
     }
 
     #[test]
     fn both_lane_types_step_a_group_as_its_single_runs_bit_for_bit() {
-        assert_group_equals_single_runs(|mills, n| run_as::<F64x4>(mills, false, n, 0));
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
-            assert_group_equals_single_runs(|mills, n| unsafe { run_avx2(mills, false, n, 0) });
+        for effects in [false, true] {
+            assert_group_equals_single_runs(effects, |mills, n| run_as::<F64x4>(mills, false, n, 0));
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2, checked just above.
+                assert_group_equals_single_runs(effects, |mills, n| unsafe { run_avx2(mills, false, n, 0) });
+            }
         }
     }
 

@@ -63,6 +63,55 @@ impl<L> StepParams<L> {
     pub fn has_body_forces(&self) -> bool {
         self.drag_factor > 0.0 || self.charge_rate > 0.0
     }
+
+    /// What the rolling torque needs of the step's settings.
+    #[inline(always)]
+    pub fn rolling(&self) -> Rolling {
+        let mu_r = self.rolling_friction;
+        Rolling { mu_r, on: mu_r > 0.0, radius: self.radius, inertia: self.inertia, dt: self.dt }
+    }
+}
+
+/// The rolling resistance of a step (`T` = f64, or one mill per lane): the CDT torque
+/// ([`rolling_torque`]) of ball-ball and ball-wall contacts, where mu_r > 0 (`on`; for f64 a
+/// bool). Where it is off the torque is zero, and the scatters add neither it nor the wall's
+/// work against it (`on` is their mask), as a mill without rolling resistance does.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Rolling<T: Lane = f64> {
+    pub mu_r: T,
+    pub on: T::SimdBool,
+    /// Ball radius [m] and moment of inertia [kg m^2] (a ball-ball contact's effective radius
+    /// and reduced inertia are half of them).
+    pub radius: T,
+    pub inertia: T,
+    pub dt: T,
+}
+
+impl<T: Lane> Rolling<T> {
+    /// The rolling torque on ball a of a ball-ball contact with spring normal force
+    /// `normal_spring`, spins `w_a` and `w_b`.
+    #[inline(always)]
+    pub fn pair(&self, normal_spring: T, w_a: &Vector3<T>, w_b: &Vector3<T>) -> Vector3<T> {
+        if !self.on.any() {
+            return Vector3::zeros();
+        }
+        let half = splat::<T>(0.5);
+        rolling_torque(self.mu_r, half * self.radius, normal_spring, &(w_a - w_b), half * self.inertia, self.dt)
+    }
+
+    /// The rolling torque on a ball of spin `w` touching a wall of the bowl turning at `spin`
+    /// (about z), and the wall's work against it this step.
+    #[inline(always)]
+    pub fn wall(&self, normal_spring: T, w: &Vector3<T>, spin: T) -> (Vector3<T>, T) {
+        let zero = T::zero();
+        if !self.on.any() {
+            return (Vector3::zeros(), zero);
+        }
+        let omega_bowl = Vector3::new(zero, zero, spin);
+        let torque = rolling_torque(self.mu_r, self.radius, normal_spring, &(w - omega_bowl), self.inertia, self.dt);
+        // The wall turning at the bowl spin does work against the rolling torque.
+        (torque, torque.dot(&omega_bowl) * self.dt)
+    }
 }
 
 /// What a step added to the energy sums (ledger increments, and the strain energy now); `T` =
@@ -357,23 +406,37 @@ fn pair_finish<L: Law>(
     let (i, j) = (slot.i as usize, slot.j as usize);
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
-    let mut rolling = Vec3::zeros();
-    if p.rolling_friction > 0.0 {
-        rolling = rolling_torque(p.rolling_friction, 0.5 * p.radius, o.normal_spring, &(w[i] - w[j]), 0.5 * p.inertia, p.dt);
-    }
+    pair_record(&p.rolling(), k, i, j, t, o, &w[i], &w[j])
+}
+
+/// The record of ball-ball contact `slot` (balls `a` < `b`, spins `w_a`, `w_b`) after the
+/// contact law `o`, with its rolling torque (over f64 or lanes).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn pair_record<T: Lane>(
+    rolling: &Rolling<T>,
+    slot: usize,
+    a: usize,
+    b: usize,
+    t: &PairTouch<T>,
+    o: &ContactForces<T>,
+    w_a: &Vector3<T>,
+    w_b: &Vector3<T>,
+) -> PairContact<T> {
+    let zero = T::zero();
     PairContact {
-        slot: k as u32,
-        a: i as u32,
-        b: j as u32,
+        slot: slot as u32,
+        a: a as u32,
+        b: b as u32,
         lever_a: t.lever_a,
         lever_b: t.lever_b,
         force: o.force,
-        rolling,
+        rolling: rolling.pair(o.normal_spring, w_a, w_b),
         dashpot_normal: o.dashpot_normal,
         dashpot_shear: o.dashpot_shear,
         friction: o.friction,
         strain: o.strain_energy,
-        dissipation: [0.0; 3],
+        dissipation: [zero; 3],
     }
 }
 
@@ -471,15 +534,15 @@ fn wall_touch<L: Law>(
 fn wall_finish<L: Law>(p: &StepParams<L>, w: &[Vec3], i: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallExtras {
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
-    let mut work = [wall_work(t, o, p.dt), 0.0];
-    let mut rolling = Vec3::zeros();
-    if p.rolling_friction > 0.0 {
-        let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
-        rolling = rolling_torque(p.rolling_friction, p.radius, o.normal_spring, &(w[i] - omega_bowl), p.inertia, p.dt);
-        // The wall turning at the bowl spin does work against the rolling torque.
-        work[1] = rolling.dot(&omega_bowl) * p.dt;
-    }
-    WallExtras { work, rolling }
+    wall_extras(&p.rolling(), t, o, &w[i], p.bowl.spin)
+}
+
+/// What a ball-wall contact adds to the contact law's result `o` (over f64 or lanes): the
+/// wall's work, and the rolling torque on a ball of spin `w` in a bowl turning at `spin`.
+#[inline(always)]
+pub(crate) fn wall_extras<T: Lane>(rolling: &Rolling<T>, t: &WallTouch<T>, o: &ContactForces<T>, w: &Vector3<T>, spin: T) -> WallExtras<T> {
+    let (torque, rolling_work) = rolling.wall(o.normal_spring, w, spin);
+    WallExtras { work: [wall_work(t, o, rolling.dt), rolling_work], rolling: torque }
 }
 
 /// One ball-wall contact of one step, or `None` when the ball does not touch the wall.
@@ -586,9 +649,11 @@ pub(crate) struct BodyParams<T: Lane = f64> {
     /// Drag on the spins, rate x inertia [N m s] (settle only), and whether any lane has it.
     pub spin_drag: T,
     pub has_spin_drag: bool,
-    /// Air drag factor and charge damping rate x mass, and whether any lane has them.
+    /// Air drag factor and charge damping rate x mass, the lanes that have either
+    /// (`body_forces`; for f64 a bool), and whether any lane has them.
     pub drag_factor: T,
     pub charge_rate: T,
+    pub body_forces: T::SimdBool,
     pub has_body_forces: bool,
     pub bowl: BowlFrame<T>,
 }
@@ -607,6 +672,7 @@ impl BodyParams {
             has_spin_drag: p.drag_rate > 0.0,
             drag_factor: p.drag_factor,
             charge_rate: p.charge_rate,
+            body_forces: p.has_body_forces(),
             has_body_forces: p.has_body_forces(),
             bowl: p.bowl.frame(),
         }
@@ -649,7 +715,10 @@ pub(crate) fn advance_balls<T: Lane>(p: &BodyParams<T>, run: BallRun<'_, T>, scr
 }
 
 /// One block: body forces per ball, then local damping, kick and drift over the flat
-/// components of the block, then the per-ball energy terms.
+/// components of the block, then the per-ball energy terms. In lanes the body forces are
+/// added in the lanes that have them only (a select: the others' sums keep their bits, as a
+/// mill without body forces does not touch them), and so are their energy terms
+/// ([`add_ball_energy`]).
 #[inline(always)]
 fn advance_block<T: Lane>(p: &BodyParams<T>, b: BallRun<'_, T>, scratch: &mut BodyScratch<T>) -> Result<(), usize> {
     let BallRun { force, torque, x, v, w, v_mid, w_mid, terms } = b;
@@ -664,7 +733,7 @@ fn advance_block<T: Lane>(p: &BodyParams<T>, b: BallRun<'_, T>, scratch: &mut Bo
             let u = v[i] - medium[i];
             drag[i] = u * (-p.drag_factor * u.norm());
             charge[i] = u * (-p.charge_rate);
-            force[i] += drag[i] + charge[i];
+            add3_where(&mut force[i], p.body_forces, &(drag[i] + charge[i]));
         }
     }
     if p.has_spin_drag {
@@ -715,16 +784,18 @@ fn add_ball_terms<L: Law>(p: &StepParams<L>, terms: &[BallTerms], sums: &mut Ste
 }
 
 /// The balls' energy terms into the step's sums, in ball order (the ledger's part of
-/// [`add_ball_terms`], over f64 or lanes).
+/// [`add_ball_terms`], over f64 or lanes); the body forces' terms in the lanes of
+/// `body_forces` only.
 #[inline(always)]
-pub(crate) fn add_ball_energy<T: Lane>(body_forces: bool, terms: &[BallTerms<T>], sums: &mut StepSums<T>) {
+pub(crate) fn add_ball_energy<T: Lane>(body_forces: T::SimdBool, terms: &[BallTerms<T>], sums: &mut StepSums<T>) {
+    let any = body_forces.any();
     for term in terms {
         sums.energy[Term::GravityWork] -= term.gravity;
         sums.energy[Term::LocalDamping] -= term.local;
-        if body_forces {
-            sums.energy[Term::AirDrag] -= term.drag;
-            sums.energy[Term::ChargeDamping] -= term.charge;
-            sums.energy[Term::WallWork] += term.body_work;
+        if any {
+            sub_where(&mut sums.energy[Term::AirDrag], body_forces, term.drag);
+            sub_where(&mut sums.energy[Term::ChargeDamping], body_forces, term.charge);
+            add_where(&mut sums.energy[Term::WallWork], body_forces, term.body_work);
         }
     }
 }
@@ -734,6 +805,12 @@ pub(crate) fn add_ball_energy<T: Lane>(body_forces: bool, terms: &[BallTerms<T>]
 #[inline(always)]
 pub(crate) fn add_where<T: Lane>(acc: &mut T, mask: T::SimdBool, x: T) {
     *acc = (*acc + x).select(mask, *acc);
+}
+
+/// `acc -= x` in the lanes of `mask` (for f64 with `mask` true, plain `-=`).
+#[inline(always)]
+pub(crate) fn sub_where<T: Lane>(acc: &mut T, mask: T::SimdBool, x: T) {
+    *acc = (*acc - x).select(mask, *acc);
 }
 
 /// `acc += x` for vectors, in the lanes of `mask`.
@@ -749,14 +826,15 @@ fn sub3_where<T: Lane>(acc: &mut Vector3<T>, mask: T::SimdBool, x: &Vector3<T>) 
 }
 
 /// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain
-/// energy to the step's sums (in the lanes of `mask`).
+/// energy to the step's sums (in the lanes of `mask`; the rolling torque in those of `mask`
+/// and `rolling`, [`Rolling::on`]).
 #[inline(always)]
 pub(crate) fn scatter_pair<T: Lane>(
     pc: &PairContact<T>,
     mask: T::SimdBool,
     force: &mut [Vector3<T>],
     torque: &mut [Vector3<T>],
-    rolling: bool,
+    rolling: T::SimdBool,
     sums: &mut StepSums<T>,
 ) {
     let (i, j) = (pc.a as usize, pc.b as usize);
@@ -766,14 +844,16 @@ pub(crate) fn scatter_pair<T: Lane>(
     sub3_where(&mut force[j], mask, &pc.force);
     add3_where(&mut torque[i], mask, &cross(&pc.lever_a, &pc.force));
     sub3_where(&mut torque[j], mask, &cross(&pc.lever_b, &pc.force));
-    if rolling {
-        add3_where(&mut torque[i], mask, &pc.rolling);
-        sub3_where(&mut torque[j], mask, &pc.rolling);
+    if rolling.any() {
+        let rolls = mask & rolling;
+        add3_where(&mut torque[i], rolls, &pc.rolling);
+        sub3_where(&mut torque[j], rolls, &pc.rolling);
     }
 }
 
 /// Add a ball-wall contact's force and torque to its ball's sums, and its slip and strain
-/// energy and the wall's work to the step's sums (in the lanes of `mask`).
+/// energy and the wall's work to the step's sums (in the lanes of `mask`; the rolling torque
+/// and the wall's work against it in those of `mask` and `rolling`, [`Rolling::on`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn scatter_wall<T: Lane>(
@@ -784,7 +864,7 @@ pub(crate) fn scatter_wall<T: Lane>(
     e: &WallExtras<T>,
     force: &mut [Vector3<T>],
     torque: &mut [Vector3<T>],
-    rolling: bool,
+    rolling: T::SimdBool,
     sums: &mut StepSums<T>,
 ) {
     add_where(&mut sums.energy[Term::Friction], mask, o.friction);
@@ -792,9 +872,10 @@ pub(crate) fn scatter_wall<T: Lane>(
     add3_where(&mut force[i], mask, &o.force);
     add3_where(&mut torque[i], mask, &cross(&t.lever_a, &o.force));
     add_where(&mut sums.energy[Term::WallWork], mask, e.work[0]);
-    if rolling {
-        add3_where(&mut torque[i], mask, &e.rolling);
-        add_where(&mut sums.energy[Term::WallWork], mask, e.work[1]);
+    if rolling.any() {
+        let rolls = mask & rolling;
+        add3_where(&mut torque[i], rolls, &e.rolling);
+        add_where(&mut sums.energy[Term::WallWork], rolls, e.work[1]);
     }
 }
 

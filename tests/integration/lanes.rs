@@ -49,9 +49,9 @@ fn every_lane_equals_its_single_run_bit_for_bit() {
     assert!(uses_lanes());
     let base = paper();
     // Speeds, damping, friction, stiffness, dashpots, gravity and seeds differ between lanes;
-    // runs 0-3 and 6-7 share the default shape (a group of 4 and one of 2 padded to 4 lanes),
-    // run 4 has rolling resistance (plain path), run 5 another ball count (plain path, alone in
-    // its shape), run 8 another dashpot mode (its own shape: a group of one, plain).
+    // runs 0-4 and 6-7 share the default shape (a group of 4 and one of 3 padded to 4 lanes;
+    // run 4 has rolling resistance, which the lanes run too), run 5 another ball count (plain
+    // path, alone in its shape), run 8 another dashpot mode (its own shape: a group of one, plain).
     let configs = vec![
         MillConfig { speed_rpm: 200.0, ..base.clone() },
         MillConfig { speed_rpm: 500.0, local_damping: 0.0, viscous_normal: 0.3, viscous_shear: 0.1, seed: 2, ..base.clone() },
@@ -76,7 +76,7 @@ fn every_lane_equals_its_single_run_bit_for_bit() {
         single.run(seconds, interval).expect("stable");
         let mut out = out.expect("stable");
         assert_eq!(bits(&mut out), bits(&mut single), "run {k}");
-        let in_lanes = matches!(k, 0 | 1 | 2 | 3 | 6 | 7);
+        let in_lanes = matches!(k, 0 | 1 | 2 | 3 | 4 | 6 | 7);
         assert_eq!(out.lane_steps() > 0, in_lanes, "run {k}: {} lane steps", out.lane_steps());
         if in_lanes {
             // The settle (0.02 s) and the milling (0.03 s), all at dt = 2.5e-7 s.
@@ -131,6 +131,95 @@ fn a_lane_that_fails_leaves_its_group_to_the_plain_path_with_its_own_error() {
     let single_error = single.run(0.01, 1e-3).expect_err("fails alone too");
     assert_eq!(format!("{:?}", outcomes[1].as_ref().unwrap_err()), format!("{single_error:?}"));
     for k in [0, 2] {
+        assert!(outcomes[k].is_ok());
+        assert_eq!(mills[k].lane_steps(), 0, "run {k} ran the plain path");
+        assert_eq!(bits(&mut mills[k]), bits(&mut alone(&configs[k], 0.01, 1e-3, false)), "run {k}");
+    }
+}
+
+/// Rolling resistance (mu_r), air drag (C_d) and charge damping (1/s) of run `k` of the
+/// effects tests: each effect on in some runs and off in others, at other values, alone or
+/// together (runs 1 and 6 have none).
+fn effects(k: usize) -> (f64, f64, f64) {
+    [
+        (0.05, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        (0.0, 800.0, 0.0),
+        (0.0, 0.0, 50.0),
+        (0.02, 1600.0, 25.0),
+        (0.1, 0.0, 100.0),
+        (0.0, 0.0, 0.0),
+        (0.05, 400.0, 10.0),
+    ][k]
+}
+
+fn with_effects(cfg: MillConfig, k: usize) -> MillConfig {
+    let (rolling_friction, air_drag_cd, charge_damping) = effects(k);
+    MillConfig { rolling_friction, air_drag_cd, charge_damping, ..cfg }
+}
+
+#[test]
+fn lanes_with_rolling_resistance_air_drag_and_charge_damping_equal_single_runs_bit_for_bit() {
+    allow_lanes(true);
+    // Eight runs of the paper's mill (other speeds, damping, friction and seeds), the three
+    // effects mixed between the lanes: two groups of four, settled and milled in lanes.
+    let base = paper();
+    let configs: Vec<MillConfig> = (0..8)
+        .map(|k| {
+            let speed_rpm = 200.0 + 50.0 * k as f64;
+            let local_damping = if k % 3 == 0 { 0.0 } else { base.local_damping };
+            with_effects(
+                MillConfig { speed_rpm, local_damping, ball_friction: 0.1 + 0.05 * k as f64, seed: 1 + k as u64, ..base.clone() },
+                k,
+            )
+        })
+        .collect();
+    let prepare = |k: usize, m: &mut Mill| m.set_keep_impact_log(k == 4);
+    let (seconds, interval) = (0.03, 1e-3);
+    let batch = run_batch_with(&configs, seconds, interval, 2, prepare);
+    for (k, (cfg, out)) in configs.iter().zip(batch).enumerate() {
+        let mut out = out.expect("stable");
+        let mut single = alone(cfg, seconds, interval, k == 4);
+        assert_eq!(bits(&mut out), bits(&mut single), "run {k}");
+        // The settle (0.02 s) and the milling (0.03 s), all at dt = 2.5e-7 s, in lanes.
+        assert_eq!(out.lane_steps(), 200_000, "run {k}");
+        // Each effect took energy where it is on, and only there.
+        let (rolling, drag, charge) = effects(k);
+        let ledger = out.ledger();
+        assert_eq!(ledger[Term::Rolling] > 0.0, rolling > 0.0, "run {k}: {ledger:?}");
+        assert_eq!(ledger[Term::AirDrag] > 0.0, drag > 0.0, "run {k}: {ledger:?}");
+        assert_eq!(ledger[Term::ChargeDamping] > 0.0, charge > 0.0, "run {k}: {ledger:?}");
+        for (term, on) in [(Term::Rolling, rolling), (Term::AirDrag, drag), (Term::ChargeDamping, charge)] {
+            if on == 0.0 {
+                assert_eq!(ledger[term], 0.0, "run {k}: {term:?}");
+            }
+        }
+        // The energy ledger closes on every lane: a residual within 1 % of the wall's work.
+        assert!(ledger.residual().abs() < 0.01 * ledger[Term::WallWork].abs(), "run {k}: {ledger:?}");
+    }
+}
+
+#[test]
+fn a_failing_lane_with_the_effects_on_leaves_its_group_to_the_plain_path() {
+    // As above, with rolling resistance, air drag and charge damping mixed between the lanes:
+    // run 1's first impact overlaps too far, and the group runs each mill alone from its start.
+    let base = MillConfig { settle_seconds: 0.0, ..paper() };
+    let configs: Vec<MillConfig> = (0..4)
+        .map(|k| {
+            let cfg = MillConfig { seed: 1 + k as u64, speed_rpm: 250.0 + 100.0 * k as f64, ..base.clone() };
+            let cfg = if k == 1 { MillConfig { max_overlap_fraction: 1e-4, ..cfg } } else { cfg };
+            with_effects(cfg, [4, 5, 0, 3][k])
+        })
+        .collect();
+    let mut mills: Vec<Mill> = configs.iter().map(|c| Mill::new(c.clone()).expect("valid")).collect();
+    let mut refs: Vec<&mut Mill> = mills.iter_mut().collect();
+    assert!(settle_in_lanes(&mut refs).iter().all(|r| r.is_ok()), "no settle: nothing can fail");
+    let outcomes = run_in_lanes(&mut refs, 0.01, 1e-3);
+    let Err(Error::Unstable { what, .. }) = &outcomes[1] else { panic!("run 1 fails: {:?}", outcomes[1]) };
+    assert!(what.contains("overlap"), "{what}");
+    let single_error = Mill::new(configs[1].clone()).expect("valid").run(0.01, 1e-3).expect_err("fails alone too");
+    assert_eq!(format!("{:?}", outcomes[1].as_ref().unwrap_err()), format!("{single_error:?}"));
+    for k in [0, 2, 3] {
         assert!(outcomes[k].is_ok());
         assert_eq!(mills[k].lane_steps(), 0, "run {k} ran the plain path");
         assert_eq!(bits(&mut mills[k]), bits(&mut alone(&configs[k], 0.01, 1e-3, false)), "run {k}");
