@@ -5,10 +5,14 @@
 //! in `PLANETMILL_ROUNDS` (default 5) interleaved rounds. Prints the medians in mill-steps per
 //! second of wall time and of the thread's CPU time (Linux: `/proc/thread-self/schedstat`, so
 //! that time spent waiting for a core on a loaded machine does not count), the median of the
-//! rounds' own ratios, and checks that both give the same ledgers bit for bit.
+//! rounds' own ratios, and checks that both give the same ledgers bit for bit. With
+//! `PLANETMILL_LANES_EFFECTS=1` the mills have rolling resistance, air drag and charge damping,
+//! mixed between them (mill k: mu_r 0.05, 0, 0.02, 0.1; C_d 0, 800, 0, 1600; charge damping 0,
+//! 0, 25, 50 1/s, repeating), the loop's design families for those effects.
 //!
 //!     cargo build --release --example profile_lanes
 //!     target/release/examples/profile_lanes
+//!     PLANETMILL_LANES_EFFECTS=1 target/release/examples/profile_lanes
 //!     valgrind --tool=callgrind --toggle-collect='*measure*' target/release/examples/profile_lanes
 
 use planetmill::lanes::run_in_lanes;
@@ -62,11 +66,17 @@ fn main() {
     let k = setting("PLANETMILL_LANES_K", 4) as usize;
     let steps = setting("PLANETMILL_PROFILE_STEPS", 100_000);
     let rounds = setting("PLANETMILL_ROUNDS", 5);
+    let effects = setting("PLANETMILL_LANES_EFFECTS", 0) != 0;
     let dt = 2.5e-7;
     let start: Vec<Mill> = (0..k)
         .map(|i| {
             let speed = 200.0 + 300.0 * i as f64 / (k.max(2) - 1) as f64;
-            let cfg = MillConfig { speed_rpm: speed, seed: 1 + i as u64, settle_seconds: 0.01, dt: Some(dt), ..MillConfig::default() };
+            let mut cfg = MillConfig { speed_rpm: speed, seed: 1 + i as u64, settle_seconds: 0.01, dt: Some(dt), ..MillConfig::default() };
+            if effects {
+                cfg.rolling_friction = [0.05, 0.0, 0.02, 0.1][i % 4];
+                cfg.air_drag_cd = [0.0, 800.0, 0.0, 1600.0][i % 4];
+                cfg.charge_damping = [0.0, 0.0, 25.0, 50.0][i % 4];
+            }
             let mut mill = Mill::new(cfg).expect("valid");
             mill.run(0.01, 0.0).expect("stable");
             mill
@@ -96,7 +106,8 @@ fn main() {
     let lane_steps: u64 = in_lanes.iter().map(|m| m.lane_steps()).sum();
     assert_eq!(lane_steps, k as u64 / 4 * 4 * steps, "the groups of 4 ran in lanes");
     println!(
-        "K={k}, {steps} steps each, {rounds} rounds: lanes {:.3} M mill-steps/s, one after the other {:.3} M (ratio {:.2}); rounds lanes {:?}, plain {:?}; ledgers equal bit for bit: {same}",
+        "K={k}{}, {steps} steps each, {rounds} rounds: lanes {:.3} M mill-steps/s, one after the other {:.3} M (ratio {:.2}); rounds lanes {:?}, plain {:?}; ledgers equal bit for bit: {same}",
+        if effects { " (rolling, drag, charge damping mixed)" } else { "" },
         l / 1e6,
         p / 1e6,
         l / p,

@@ -438,19 +438,21 @@ impl<W: Wide> Settings<W> {
                 m.step_params(m.cfg.local_damping, 0.0, laws)
             }
         });
-        let lanes_of_params = |f: &dyn Fn(&StepParams) -> f64| gather(params.each_ref().map(f));
+        // Each lane's settings are its mill's own (BodyParams::of, StepParams::rolling), in lanes.
+        let bodies = params.map(|p| BodyParams::of(&p));
+        let of_bodies = |f: &dyn Fn(&BodyParams) -> f64| gather(bodies.each_ref().map(f));
         let body = BodyParams {
-            dt: splat::<W>(params[0].dt),
-            weight: lanes_of_params(&|p| p.mass * p.gravity),
-            alpha: lanes_of_params(&|p| p.alpha),
-            kick_v: lanes_of_params(&|p| (1.0 / p.mass) * p.dt),
-            kick_w: lanes_of_params(&|p| (1.0 / p.inertia) * p.dt),
-            spin_drag: lanes_of_params(&|p| p.drag_rate * p.inertia),
-            has_spin_drag: params.iter().any(|p| p.drag_rate > 0.0),
-            drag_factor: lanes_of_params(&|p| p.drag_factor),
-            charge_rate: lanes_of_params(&|p| p.charge_rate),
-            body_forces: W::mask(params.each_ref().map(|p| p.has_body_forces())),
-            has_body_forces: params.iter().any(|p| p.has_body_forces()),
+            dt: of_bodies(&|b| b.dt),
+            weight: of_bodies(&|b| b.weight),
+            alpha: of_bodies(&|b| b.alpha),
+            kick_v: of_bodies(&|b| b.kick_v),
+            kick_w: of_bodies(&|b| b.kick_w),
+            spin_drag: of_bodies(&|b| b.spin_drag),
+            has_spin_drag: bodies.iter().any(|b| b.has_spin_drag),
+            drag_factor: of_bodies(&|b| b.drag_factor),
+            charge_rate: of_bodies(&|b| b.charge_rate),
+            body_forces: W::mask(bodies.map(|b| b.body_forces)),
+            has_body_forces: bodies.iter().any(|b| b.has_body_forces),
             bowl: BowlFrame { centre: Vector3::zeros(), velocity: Vector3::zeros(), spin: W::splat(0.0) },
         };
         let rolling = params.map(|p| p.rolling());
@@ -465,7 +467,7 @@ impl<W: Wide> Settings<W> {
             law_ball_ball: law_lanes(params.map(|p| p.laws.ball_ball)),
             law_ball_wall: law_lanes(params.map(|p| p.laws.ball_wall)),
             motion: std::array::from_fn(|l| mills[source(l, k)].motion),
-            weight: lanes_of_params(&|p| -p.mass * p.gravity),
+            weight: gather(params.map(|p| -p.mass * p.gravity)),
             body,
             params,
         }
