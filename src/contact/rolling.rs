@@ -11,7 +11,10 @@ use simba::simd::{SimdBool, SimdValue};
 /// The torque is capped at I* |omega_rel| / dt (I* the reduced moment of inertia) so that it
 /// stops the relative rotation instead of reversing it within one step, the usual cure for
 /// the model's chatter at rest. Zero where the spin or mu_r is zero (lane by lane).
-#[inline]
+///
+/// Forced inline: the lanes' AVX2 copy then keeps it in AVX registers (left out of line, it is
+/// compiled without AVX and each of its lane operations becomes a call).
+#[inline(always)]
 pub fn rolling_torque<T: Lane>(mu_r: T, r_eff: T, fn_spring: T, omega_rel: &Vector3<T>, inertia_red: T, dt: T) -> Vector3<T> {
     let zero = T::zero();
     let w = omega_rel.norm();
