@@ -87,18 +87,29 @@ fn bench_batch(c: &mut Criterion) {
 
 /// The batch path per lane width: K paper mills (different seeds and speeds) settled 10 ms and
 /// milled 10 ms by one `run_batch` on one thread, mills one at a time (`lanes1`) or four in the
-/// lanes of one group (`lanes4`, `planetmill::lanes`; the same results bit for bit).
+/// lanes of one group (`lanes4`, `planetmill::lanes`; the same results bit for bit);
+/// `_effects`: rolling resistance, air drag and charge damping mixed between the mills.
 fn bench_batch_lanes(c: &mut Criterion) {
     let mut group = c.benchmark_group("batch_lanes");
     group.sample_size(10).measurement_time(Duration::from_secs(10));
-    for k in [4usize, 8] {
+    for (k, effects) in [(4usize, false), (8, false), (4, true)] {
         let configs: Vec<MillConfig> = (0..k)
-            .map(|i| MillConfig { settle_seconds: 0.01, seed: 1 + i as u64, speed_rpm: 200.0 + 40.0 * i as f64, ..MillConfig::default() })
+            .map(|i| {
+                let cfg =
+                    MillConfig { settle_seconds: 0.01, seed: 1 + i as u64, speed_rpm: 200.0 + 40.0 * i as f64, ..MillConfig::default() };
+                if !effects {
+                    return cfg;
+                }
+                let (rolling_friction, air_drag_cd, charge_damping) =
+                    [(0.05, 0.0, 0.0), (0.0, 800.0, 0.0), (0.02, 0.0, 25.0), (0.1, 1600.0, 50.0)][i % 4];
+                MillConfig { rolling_friction, air_drag_cd, charge_damping, ..cfg }
+            })
             .collect();
         let steps_each = (0.02 / configs[0].dt()).round() as u64;
         group.throughput(Throughput::Elements(k as u64 * steps_each));
         for width in [1usize, 4] {
-            group.bench_with_input(BenchmarkId::new(format!("lanes{width}"), k), &k, |b, _| {
+            let name = format!("lanes{width}{}", if effects { "_effects" } else { "" });
+            group.bench_with_input(BenchmarkId::new(name, k), &k, |b, _| {
                 let before = planetmill::uses_lanes();
                 planetmill::allow_lanes(width > 1);
                 b.iter(|| {
