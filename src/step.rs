@@ -1304,6 +1304,96 @@ mod tests {
     }
 
     #[test]
+    fn body_forces_in_some_lanes_only_leave_the_others_bit_for_bit_as_without() {
+        // Four lanes: no body forces, air drag, charge damping, both. The balls carry -0.0
+        // force components and spins, moving against a bowl in motion, so that adding a lane's
+        // zero drag (+0.0 here) would turn them into +0.0: each lane must equal its own f64
+        // update, ledger terms included.
+        use crate::f64x4::{F64x4, M64x4};
+        let lanes: [StepParams; 4] = std::array::from_fn(|l| {
+            let mut p = params(0.3 * l as f64, [0.0, 0.0, 0.5, 0.2][l]);
+            p.drag_factor = [0.0, 0.01, 0.0, 0.02][l];
+            p.bowl.velocity = Vec3::new(1.0 + l as f64, -0.5, 0.25);
+            p.bowl.spin = 3.0 * l as f64;
+            p
+        });
+        let n = 3;
+        let x0: Vec<Vec3> = (0..n).map(|k| Vec3::new(0.01 * k as f64, -0.02, 0.3)).collect();
+        let v0: Vec<Vec3> = (0..n).map(|k| Vec3::new(-0.0, 0.5 * k as f64 - 0.7, -0.0)).collect();
+        let f0: Vec<Vec3> = (0..n).map(|k| Vec3::new(-0.0, -0.0, -M * G + k as f64)).collect();
+        let t0: Vec<Vec3> = (0..n).map(|_| Vec3::new(-0.0, 0.0, -0.0)).collect();
+        // Each lane alone in f64.
+        let single: Vec<(Vec<Vec3>, Vec<Vec3>, Vec<Vec3>, StepSums)> = lanes
+            .iter()
+            .map(|p| {
+                let (mut x, mut v, mut w) = (x0.clone(), v0.clone(), t0.clone());
+                let (mut force, mut torque) = (f0.clone(), t0.clone());
+                let (mut v_mid, mut w_mid, mut terms) = (vec![Vec3::zeros(); n], vec![Vec3::zeros(); n], vec![BallTerms::default(); n]);
+                let run = BallRun {
+                    force: &mut force,
+                    torque: &mut torque,
+                    x: &mut x,
+                    v: &mut v,
+                    w: &mut w,
+                    v_mid: &mut v_mid,
+                    w_mid: &mut w_mid,
+                    terms: &mut terms,
+                };
+                advance_balls(&BodyParams::of(p), run, &mut BodyScratch::default()).unwrap();
+                let mut sums = StepSums::default();
+                add_ball_terms(p, &terms, &mut sums);
+                (force, v, x, sums)
+            })
+            .collect();
+        // The four in lanes.
+        let b: [BodyParams; 4] = lanes.each_ref().map(BodyParams::of);
+        let g = |f: &dyn Fn(&BodyParams) -> f64| F64x4(b.each_ref().map(f));
+        let g3 = |v: [Vec3; 4]| Vector3::new(F64x4(v.map(|c| c.x)), F64x4(v.map(|c| c.y)), F64x4(v.map(|c| c.z)));
+        let body = BodyParams {
+            dt: g(&|b| b.dt),
+            weight: g(&|b| b.weight),
+            alpha: g(&|b| b.alpha),
+            kick_v: g(&|b| b.kick_v),
+            kick_w: g(&|b| b.kick_w),
+            spin_drag: g(&|b| b.spin_drag),
+            has_spin_drag: false,
+            drag_factor: g(&|b| b.drag_factor),
+            charge_rate: g(&|b| b.charge_rate),
+            body_forces: M64x4::from(b.map(|b| b.body_forces)),
+            has_body_forces: true,
+            bowl: BowlFrame { centre: g3(b.map(|b| b.bowl.centre)), velocity: g3(b.map(|b| b.bowl.velocity)), spin: g(&|b| b.bowl.spin) },
+        };
+        let wide = |v: &[Vec3]| -> Vec<Vector3<F64x4>> { v.iter().map(|c| g3([*c; 4])).collect() };
+        let (mut x, mut v, mut w) = (wide(&x0), wide(&v0), wide(&t0));
+        let (mut force, mut torque) = (wide(&f0), wide(&t0));
+        let (mut v_mid, mut w_mid, mut terms) = (wide(&t0), wide(&t0), vec![BallTerms::<F64x4>::default(); n]);
+        let run = BallRun {
+            force: &mut force,
+            torque: &mut torque,
+            x: &mut x,
+            v: &mut v,
+            w: &mut w,
+            v_mid: &mut v_mid,
+            w_mid: &mut w_mid,
+            terms: &mut terms,
+        };
+        advance_balls(&body, run, &mut BodyScratch::default()).unwrap();
+        let mut sums = StepSums::<F64x4>::default();
+        add_ball_energy(body.body_forces, &terms, &mut sums);
+        let bits = |v: &[Vec3]| -> Vec<u64> { v.iter().flat_map(|c| c.iter().map(|x| x.to_bits()).collect::<Vec<_>>()).collect() };
+        let lane = |v: &[Vector3<F64x4>], l: usize| -> Vec<Vec3> { v.iter().map(|c| Vec3::new(c.x.0[l], c.y.0[l], c.z.0[l])).collect() };
+        for (l, (f1, v1, x1, s1)) in single.iter().enumerate() {
+            assert_eq!(bits(&lane(&force, l)), bits(f1), "force, lane {l}");
+            assert_eq!(bits(&lane(&v, l)), bits(v1), "velocity, lane {l}");
+            assert_eq!(bits(&lane(&x, l)), bits(x1), "position, lane {l}");
+            let energy: Vec<u64> = sums.energy.0.iter().map(|t| t.0[l].to_bits()).collect();
+            assert_eq!(energy, s1.energy.0.map(f64::to_bits).to_vec(), "ledger terms, lane {l}");
+        }
+        // The -0.0 components of lane 0 (no body forces) are still -0.0 after the update.
+        assert!(single[0].1[0].x.is_sign_negative() && single[0].1[0].x == 0.0);
+    }
+
+    #[test]
     fn blocks_do_not_change_a_ball_and_the_first_bad_ball_is_named() {
         // 150 balls span three blocks of 64; each ball's update depends on itself only, so the
         // threaded step's chunks (whose blocks start elsewhere) give the same bits.
