@@ -1323,7 +1323,9 @@ mod tests {
         let f0: Vec<Vec3> = (0..n).map(|k| Vec3::new(-0.0, -0.0, -M * G + k as f64)).collect();
         let t0: Vec<Vec3> = (0..n).map(|_| Vec3::new(-0.0, 0.0, -0.0)).collect();
         // Each lane alone in f64.
-        let single: Vec<(Vec<Vec3>, Vec<Vec3>, Vec<Vec3>, StepSums)> = lanes
+        // Per lane: force, velocity and position after the update, and the step's sums.
+        type Update = (Vec<Vec3>, Vec<Vec3>, Vec<Vec3>, StepSums);
+        let single: Vec<Update> = lanes
             .iter()
             .map(|p| {
                 let (mut x, mut v, mut w) = (x0.clone(), v0.clone(), t0.clone());
@@ -1391,6 +1393,87 @@ mod tests {
         }
         // The -0.0 components of lane 0 (no body forces) are still -0.0 after the update.
         assert!(single[0].1[0].x.is_sign_negative() && single[0].1[0].x == 0.0);
+    }
+
+    #[test]
+    fn rolling_torque_in_some_lanes_only_leaves_the_others_bit_for_bit_as_without() {
+        // A ball-ball and a ball-wall contact whose forces add -0.0 to torques of -0.0; the
+        // rolling torque is on in lanes 0 and 2 only (zero in the others, where adding its
+        // +0.0 would make +0.0): each lane must equal the f64 scatter with its own setting.
+        use crate::f64x4::{F64x4, M64x4};
+        let on = [true, false, true, false];
+        let rolling: [Vec3; 4] = std::array::from_fn(|l| if on[l] { Vec3::new(0.1 * (l + 1) as f64, -0.2, 0.3) } else { Vec3::zeros() });
+        let pc = |r: Vec3| PairContact {
+            a: 0,
+            b: 1,
+            lever_a: Vec3::new(1.0, 1.0, -1.0),
+            lever_b: Vec3::new(-1.0, -1.0, 1.0),
+            force: Vec3::new(-0.0, -0.0, -0.0),
+            rolling: r,
+            ..PairContact::default()
+        };
+        let touch = WallTouch { lever_a: Vec3::new(1.0, 1.0, -1.0), ..WallTouch::default() };
+        let law = ContactForces { force: Vec3::new(-0.0, -0.0, -0.0), ..ContactForces::default() };
+        let extras = |r: Vec3| WallExtras { work: [0.0, if r == Vec3::zeros() { 0.0 } else { -0.5 }], rolling: r };
+        let single: Vec<(Vec<Vec3>, f64)> = (0..4)
+            .map(|l| {
+                let (mut force, mut torque) = (vec![Vec3::zeros(); 2], vec![Vec3::new(-0.0, -0.0, -0.0); 2]);
+                let mut sums = StepSums::default();
+                scatter_pair(&pc(rolling[l]), true, &mut force, &mut torque, on[l], &mut sums);
+                scatter_wall(1, true, &touch, &law, &extras(rolling[l]), &mut force, &mut torque, on[l], &mut sums);
+                (torque, sums.energy[Term::WallWork])
+            })
+            .collect();
+        let g3 = |v: [Vec3; 4]| Vector3::new(F64x4(v.map(|c| c.x)), F64x4(v.map(|c| c.y)), F64x4(v.map(|c| c.z)));
+        let s3 = |v: Vec3| g3([v; 4]);
+        let z = F64x4([0.0; 4]);
+        let wide_pc = PairContact {
+            slot: 0,
+            a: 0,
+            b: 1,
+            lever_a: s3(pc(Vec3::zeros()).lever_a),
+            lever_b: s3(pc(Vec3::zeros()).lever_b),
+            force: s3(law.force),
+            rolling: g3(rolling),
+            dashpot_normal: s3(Vec3::zeros()),
+            dashpot_shear: s3(Vec3::zeros()),
+            friction: z,
+            strain: z,
+            dissipation: [z; 3],
+        };
+        let wide_touch = WallTouch {
+            normal: s3(touch.normal),
+            overlap: z,
+            lever_a: s3(touch.lever_a),
+            wall_velocity: s3(touch.wall_velocity),
+            v_rel: s3(touch.v_rel),
+        };
+        let wide_law = ContactForces {
+            force: s3(law.force),
+            dashpot_normal: s3(Vec3::zeros()),
+            dashpot_shear: s3(Vec3::zeros()),
+            normal_spring: z,
+            normal_total: z,
+            sliding: M64x4::from([false; 4]),
+            strain_energy: z,
+            friction: z,
+        };
+        let e: [WallExtras; 4] = rolling.map(extras);
+        let wide_extras = WallExtras { work: [z, F64x4(e.map(|e| e.work[1]))], rolling: g3(rolling) };
+        let (mut force, mut torque) = (vec![s3(Vec3::zeros()); 2], vec![s3(Vec3::new(-0.0, -0.0, -0.0)); 2]);
+        let mut sums = StepSums::<F64x4>::default();
+        let (all, rolls) = (M64x4::from([true; 4]), M64x4::from(on));
+        scatter_pair(&wide_pc, all, &mut force, &mut torque, rolls, &mut sums);
+        scatter_wall(1, all, &wide_touch, &wide_law, &wide_extras, &mut force, &mut torque, rolls, &mut sums);
+        for (l, (t1, work)) in single.iter().enumerate() {
+            for b in 0..2 {
+                let lane = [torque[b].x.0[l], torque[b].y.0[l], torque[b].z.0[l]].map(f64::to_bits);
+                assert_eq!(lane, [t1[b].x, t1[b].y, t1[b].z].map(f64::to_bits), "torque on ball {b}, lane {l}");
+            }
+            assert_eq!(sums.energy[Term::WallWork].0[l].to_bits(), work.to_bits(), "wall work, lane {l}");
+        }
+        // A -0.0 the contact left in a lane without rolling resistance is still there.
+        assert!(single[1].0[0].x == 0.0 && single[1].0[0].x.is_sign_negative());
     }
 
     #[test]
