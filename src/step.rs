@@ -63,6 +63,55 @@ impl<L> StepParams<L> {
     pub fn has_body_forces(&self) -> bool {
         self.drag_factor > 0.0 || self.charge_rate > 0.0
     }
+
+    /// What the rolling torque needs of the step's settings.
+    #[inline(always)]
+    pub fn rolling(&self) -> Rolling {
+        let mu_r = self.rolling_friction;
+        Rolling { mu_r, on: mu_r > 0.0, radius: self.radius, inertia: self.inertia, dt: self.dt }
+    }
+}
+
+/// The rolling resistance of a step (`T` = f64, or one mill per lane): the CDT torque
+/// ([`rolling_torque`]) of ball-ball and ball-wall contacts, where mu_r > 0 (`on`; for f64 a
+/// bool). Where it is off the torque is zero, and the scatters add neither it nor the wall's
+/// work against it (`on` is their mask), as a mill without rolling resistance does.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Rolling<T: Lane = f64> {
+    pub mu_r: T,
+    pub on: T::SimdBool,
+    /// Ball radius [m] and moment of inertia [kg m^2] (a ball-ball contact's effective radius
+    /// and reduced inertia are half of them).
+    pub radius: T,
+    pub inertia: T,
+    pub dt: T,
+}
+
+impl<T: Lane> Rolling<T> {
+    /// The rolling torque on ball a of a ball-ball contact with spring normal force
+    /// `normal_spring`, spins `w_a` and `w_b`.
+    #[inline(always)]
+    pub fn pair(&self, normal_spring: T, w_a: &Vector3<T>, w_b: &Vector3<T>) -> Vector3<T> {
+        if !self.on.any() {
+            return Vector3::zeros();
+        }
+        let half = splat::<T>(0.5);
+        rolling_torque(self.mu_r, half * self.radius, normal_spring, &(w_a - w_b), half * self.inertia, self.dt)
+    }
+
+    /// The rolling torque on a ball of spin `w` touching a wall of the bowl turning at `spin`
+    /// (about z), and the wall's work against it this step.
+    #[inline(always)]
+    pub fn wall(&self, normal_spring: T, w: &Vector3<T>, spin: T) -> (Vector3<T>, T) {
+        let zero = T::zero();
+        if !self.on.any() {
+            return (Vector3::zeros(), zero);
+        }
+        let omega_bowl = Vector3::new(zero, zero, spin);
+        let torque = rolling_torque(self.mu_r, self.radius, normal_spring, &(w - omega_bowl), self.inertia, self.dt);
+        // The wall turning at the bowl spin does work against the rolling torque.
+        (torque, torque.dot(&omega_bowl) * self.dt)
+    }
 }
 
 /// What a step added to the energy sums (ledger increments, and the strain energy now); `T` =
@@ -357,23 +406,37 @@ fn pair_finish<L: Law>(
     let (i, j) = (slot.i as usize, slot.j as usize);
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
-    let mut rolling = Vec3::zeros();
-    if p.rolling_friction > 0.0 {
-        rolling = rolling_torque(p.rolling_friction, 0.5 * p.radius, o.normal_spring, &(w[i] - w[j]), 0.5 * p.inertia, p.dt);
-    }
+    pair_record(&p.rolling(), k, i, j, t, o, &w[i], &w[j])
+}
+
+/// The record of ball-ball contact `slot` (balls `a` < `b`, spins `w_a`, `w_b`) after the
+/// contact law `o`, with its rolling torque (over f64 or lanes).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn pair_record<T: Lane>(
+    rolling: &Rolling<T>,
+    slot: usize,
+    a: usize,
+    b: usize,
+    t: &PairTouch<T>,
+    o: &ContactForces<T>,
+    w_a: &Vector3<T>,
+    w_b: &Vector3<T>,
+) -> PairContact<T> {
+    let zero = T::zero();
     PairContact {
-        slot: k as u32,
-        a: i as u32,
-        b: j as u32,
+        slot: slot as u32,
+        a: a as u32,
+        b: b as u32,
         lever_a: t.lever_a,
         lever_b: t.lever_b,
         force: o.force,
-        rolling,
+        rolling: rolling.pair(o.normal_spring, w_a, w_b),
         dashpot_normal: o.dashpot_normal,
         dashpot_shear: o.dashpot_shear,
         friction: o.friction,
         strain: o.strain_energy,
-        dissipation: [0.0; 3],
+        dissipation: [zero; 3],
     }
 }
 
@@ -471,15 +534,15 @@ fn wall_touch<L: Law>(
 fn wall_finish<L: Law>(p: &StepParams<L>, w: &[Vec3], i: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallExtras {
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
-    let mut work = [wall_work(t, o, p.dt), 0.0];
-    let mut rolling = Vec3::zeros();
-    if p.rolling_friction > 0.0 {
-        let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
-        rolling = rolling_torque(p.rolling_friction, p.radius, o.normal_spring, &(w[i] - omega_bowl), p.inertia, p.dt);
-        // The wall turning at the bowl spin does work against the rolling torque.
-        work[1] = rolling.dot(&omega_bowl) * p.dt;
-    }
-    WallExtras { work, rolling }
+    wall_extras(&p.rolling(), t, o, &w[i], p.bowl.spin)
+}
+
+/// What a ball-wall contact adds to the contact law's result `o` (over f64 or lanes): the
+/// wall's work, and the rolling torque on a ball of spin `w` in a bowl turning at `spin`.
+#[inline(always)]
+pub(crate) fn wall_extras<T: Lane>(rolling: &Rolling<T>, t: &WallTouch<T>, o: &ContactForces<T>, w: &Vector3<T>, spin: T) -> WallExtras<T> {
+    let (torque, rolling_work) = rolling.wall(o.normal_spring, w, spin);
+    WallExtras { work: [wall_work(t, o, rolling.dt), rolling_work], rolling: torque }
 }
 
 /// One ball-wall contact of one step, or `None` when the ball does not touch the wall.
@@ -586,9 +649,11 @@ pub(crate) struct BodyParams<T: Lane = f64> {
     /// Drag on the spins, rate x inertia [N m s] (settle only), and whether any lane has it.
     pub spin_drag: T,
     pub has_spin_drag: bool,
-    /// Air drag factor and charge damping rate x mass, and whether any lane has them.
+    /// Air drag factor and charge damping rate x mass, the lanes that have either
+    /// (`body_forces`; for f64 a bool), and whether any lane has them.
     pub drag_factor: T,
     pub charge_rate: T,
+    pub body_forces: T::SimdBool,
     pub has_body_forces: bool,
     pub bowl: BowlFrame<T>,
 }
@@ -607,6 +672,7 @@ impl BodyParams {
             has_spin_drag: p.drag_rate > 0.0,
             drag_factor: p.drag_factor,
             charge_rate: p.charge_rate,
+            body_forces: p.has_body_forces(),
             has_body_forces: p.has_body_forces(),
             bowl: p.bowl.frame(),
         }
@@ -649,7 +715,10 @@ pub(crate) fn advance_balls<T: Lane>(p: &BodyParams<T>, run: BallRun<'_, T>, scr
 }
 
 /// One block: body forces per ball, then local damping, kick and drift over the flat
-/// components of the block, then the per-ball energy terms.
+/// components of the block, then the per-ball energy terms. In lanes the body forces are
+/// added in the lanes that have them only (a select: the others' sums keep their bits, as a
+/// mill without body forces does not touch them), and so are their energy terms
+/// ([`add_ball_energy`]).
 #[inline(always)]
 fn advance_block<T: Lane>(p: &BodyParams<T>, b: BallRun<'_, T>, scratch: &mut BodyScratch<T>) -> Result<(), usize> {
     let BallRun { force, torque, x, v, w, v_mid, w_mid, terms } = b;
@@ -664,7 +733,7 @@ fn advance_block<T: Lane>(p: &BodyParams<T>, b: BallRun<'_, T>, scratch: &mut Bo
             let u = v[i] - medium[i];
             drag[i] = u * (-p.drag_factor * u.norm());
             charge[i] = u * (-p.charge_rate);
-            force[i] += drag[i] + charge[i];
+            add3_where(&mut force[i], p.body_forces, &(drag[i] + charge[i]));
         }
     }
     if p.has_spin_drag {
@@ -715,16 +784,18 @@ fn add_ball_terms<L: Law>(p: &StepParams<L>, terms: &[BallTerms], sums: &mut Ste
 }
 
 /// The balls' energy terms into the step's sums, in ball order (the ledger's part of
-/// [`add_ball_terms`], over f64 or lanes).
+/// [`add_ball_terms`], over f64 or lanes); the body forces' terms in the lanes of
+/// `body_forces` only.
 #[inline(always)]
-pub(crate) fn add_ball_energy<T: Lane>(body_forces: bool, terms: &[BallTerms<T>], sums: &mut StepSums<T>) {
+pub(crate) fn add_ball_energy<T: Lane>(body_forces: T::SimdBool, terms: &[BallTerms<T>], sums: &mut StepSums<T>) {
+    let any = body_forces.any();
     for term in terms {
         sums.energy[Term::GravityWork] -= term.gravity;
         sums.energy[Term::LocalDamping] -= term.local;
-        if body_forces {
-            sums.energy[Term::AirDrag] -= term.drag;
-            sums.energy[Term::ChargeDamping] -= term.charge;
-            sums.energy[Term::WallWork] += term.body_work;
+        if any {
+            sub_where(&mut sums.energy[Term::AirDrag], body_forces, term.drag);
+            sub_where(&mut sums.energy[Term::ChargeDamping], body_forces, term.charge);
+            add_where(&mut sums.energy[Term::WallWork], body_forces, term.body_work);
         }
     }
 }
@@ -734,6 +805,12 @@ pub(crate) fn add_ball_energy<T: Lane>(body_forces: bool, terms: &[BallTerms<T>]
 #[inline(always)]
 pub(crate) fn add_where<T: Lane>(acc: &mut T, mask: T::SimdBool, x: T) {
     *acc = (*acc + x).select(mask, *acc);
+}
+
+/// `acc -= x` in the lanes of `mask` (for f64 with `mask` true, plain `-=`).
+#[inline(always)]
+pub(crate) fn sub_where<T: Lane>(acc: &mut T, mask: T::SimdBool, x: T) {
+    *acc = (*acc - x).select(mask, *acc);
 }
 
 /// `acc += x` for vectors, in the lanes of `mask`.
@@ -749,14 +826,15 @@ fn sub3_where<T: Lane>(acc: &mut Vector3<T>, mask: T::SimdBool, x: &Vector3<T>) 
 }
 
 /// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain
-/// energy to the step's sums (in the lanes of `mask`).
+/// energy to the step's sums (in the lanes of `mask`; the rolling torque in those of `mask`
+/// and `rolling`, [`Rolling::on`]).
 #[inline(always)]
 pub(crate) fn scatter_pair<T: Lane>(
     pc: &PairContact<T>,
     mask: T::SimdBool,
     force: &mut [Vector3<T>],
     torque: &mut [Vector3<T>],
-    rolling: bool,
+    rolling: T::SimdBool,
     sums: &mut StepSums<T>,
 ) {
     let (i, j) = (pc.a as usize, pc.b as usize);
@@ -766,14 +844,16 @@ pub(crate) fn scatter_pair<T: Lane>(
     sub3_where(&mut force[j], mask, &pc.force);
     add3_where(&mut torque[i], mask, &cross(&pc.lever_a, &pc.force));
     sub3_where(&mut torque[j], mask, &cross(&pc.lever_b, &pc.force));
-    if rolling {
-        add3_where(&mut torque[i], mask, &pc.rolling);
-        sub3_where(&mut torque[j], mask, &pc.rolling);
+    if rolling.any() {
+        let rolls = mask & rolling;
+        add3_where(&mut torque[i], rolls, &pc.rolling);
+        sub3_where(&mut torque[j], rolls, &pc.rolling);
     }
 }
 
 /// Add a ball-wall contact's force and torque to its ball's sums, and its slip and strain
-/// energy and the wall's work to the step's sums (in the lanes of `mask`).
+/// energy and the wall's work to the step's sums (in the lanes of `mask`; the rolling torque
+/// and the wall's work against it in those of `mask` and `rolling`, [`Rolling::on`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn scatter_wall<T: Lane>(
@@ -784,7 +864,7 @@ pub(crate) fn scatter_wall<T: Lane>(
     e: &WallExtras<T>,
     force: &mut [Vector3<T>],
     torque: &mut [Vector3<T>],
-    rolling: bool,
+    rolling: T::SimdBool,
     sums: &mut StepSums<T>,
 ) {
     add_where(&mut sums.energy[Term::Friction], mask, o.friction);
@@ -792,9 +872,10 @@ pub(crate) fn scatter_wall<T: Lane>(
     add3_where(&mut force[i], mask, &o.force);
     add3_where(&mut torque[i], mask, &cross(&t.lever_a, &o.force));
     add_where(&mut sums.energy[Term::WallWork], mask, e.work[0]);
-    if rolling {
-        add3_where(&mut torque[i], mask, &e.rolling);
-        add_where(&mut sums.energy[Term::WallWork], mask, e.work[1]);
+    if rolling.any() {
+        let rolls = mask & rolling;
+        add3_where(&mut torque[i], rolls, &e.rolling);
+        add_where(&mut sums.energy[Term::WallWork], rolls, e.work[1]);
     }
 }
 
@@ -1220,6 +1301,179 @@ mod tests {
         assert!((sums.energy[Term::ChargeDamping] - rate * vm.dot(&v0) * DT).abs() < 1e-15);
         // The bowl is at rest: the charge's drive does no work.
         assert_eq!(sums.energy[Term::WallWork], 0.0);
+    }
+
+    #[test]
+    fn body_forces_in_some_lanes_only_leave_the_others_bit_for_bit_as_without() {
+        // Four lanes: no body forces, air drag, charge damping, both. The balls carry -0.0
+        // force components and spins, moving against a bowl in motion, so that adding a lane's
+        // zero drag (+0.0 here) would turn them into +0.0: each lane must equal its own f64
+        // update, ledger terms included.
+        use crate::f64x4::{F64x4, M64x4};
+        let lanes: [StepParams; 4] = std::array::from_fn(|l| {
+            let mut p = params(0.3 * l as f64, [0.0, 0.0, 0.5, 0.2][l]);
+            p.drag_factor = [0.0, 0.01, 0.0, 0.02][l];
+            p.bowl.velocity = Vec3::new(1.0 + l as f64, -0.5, 0.25);
+            p.bowl.spin = 3.0 * l as f64;
+            p
+        });
+        let n = 3;
+        let x0: Vec<Vec3> = (0..n).map(|k| Vec3::new(0.01 * k as f64, -0.02, 0.3)).collect();
+        let v0: Vec<Vec3> = (0..n).map(|k| Vec3::new(-0.0, 0.5 * k as f64 - 0.7, -0.0)).collect();
+        let f0: Vec<Vec3> = (0..n).map(|k| Vec3::new(-0.0, -0.0, -M * G + k as f64)).collect();
+        let t0: Vec<Vec3> = (0..n).map(|_| Vec3::new(-0.0, 0.0, -0.0)).collect();
+        // Each lane alone in f64.
+        // Per lane: force, velocity and position after the update, and the step's sums.
+        type Update = (Vec<Vec3>, Vec<Vec3>, Vec<Vec3>, StepSums);
+        let single: Vec<Update> = lanes
+            .iter()
+            .map(|p| {
+                let (mut x, mut v, mut w) = (x0.clone(), v0.clone(), t0.clone());
+                let (mut force, mut torque) = (f0.clone(), t0.clone());
+                let (mut v_mid, mut w_mid, mut terms) = (vec![Vec3::zeros(); n], vec![Vec3::zeros(); n], vec![BallTerms::default(); n]);
+                let run = BallRun {
+                    force: &mut force,
+                    torque: &mut torque,
+                    x: &mut x,
+                    v: &mut v,
+                    w: &mut w,
+                    v_mid: &mut v_mid,
+                    w_mid: &mut w_mid,
+                    terms: &mut terms,
+                };
+                advance_balls(&BodyParams::of(p), run, &mut BodyScratch::default()).unwrap();
+                let mut sums = StepSums::default();
+                add_ball_terms(p, &terms, &mut sums);
+                (force, v, x, sums)
+            })
+            .collect();
+        // The four in lanes.
+        let b: [BodyParams; 4] = lanes.each_ref().map(BodyParams::of);
+        let g = |f: &dyn Fn(&BodyParams) -> f64| F64x4(b.each_ref().map(f));
+        let g3 = |v: [Vec3; 4]| Vector3::new(F64x4(v.map(|c| c.x)), F64x4(v.map(|c| c.y)), F64x4(v.map(|c| c.z)));
+        let body = BodyParams {
+            dt: g(&|b| b.dt),
+            weight: g(&|b| b.weight),
+            alpha: g(&|b| b.alpha),
+            kick_v: g(&|b| b.kick_v),
+            kick_w: g(&|b| b.kick_w),
+            spin_drag: g(&|b| b.spin_drag),
+            has_spin_drag: false,
+            drag_factor: g(&|b| b.drag_factor),
+            charge_rate: g(&|b| b.charge_rate),
+            body_forces: M64x4::from(b.map(|b| b.body_forces)),
+            has_body_forces: true,
+            bowl: BowlFrame { centre: g3(b.map(|b| b.bowl.centre)), velocity: g3(b.map(|b| b.bowl.velocity)), spin: g(&|b| b.bowl.spin) },
+        };
+        let wide = |v: &[Vec3]| -> Vec<Vector3<F64x4>> { v.iter().map(|c| g3([*c; 4])).collect() };
+        let (mut x, mut v, mut w) = (wide(&x0), wide(&v0), wide(&t0));
+        let (mut force, mut torque) = (wide(&f0), wide(&t0));
+        let (mut v_mid, mut w_mid, mut terms) = (wide(&t0), wide(&t0), vec![BallTerms::<F64x4>::default(); n]);
+        let run = BallRun {
+            force: &mut force,
+            torque: &mut torque,
+            x: &mut x,
+            v: &mut v,
+            w: &mut w,
+            v_mid: &mut v_mid,
+            w_mid: &mut w_mid,
+            terms: &mut terms,
+        };
+        advance_balls(&body, run, &mut BodyScratch::default()).unwrap();
+        let mut sums = StepSums::<F64x4>::default();
+        add_ball_energy(body.body_forces, &terms, &mut sums);
+        let bits = |v: &[Vec3]| -> Vec<u64> { v.iter().flat_map(|c| c.iter().map(|x| x.to_bits()).collect::<Vec<_>>()).collect() };
+        let lane = |v: &[Vector3<F64x4>], l: usize| -> Vec<Vec3> { v.iter().map(|c| Vec3::new(c.x.0[l], c.y.0[l], c.z.0[l])).collect() };
+        for (l, (f1, v1, x1, s1)) in single.iter().enumerate() {
+            assert_eq!(bits(&lane(&force, l)), bits(f1), "force, lane {l}");
+            assert_eq!(bits(&lane(&v, l)), bits(v1), "velocity, lane {l}");
+            assert_eq!(bits(&lane(&x, l)), bits(x1), "position, lane {l}");
+            let energy: Vec<u64> = sums.energy.0.iter().map(|t| t.0[l].to_bits()).collect();
+            assert_eq!(energy, s1.energy.0.map(f64::to_bits).to_vec(), "ledger terms, lane {l}");
+        }
+        // The -0.0 components of lane 0 (no body forces) are still -0.0 after the update.
+        assert!(single[0].1[0].x.is_sign_negative() && single[0].1[0].x == 0.0);
+    }
+
+    #[test]
+    fn rolling_torque_in_some_lanes_only_leaves_the_others_bit_for_bit_as_without() {
+        // A ball-ball and a ball-wall contact whose forces add -0.0 to torques of -0.0; the
+        // rolling torque is on in lanes 0 and 2 only (zero in the others, where adding its
+        // +0.0 would make +0.0): each lane must equal the f64 scatter with its own setting.
+        use crate::f64x4::{F64x4, M64x4};
+        let on = [true, false, true, false];
+        let rolling: [Vec3; 4] = std::array::from_fn(|l| if on[l] { Vec3::new(0.1 * (l + 1) as f64, -0.2, 0.3) } else { Vec3::zeros() });
+        let pc = |r: Vec3| PairContact {
+            a: 0,
+            b: 1,
+            lever_a: Vec3::new(1.0, 1.0, -1.0),
+            lever_b: Vec3::new(-1.0, -1.0, 1.0),
+            force: Vec3::new(-0.0, -0.0, -0.0),
+            rolling: r,
+            ..PairContact::default()
+        };
+        let touch = WallTouch { lever_a: Vec3::new(1.0, 1.0, -1.0), ..WallTouch::default() };
+        let law = ContactForces { force: Vec3::new(-0.0, -0.0, -0.0), ..ContactForces::default() };
+        let extras = |r: Vec3| WallExtras { work: [0.0, if r == Vec3::zeros() { 0.0 } else { -0.5 }], rolling: r };
+        let single: Vec<(Vec<Vec3>, f64)> = (0..4)
+            .map(|l| {
+                let (mut force, mut torque) = (vec![Vec3::zeros(); 2], vec![Vec3::new(-0.0, -0.0, -0.0); 2]);
+                let mut sums = StepSums::default();
+                scatter_pair(&pc(rolling[l]), true, &mut force, &mut torque, on[l], &mut sums);
+                scatter_wall(1, true, &touch, &law, &extras(rolling[l]), &mut force, &mut torque, on[l], &mut sums);
+                (torque, sums.energy[Term::WallWork])
+            })
+            .collect();
+        let g3 = |v: [Vec3; 4]| Vector3::new(F64x4(v.map(|c| c.x)), F64x4(v.map(|c| c.y)), F64x4(v.map(|c| c.z)));
+        let s3 = |v: Vec3| g3([v; 4]);
+        let z = F64x4([0.0; 4]);
+        let wide_pc = PairContact {
+            slot: 0,
+            a: 0,
+            b: 1,
+            lever_a: s3(pc(Vec3::zeros()).lever_a),
+            lever_b: s3(pc(Vec3::zeros()).lever_b),
+            force: s3(law.force),
+            rolling: g3(rolling),
+            dashpot_normal: s3(Vec3::zeros()),
+            dashpot_shear: s3(Vec3::zeros()),
+            friction: z,
+            strain: z,
+            dissipation: [z; 3],
+        };
+        let wide_touch = WallTouch {
+            normal: s3(touch.normal),
+            overlap: z,
+            lever_a: s3(touch.lever_a),
+            wall_velocity: s3(touch.wall_velocity),
+            v_rel: s3(touch.v_rel),
+        };
+        let wide_law = ContactForces {
+            force: s3(law.force),
+            dashpot_normal: s3(Vec3::zeros()),
+            dashpot_shear: s3(Vec3::zeros()),
+            normal_spring: z,
+            normal_total: z,
+            sliding: M64x4::from([false; 4]),
+            strain_energy: z,
+            friction: z,
+        };
+        let e: [WallExtras; 4] = rolling.map(extras);
+        let wide_extras = WallExtras { work: [z, F64x4(e.map(|e| e.work[1]))], rolling: g3(rolling) };
+        let (mut force, mut torque) = (vec![s3(Vec3::zeros()); 2], vec![s3(Vec3::new(-0.0, -0.0, -0.0)); 2]);
+        let mut sums = StepSums::<F64x4>::default();
+        let (all, rolls) = (M64x4::from([true; 4]), M64x4::from(on));
+        scatter_pair(&wide_pc, all, &mut force, &mut torque, rolls, &mut sums);
+        scatter_wall(1, all, &wide_touch, &wide_law, &wide_extras, &mut force, &mut torque, rolls, &mut sums);
+        for (l, (t1, work)) in single.iter().enumerate() {
+            for b in 0..2 {
+                let lane = [torque[b].x.0[l], torque[b].y.0[l], torque[b].z.0[l]].map(f64::to_bits);
+                assert_eq!(lane, [t1[b].x, t1[b].y, t1[b].z].map(f64::to_bits), "torque on ball {b}, lane {l}");
+            }
+            assert_eq!(sums.energy[Term::WallWork].0[l].to_bits(), work.to_bits(), "wall work, lane {l}");
+        }
+        // A -0.0 the contact left in a lane without rolling resistance is still there.
+        assert!(single[1].0[0].x == 0.0 && single[1].0[0].x.is_sign_negative());
     }
 
     #[test]
