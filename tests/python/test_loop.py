@@ -26,7 +26,10 @@ BASE = MillConfig(settle_seconds=0.05)
 TRUTH = BASE.with_(viscous_normal=0.3, viscous_shear=0.3)
 #: CI settings: one run per design point (short runs cannot reach SEM < sd / 3 anyway; the
 #: surfaces carry the points' real errors), truth runs replicated up to 3 seeds.
-LOOP_KW = {"max_replicas": 1, "progress": False, "premill_seconds": 0.0}
+#: The verdict tests run directly only the models a step tests: every candidate's direct runs
+#: change no verdict (the same seeds give the same runs either way) and cost ~20 % more runs;
+#: test_loop_fast.py checks the per-candidate table.
+LOOP_KW = {"max_replicas": 1, "progress": False, "premill_seconds": 0.0, "direct_every_candidate": False}
 #: The LIGGGHTS data continue planetmill's milled charge: so do the design runs compared with them.
 LIGGGHTS_KW = {**LOOP_KW, "premill_seconds": PREMILL_SECONDS}
 

@@ -10,7 +10,11 @@ import math
 
 import pytest
 from planetmill.loop import run_loop
-from test_loop import BASE, LOOP_KW, SECONDS, assert_intervals_physical, data_for
+from test_loop import BASE, SECONDS, assert_intervals_physical, data_for
+from test_loop import LOOP_KW as SLOW_KW
+
+#: Every scorable candidate run directly, as a user's loop does by default.
+LOOP_KW = {**SLOW_KW, "direct_every_candidate": True}
 
 
 def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
@@ -59,6 +63,13 @@ def test_null_data_on_a_small_design_give_none(store):
     d = j["direct_runs"]
     assert [t["effect"] for t in d["candidates"]] == ["drive_train"]
     assert ("final" in d) == bool(d["steps"]) and all(not st["confirmed"] for st in d["steps"])
+    # --direct-steps-only: only the models a step tested are run directly (the same seeds, so
+    # the same rows), and the table lists only those.
+    j2 = run_loop(data_for(store), BASE, candidates=("drive_train",), seconds=SECONDS, store=store,
+                  **{**LOOP_KW, "direct_every_candidate": False}).to_json()
+    d2 = j2["direct_runs"]
+    assert j2["effect"] == "none" and d2["base"]["chi2"] == d["base"]["chi2"]
+    assert [t["effect"] for t in d2["candidates"]] == [st["added"] for st in d2["steps"]]
 
 
 def test_waves_put_runs_at_the_fits(store):

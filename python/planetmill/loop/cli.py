@@ -75,6 +75,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         max_effects=2 if args.max_effects is None else args.max_effects,
         waves=WAVES if args.waves is None else args.waves,
         direct_replicas=DIRECT_REPLICAS if args.direct_replicas is None else args.direct_replicas,
+        direct_every_candidate=not args.direct_steps_only,
         emulator=EMULATOR if args.emulator is None else args.emulator,
         store=args.store,
         workers=args.workers,
@@ -113,6 +114,9 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
                    help=f"waves of runs at the fits where an emulator is too uncertain to compare with the data (default {WAVES})")
     p.add_argument("--direct-replicas", type=int, metavar="N",
                    help=f"at most max(N, --max-replicas) runs (seeds) per speed of each direct run that confirms a step (default {DIRECT_REPLICAS})")
+    p.add_argument("--direct-steps-only", action="store_true",
+                   help="run directly only the models a selection step tests, not every scorable candidate "
+                        "(fewer runs; no per-candidate table in direct_runs.candidates)")
     p.add_argument("--emulator", choices=list(EMULATORS),
                    help=f"how each family's outputs are emulated between design runs: 'gp' (Gaussian processes of the mean "
                         f"response) or 'polynomial' (weighted polynomial surfaces) (default {EMULATOR})")

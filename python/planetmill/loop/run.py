@@ -72,6 +72,7 @@ def run_loop(
     extend_ranges: bool = True,
     waves: int = WAVES,
     direct_replicas: int = DIRECT_REPLICAS,
+    direct_every_candidate: bool = True,
     emulator: str = EMULATOR,
     propose: bool = True,
     confirm: bool = True,
@@ -244,7 +245,7 @@ def run_loop(
                 "chi2_before": row_before["chi2"], "chi2_after": row_after["chi2"], **verdict}
 
     if confirm:
-        run_direct([base_cand, *scorable])
+        run_direct([base_cand, *(scorable if direct_every_candidate else [])])
     # The first step: the supported candidates in the rules' order, each put to the simulator
     # until one holds there (``first_step``).
     ordered = _supported_in_order(scored_list)
@@ -357,7 +358,7 @@ def run_loop(
         # the base (run whatever the emulators said of it).
         top = final if final is not None else first_choice
         table = []
-        for scored_cand in scorable:
+        for scored_cand in [c for c in scorable if id(c) in direct_rows]:
             test = confirmed_step(base_cand, scored_cand)
             row = direct_rows[id(scored_cand)]
             was_refuted = any(scored_cand is r for r in refuted)
@@ -399,6 +400,7 @@ def run_loop(
         "history_matching": history,
         "implausibility_cutoff": IMPLAUSIBILITY_CUTOFF,
         "direct_replicas": max(max_replicas, direct_replicas),
+        "direct_every_candidate": direct_every_candidate,
         "design_points_short_of_precision": sum(1 for r in design_rows if not r["precision_reached"]),
         "dt": sorted({r.config.dt for r in records}),
         "max_energy_residual": max(r.summary["energy_residual"] for r in records),
