@@ -181,17 +181,23 @@ def _sigma_vector(data: Measured, err: Errors) -> np.ndarray:
     return np.array([_sigma(data, out, i, err.assumed_sd, err.model_error) for i, out in _residual_index(data)])
 
 
+def _measured_vector(data: Measured) -> tuple[list[tuple[float, str]], np.ndarray]:
+    """The emulators' (speed, summary key) of each residual and the measured values, in the
+    order ``_residuals`` returns them."""
+    index = _residual_index(data)
+    keys = [(float(data.speeds[i]), SUMMARY_OF[out]) for i, out in index]
+    return keys, np.array([float(data.columns[out][i]) for i, out in index])
+
+
 def _residuals(model: Model, data: Measured, err: Errors, emulator_sd: np.ndarray | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """Weighted residuals of every speed and observable at scaled parameters ``x``; for the rows
     of a 2-D ``x``, one row of residuals each (how ``_forward_jacobian`` takes its steps).
     ``emulator_sd`` (one per residual, speeds outer, observables inner) is added to sigma in
     quadrature, held fixed: what the intervals carry (``fit_model``)."""
-    index = _residual_index(data)
-    keys = [(float(data.speeds[i]), SUMMARY_OF[out]) for i, out in index]
+    keys, measured = _measured_vector(data)
     sig = _sigma_vector(data, err)
     if emulator_sd is not None:
         sig = np.sqrt(sig**2 + np.asarray(emulator_sd, dtype=float) ** 2)
-    measured = np.array([float(data.columns[out][i]) for i, out in index])
 
     def residuals(x: np.ndarray) -> np.ndarray:
         # One footing (issue 25, item 4): the emulator's own uncertainty is not in the

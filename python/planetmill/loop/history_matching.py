@@ -30,9 +30,8 @@ from scipy.stats import qmc
 
 from ..measured import Measured
 from .defaults import UNRESOLVED_FRACTION
-from .error_model import Errors, _sigma
-from .fits import Model, _residual_index, _sigma_vector
-from .observables import SUMMARY_OF
+from .error_model import Errors
+from .fits import Model, _measured_vector, _sigma_vector
 
 #: Implausibility at and above which parameters are ruled out (Pukelsheim 1994's 3 sigma).
 IMPLAUSIBILITY_CUTOFF = 3.0
@@ -89,11 +88,9 @@ class Region:
 
 def implausibility(model: Model, data: Measured, err: Errors, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """I(x) and the resolution max_i sd_emulator_i / sd_measurement_i for each row of ``x``."""
-    index = _residual_index(data)
-    keys = [(float(data.speeds[i]), SUMMARY_OF[out]) for i, out in index]
-    measured = np.array([float(data.columns[out][i]) for i, out in index])
+    keys, measured = _measured_vector(data)
     sigma = _sigma_vector(data, err)
-    measurement_sd = np.array([_sigma(data, out, i, err.assumed_sd, 0.0) for i, out in index])
+    measurement_sd = _sigma_vector(data, Errors(err.assumed_sd, 0.0))
     y, sd = model.predict_many(np.atleast_2d(x), keys)
     y, sd = np.atleast_2d(y), np.atleast_2d(sd)
     i_each = np.abs(measured - y) / np.sqrt(sd**2 + sigma**2)
