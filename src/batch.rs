@@ -66,17 +66,49 @@ pub fn run_batch_with(
     }
 }
 
-/// Run `work` on the mills of `items` in groups that can share lanes (consecutive in order of
-/// [`lane_shape`], at most [`LANES`] a group; every other mill alone), the groups in parallel,
-/// and give the results back in the order of `items` (an item that is an error stays one).
-/// The grouping does not depend on the number of threads, and each lane's result is its
-/// mill's own run bit for bit, so the results depend on neither.
-fn in_groups(items: Vec<Result<Mill>>, work: impl Fn(&mut [&mut Mill]) -> Vec<Result<()>> + Sync) -> Vec<Result<Mill>> {
-    let shapes: Vec<Option<LaneShape>> =
-        items.iter().map(|m| if uses_lanes() { m.as_ref().ok().and_then(lane_shape) } else { None }).collect();
+/// Mill each of `mills` (built already: continued from a shared settle or a milled charge, or
+/// fresh) for `seconds`, sampling every `sample_interval`, on a rayon pool of `threads` threads
+/// (0: all cores), as [`Mill::run`] each: a mill not milling yet settles first (mills of one
+/// shape in lanes, [`settle_in_lanes`]), then mills of one shape mill in groups of [`LANES`]
+/// ([`run_in_lanes`]), each group falling back to the plain path as in [`run_batch`]. Each
+/// mill's results equal its own `run` bit for bit (but for `wall_seconds`, its group's, and the
+/// neighbour list's rebuild count); the outcomes keep the order of `mills`. Invalid durations
+/// fail every mill, untouched, as `run` would.
+pub fn mill_many(mills: &mut [&mut Mill], seconds: f64, sample_interval: f64, threads: usize) -> Vec<Result<()>> {
+    let checked = crate::config::check_duration("seconds", seconds).and(crate::config::check_duration("sample_interval", sample_interval));
+    if let Err(e) = checked {
+        return mills.iter().map(|_| Err(e.clone())).collect();
+    }
+    let mut run = || -> Vec<Result<()>> {
+        let fresh: Vec<usize> = (0..mills.len()).filter(|&k| !mills[k].is_milling()).collect();
+        let mut outcomes: Vec<Result<()>> = (0..mills.len()).map(|_| Ok(())).collect();
+        {
+            let mut settling: Vec<&mut Mill> = mills.iter_mut().filter(|m| !m.is_milling()).map(|m| &mut **m).collect();
+            for (&k, r) in fresh.iter().zip(in_groups_mut(&mut settling, settle_in_lanes)) {
+                outcomes[k] = r;
+            }
+        }
+        let ready: Vec<usize> = (0..mills.len()).filter(|&k| outcomes[k].is_ok()).collect();
+        let mut milling: Vec<&mut Mill> = mills.iter_mut().zip(&outcomes).filter(|(_, r)| r.is_ok()).map(|(m, _)| &mut **m).collect();
+        let milled = in_groups_mut(&mut milling, |group| run_in_lanes(group, seconds, sample_interval));
+        for (&k, r) in ready.iter().zip(milled) {
+            outcomes[k] = r;
+        }
+        outcomes
+    };
+    match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+        Ok(pool) => pool.install(run),
+        Err(_) => run(),
+    }
+}
+
+/// Which items share lanes, given each item's shape (`None`: it runs alone): consecutive in
+/// order of [`lane_shape`], at most [`LANES`] a group. The grouping depends on the shapes and
+/// their order only (not on the number of threads).
+fn lane_groups(shapes: &[Option<LaneShape>]) -> Vec<Vec<usize>> {
     let mut groups: Vec<Vec<usize>> = Vec::new();
     let mut open: Vec<usize> = Vec::new(); // groups still taking members
-    for k in 0..items.len() {
+    for k in 0..shapes.len() {
         let joined = shapes[k]
             .as_ref()
             .and_then(|shape| open.iter().position(|&g| shapes[groups[g][0]].as_ref() == Some(shape) && groups[g].len() < LANES));
@@ -91,26 +123,43 @@ fn in_groups(items: Vec<Result<Mill>>, work: impl Fn(&mut [&mut Mill]) -> Vec<Re
         }
         open.retain(|&g| groups[g].len() < LANES);
     }
-    let mut slots: Vec<Option<Result<Mill>>> = items.into_iter().map(Some).collect();
-    let owned: Vec<Vec<(usize, Result<Mill>)>> =
-        groups.iter().map(|g| g.iter().map(|&k| (k, slots[k].take().expect("each item in one group"))).collect()).collect();
-    let done: Vec<Vec<(usize, Result<Mill>)>> = owned
+    groups
+}
+
+/// Run `work` on `mills` in groups that can share lanes ([`lane_groups`]; every other mill
+/// alone), the groups in parallel, and give the outcomes back in the order of `mills`. Each
+/// lane's result is its mill's own run bit for bit, so the results depend on neither the
+/// grouping nor the threads.
+fn in_groups_mut(mills: &mut [&mut Mill], work: impl Fn(&mut [&mut Mill]) -> Vec<Result<()>> + Sync) -> Vec<Result<()>> {
+    let shapes: Vec<Option<LaneShape>> = mills.iter().map(|m| if uses_lanes() { lane_shape(m) } else { None }).collect();
+    let groups = lane_groups(&shapes);
+    let mut slots: Vec<Option<&mut Mill>> = mills.iter_mut().map(|m| Some(&mut **m)).collect();
+    let owned: Vec<Vec<(usize, &mut Mill)>> =
+        groups.iter().map(|g| g.iter().map(|&k| (k, slots[k].take().expect("each mill in one group"))).collect()).collect();
+    let done: Vec<Vec<(usize, Result<()>)>> = owned
         .into_par_iter()
         .map(|group| {
-            let (ok, failed): (Vec<_>, Vec<_>) = group.into_iter().partition(|(_, m)| m.is_ok());
-            let (index, mut mills): (Vec<usize>, Vec<Mill>) = ok.into_iter().map(|(k, m)| (k, m.expect("partitioned"))).unzip();
-            let mut refs: Vec<&mut Mill> = mills.iter_mut().collect();
+            let (index, mut refs): (Vec<usize>, Vec<&mut Mill>) = group.into_iter().unzip();
             let outcomes = work(&mut refs);
-            let mut out: Vec<(usize, Result<Mill>)> =
-                index.into_iter().zip(mills).zip(outcomes).map(|((k, m), r)| (k, r.map(|_| m))).collect();
-            out.extend(failed);
-            out
+            index.into_iter().zip(outcomes).collect()
         })
         .collect();
-    for (k, m) in done.into_iter().flatten() {
-        slots[k] = Some(m);
+    let mut out: Vec<Option<Result<()>>> = (0..mills.len()).map(|_| None).collect();
+    for (k, r) in done.into_iter().flatten() {
+        out[k] = Some(r);
     }
-    slots.into_iter().map(|m| m.expect("every item comes back")).collect()
+    out.into_iter().map(|r| r.expect("every mill comes back")).collect()
+}
+
+/// [`in_groups_mut`] over owned items: the mills of `items` in groups, an item that is an
+/// error staying one (and out of every group).
+fn in_groups(mut items: Vec<Result<Mill>>, work: impl Fn(&mut [&mut Mill]) -> Vec<Result<()>> + Sync) -> Vec<Result<Mill>> {
+    let outcomes = {
+        let mut refs: Vec<&mut Mill> = items.iter_mut().filter_map(|m| m.as_mut().ok()).collect();
+        in_groups_mut(&mut refs, work)
+    };
+    let mut outcomes = outcomes.into_iter();
+    items.into_iter().map(|m| m.and_then(|mill| outcomes.next().expect("one outcome per mill").map(|_| mill))).collect()
 }
 
 /// What `prepare` switches on for run `k` (ball paths, impact log): it shows in the first

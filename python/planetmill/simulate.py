@@ -344,6 +344,47 @@ def simulate(
     return result_of(cfg, mill, keep_impact_log)
 
 
+def simulate_together(
+    configs: Sequence[MillConfig],
+    seconds: float = DEFAULT_SECONDS,
+    sample_interval: float = DEFAULT_SAMPLE_INTERVAL,
+    settled: dict[str, Any] | None = None,
+    start: MilledStart | MilledCharge | None = None,
+    threads: int = 1,
+) -> list[SimulationResult | PlanetmillError]:
+    """Runs that share their start, stepped together: each config's run continues the
+    ``settled`` charge, or the milled ``start`` (made here once if it is a ``MilledStart``), or
+    (neither) settles itself, and ``_core.mill_many`` mills them on ``threads`` threads, those
+    of one shape four at a time in SIMD lanes. Each result equals ``simulate(config, seconds,
+    sample_interval, settled=settled, start=start)`` bit for bit but for the timings
+    (``wall_seconds``: its lane group's; ``neighbor_rebuilds``). Returns, per config, its
+    result or the PlanetmillError its run raised; a milled start that cannot be made raises.
+    (How a sweep's worker makes up to four runs of one start group: ``planetmill.sweep``.)"""
+    if start is not None and settled is not None:
+        raise ConfigError("invalid run: give a settled charge or a milled start, not both")
+    resolved = [c.resolved() for c in configs]
+    preload()
+    charge = None if start is None else start if isinstance(start, MilledCharge) else milled_charge(start)
+    out: list[SimulationResult | PlanetmillError | None] = [None] * len(resolved)
+    built: list[tuple[int, Any]] = []
+    for i, cfg in enumerate(resolved):
+        try:
+            if charge is not None:
+                mill = _continue_milled(cfg, charge, False, False)
+            elif settled is not None:
+                mill = _core.Mill.from_settled(cfg.core_dict(), settled, False, False)
+            else:
+                mill = _core.Mill(cfg.core_dict())
+        except PlanetmillError as e:
+            out[i] = e
+            continue
+        built.append((i, mill))
+    failures = _core.mill_many([m for _, m in built], seconds, sample_interval, threads)
+    for (i, mill), err in zip(built, failures):
+        out[i] = err if err is not None else result_of(resolved[i], mill, start=charge)
+    return [r for r in out if r is not None]
+
+
 def settle_key(config: MillConfig) -> tuple[tuple[str, Any], ...]:
     """What the settle of a config depends on (the core's ``MillConfig::settle_key``: its
     settings as it runs but ``speed_rpm`` and ``ramp_seconds``, as the disc is at rest until
@@ -397,5 +438,6 @@ __all__ = [
     "settle_key",
     "simulate",
     "simulate_many",
+    "simulate_together",
     "summarize",
 ]

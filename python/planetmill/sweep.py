@@ -37,9 +37,20 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from . import _core
 from .config import MillConfig, check_run_time, run_settings
 from .exceptions import ConfigError, PlanetmillError
-from .simulate import DEFAULT_SAMPLE_INTERVAL, MilledCharge, MilledStart, milled_charge, settle_charge, settle_key, simulate
+from .simulate import (
+    DEFAULT_SAMPLE_INTERVAL,
+    MilledCharge,
+    MilledStart,
+    SimulationResult,
+    milled_charge,
+    settle_charge,
+    settle_key,
+    simulate,
+    simulate_together,
+)
 from .store import CODE_VERSION, ResultStore, RunRecord, run_key
 
 #: The paper's speeds [r/min].
@@ -70,17 +81,45 @@ def _simulate_record(
     (made already by its group, or made here). Returns the code version that made it too, so
     that a worker running other code is caught before its result is stored."""
     result = simulate(config, seconds=seconds, sample_interval=sample_interval, settled=settled, start=start)
-    series = {k: np.asarray(v) for k, v in result.series.items()}
-    record = RunRecord(
+    return CODE_VERSION, _record_of(key, result, seconds, sample_interval, start)
+
+
+def _record_of(
+    key: str, result: SimulationResult, seconds: float, sample_interval: float, start: MilledStart | MilledCharge | None
+) -> RunRecord:
+    """The store record of a finished run."""
+    return RunRecord(
         key=key,
         config=result.config,
         seconds=float(seconds),
         sample_interval=float(sample_interval),
         summary=dict(result.summary),
-        series=series,
+        series={k: np.asarray(v) for k, v in result.series.items()},
         start=start.start if isinstance(start, MilledCharge) else start,
     )
-    return CODE_VERSION, record
+
+
+def _simulate_batch(
+    keys: list[str],
+    configs: list[MillConfig],
+    seconds: float,
+    sample_interval: float,
+    charge: Any,
+    start: MilledStart | None,
+) -> list[tuple[str, RunRecord] | BaseException]:
+    """Up to ``_core.LANES`` runs of one start group as one job (local worker processes): each
+    continues its group's ``charge`` (the settled charge, ``start`` None; or the milled charge
+    of ``start``; None when other code made it: then the runs make their start themselves), and
+    ``simulate_together`` steps them four at a time in SIMD lanes, on one thread. Each record is
+    ``_simulate_record``'s for that run bit for bit but for the timings; per run, (code version,
+    record) or the PlanetmillError it raised."""
+    if start is None:
+        results = simulate_together(configs, seconds, sample_interval, settled=charge)
+    else:
+        results = simulate_together(configs, seconds, sample_interval, start=charge or start)
+    shared = charge or start if start is not None else None
+    return [r if isinstance(r, BaseException) else (CODE_VERSION, _record_of(k, r, seconds, sample_interval, shared))
+            for k, r in zip(keys, results)]
 
 
 def _settle_record(config: MillConfig) -> tuple[str, dict[str, Any]]:
@@ -181,9 +220,36 @@ def _usable(out: Any) -> Any:
     return charge if version == CODE_VERSION else None
 
 
-#: What a worker makes: ("run", key, its group's charge or None) or ("settle", group index),
-#: a group's start (its shared settle or its milled charge).
+#: What a worker makes: ("run", key, its group's charge or None), ("settle", group index), a
+#: group's start (its shared settle or its milled charge), or ("batch", keys, charge): up to
+#: ``_core.LANES`` runs of one group stepped together in SIMD lanes (local processes only).
 Job = tuple[Any, ...]
+
+
+def _lane_key(cfg: MillConfig) -> tuple[Any, ...] | None:
+    """What runs of one start group must share to step in the lanes of one group (the core's
+    ``lanes::LaneShape``, as far as the config tells it: the runs of a group share the balls,
+    the bowl and the step index already), or None for a run the lanes do not take (the
+    Hertz–Mindlin law, more than ``_core.MAX_LANE_BALLS`` balls): it runs alone."""
+    if cfg.contact_law != "linear" or cfg.n_balls > _core.MAX_LANE_BALLS:
+        return None
+    return (cfg.step_s, cfg.dashpot_mode, cfg.coulomb_normal, cfg.shear_history, cfg.max_overlap_fraction)
+
+
+def runs_per_job(unfinished: int, workers: int) -> int:
+    """How many runs of a start group a local worker process gets as one job: four (the
+    lanes' width, 1.27-1.35x the plain path per core) while the sweep has at least four runs
+    left per worker, fewer towards its end so that no worker idles while another steps four
+    (at most ``unfinished // workers``, and 1 when that is under 2), and 1 where the lanes do
+    not pay (``_core.uses_lanes()`` false: a CPU without AVX2)."""
+    if not _core.uses_lanes():
+        return 1
+    n = min(_core.LANES, unfinished // max(1, workers))
+    return n if n >= MIN_LANES_PER_JOB else 1
+
+
+#: The fewest runs worth stepping together in one job (below, one run per job).
+MIN_LANES_PER_JOB = 2
 
 
 class _Plan:
@@ -209,6 +275,10 @@ class _Plan:
         if job[0] == "settle":
             start, keys = self.groups[job[1]]
             return (_settle_record, (self.config_of[keys[0]],)) if start is None else (_milled_record, (start,))
+        if job[0] == "batch":
+            keys, charge = list(job[1]), job[2]
+            configs = [self.config_of[k] for k in keys]
+            return _simulate_batch, (keys, configs, self.seconds, self.sample_interval, charge, self.start_of.get(keys[0]))
         key, charge = job[1], job[2]
         start = self.start_of.get(key)
         args: tuple[Any, ...] = (key, self.config_of[key], self.seconds, self.sample_interval)
@@ -216,15 +286,33 @@ class _Plan:
             return _simulate_record, args + (None, charge or start)
         return _simulate_record, (args + (charge,) if charge is not None else args)
 
-    def settled(self, group: int, out: Any) -> tuple[list[Job], list[tuple[str, Any]]]:
+    def settled(self, group: int, out: Any, per_job: int = 1) -> tuple[list[Job], list[tuple[str, Any]]]:
         """After a group's start gave ``out`` ((code version, charge), or its error): the runs
         to make from the charge, or, when the start failed, each run of the group with that
-        error (the start every run of the group would make fails for each)."""
+        error (the start every run of the group would make fails for each). With ``per_job``
+        > 1, runs that can share lanes (``_lane_key``) go in "batch" jobs of up to ``per_job``
+        runs, in sweep order; a run left on its own is a "run" job."""
         keys = self.groups[group][1]
         if isinstance(out, BaseException):
             return [], [(k, out) for k in keys]
         charge = _usable(out)
-        return [("run", k, charge) for k in keys], []
+        if per_job < 2:
+            return [("run", k, charge) for k in keys], []
+        alike: dict[Any, list[str]] = {}
+        for i, k in enumerate(keys):
+            lane = _lane_key(self.config_of[k])
+            alike.setdefault(("alone", i) if lane is None else lane, []).append(k)
+        jobs: list[Job] = []
+        for same in alike.values():
+            for at in range(0, len(same), per_job):
+                chunk = same[at : at + per_job]
+                jobs.append(("batch", tuple(chunk), charge) if len(chunk) > 1 else ("run", chunk[0], charge))
+        return jobs, []
+
+    @staticmethod
+    def keys_of(job: Job) -> list[str]:
+        """The runs a "run" or "batch" job makes."""
+        return list(job[1]) if job[0] == "batch" else [job[1]]
 
     def describe(self, job: Job) -> str:
         if job[0] == "settle":
@@ -233,6 +321,9 @@ class _Plan:
                 return f"milling the charge (speed_rpm={start.config.speed_rpm:g}, {start.seconds:g} s) that {len(keys)} sweep entries continue"
             speeds = ", ".join(f"{self.config_of[k].speed_rpm:g}" for k in keys)
             return f"settling the charge of the sweep entries with speed_rpm={speeds}"
+        if job[0] == "batch":
+            speeds = ", ".join(f"{self.config_of[k].speed_rpm:g}" for k in job[1])
+            return f"making {len(job[1])} sweep entries together in lanes (speed_rpm={speeds})"
         return f"making sweep entry with speed_rpm={self.config_of[job[1]].speed_rpm:g}"
 
 
@@ -421,7 +512,14 @@ def _run_processes(plan: _Plan, workers: int, finish: Finish) -> None:
                         unfinished -= 1
                         finish(job[1], reply[1])
                         continue
-                    runs, failed = plan.settled(job[1], reply[1])
+                    if job[0] == "batch":
+                        # One outcome per run, or the job's own error for each of its runs.
+                        outs = reply[1] if reply[0] == "ok" else [reply[1]] * len(job[1])
+                        for k, out in zip(job[1], outs):
+                            unfinished -= 1
+                            finish(k, out)
+                        continue
+                    runs, failed = plan.settled(job[1], reply[1], runs_per_job(unfinished, len(pool)))
                     queue.extend(runs)
                     for k, err in failed:
                         unfinished -= 1
@@ -438,7 +536,7 @@ def _run_processes(plan: _Plan, workers: int, finish: Finish) -> None:
                         f"{w.proc.exitcode}, {plan.describe(job)}); "
                         f"{unfinished} runs not made (finished runs are in the store; rerun to resume)"
                     )
-                what = "its run is made again" if job[0] == "run" else "its start (settle or milled charge) is made again"
+                what = "its runs are made again" if job[0] in ("run", "batch") else "its start (settle or milled charge) is made again"
                 warnings.warn(
                     f"sweep: a worker process died (exit code {w.proc.exitcode}); {what}",
                     RuntimeWarning,

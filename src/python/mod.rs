@@ -3,7 +3,7 @@
 
 mod convert;
 
-use crate::batch::run_batch_with;
+use crate::batch::{mill_many as mill_batch, run_batch_with};
 use crate::config::MillConfig;
 use crate::error::Error;
 use crate::kinematics::BowlMotion;
@@ -532,6 +532,43 @@ fn run_many<'py>(
     Ok(out)
 }
 
+/// Mill every ``Mill`` of ``mills`` (built already: ``Mill.from_settled``, a restored milled
+/// charge, or fresh) for ``seconds`` [s], sampling every ``sample_interval`` [s], on ``threads``
+/// threads (0: all cores), with the GIL released, each as its own ``run`` would: a mill not
+/// milling yet settles first; mills of one shape (``lane_steps``) step four at a time in the
+/// lanes of one group, each bit for bit its own run (but for ``wall_seconds``, its group's, and
+/// ``neighbor_rebuilds``), and a group in which any lane fails runs the plain path. Returns, in
+/// order, None or the exception that mill's run raised. A mill may appear once only.
+#[pyfunction]
+#[pyo3(signature = (mills, seconds, sample_interval = 1e-3, threads = 0))]
+fn mill_many<'py>(
+    py: Python<'py>,
+    mills: &Bound<'py, PyList>,
+    seconds: f64,
+    sample_interval: f64,
+    threads: usize,
+) -> PyResult<Bound<'py, PyList>> {
+    let mut seen = std::collections::HashSet::new();
+    let mut borrowed: Vec<PyRefMut<'py, PyMill>> = Vec::with_capacity(mills.len());
+    for (k, m) in mills.iter().enumerate() {
+        if !seen.insert(m.as_ptr() as usize) {
+            return Err(Error::config("mills", format!("the same Mill twice (entry {k})"), "each Mill once").into());
+        }
+        let mill = m.cast_into::<PyMill>().map_err(|e| Error::config("mills", format!("entry {k}: {e}"), "a list of Mill"))?;
+        borrowed.push(mill.try_borrow_mut()?);
+    }
+    let mut refs: Vec<&mut Mill> = borrowed.iter_mut().map(|r| &mut r.inner).collect();
+    let outcomes = py.detach(|| mill_batch(&mut refs, seconds, sample_interval, threads));
+    let out = PyList::empty(py);
+    for r in outcomes {
+        match r {
+            Ok(()) => out.append(py.None())?,
+            Err(e) => out.append(PyErr::from(e).into_value(py))?,
+        }
+    }
+    Ok(out)
+}
+
 /// The compiled core of planetmill.
 #[pymodule(name = "_core")]
 fn planetmill_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -548,6 +585,7 @@ fn planetmill_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(recommended_dt, m)?)?;
     m.add_function(wrap_pyfunction!(bowl_motion, m)?)?;
     m.add_function(wrap_pyfunction!(run_many, m)?)?;
+    m.add_function(wrap_pyfunction!(mill_many, m)?)?;
     m.add_function(wrap_pyfunction!(scaled_bowl, m)?)?;
     m.add_function(wrap_pyfunction!(lattice_pile, m)?)?;
     m.add_function(wrap_pyfunction!(uses_avx2, m)?)?;
@@ -562,5 +600,7 @@ fn planetmill_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SERIES_NAMES", SERIES_NAMES.to_vec())?;
     m.add("SINKS", crate::energy::Term::SINK_NAMES.to_vec())?;
     m.add("ACCURATE_DT", crate::config::ACCURATE_DT)?;
+    m.add("LANES", crate::lanes::LANES)?;
+    m.add("MAX_LANE_BALLS", crate::lanes::MAX_LANE_BALLS)?;
     Ok(())
 }

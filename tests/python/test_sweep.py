@@ -13,7 +13,7 @@ import pytest
 from planetmill import MillConfig, cli
 from planetmill import sweep as sweep_mod
 from planetmill.exceptions import ConfigError, InstabilityError
-from planetmill.simulate import simulate
+from planetmill.simulate import MilledStart, simulate
 from planetmill.store import ResultStore, run_key
 from planetmill.sweep import comparable, run_sweep, speed_sweep
 
@@ -424,3 +424,86 @@ def test_the_docs_sweep_snippet_has_its_main_guard():
     calls = [line for line in snippet.splitlines() if "_sweep(" in line and not line.lstrip().startswith(("#", "from"))]
     assert calls and all(line.startswith("    ") for line in calls)
     assert 'if __name__ == "__main__":' in snippet
+
+
+# -- runs of one start stepped together in lanes (issue 23) -----------------------------------------
+
+#: A small sweep of two start groups: four speeds sharing a settle, and four local dampings
+#: continuing one milled charge (local damping leaves the default step alone: one lane shape).
+LANED_BASE = MillConfig(settle_seconds=0.01)
+LANED_START = MilledStart(LANED_BASE.with_(speed_rpm=300.0), 0.01)
+LANED_RUNS = [LANED_BASE.with_(speed_rpm=s) for s in (200.0, 300.0, 400.0, 500.0)] + [
+    LANED_BASE.with_(speed_rpm=300.0, local_damping=ld) for ld in (0.0, 0.1, 0.3, 0.6)
+]
+LANED_STARTS = [None] * 4 + [LANED_START] * 4
+
+
+def test_a_batch_job_makes_the_records_of_one_run_jobs_bit_for_bit(monkeypatch):
+    from planetmill import _core
+    from planetmill.simulate import milled_charge, settle_charge
+
+    lane_steps = []
+    real = _core.mill_many
+
+    def counting(mills, *args):
+        out = real(mills, *args)
+        lane_steps.extend(m.lane_steps for m in mills)
+        return out
+
+    monkeypatch.setattr(_core, "mill_many", counting)
+    before = _core.uses_lanes()
+    _core.allow_lanes(True)
+    try:
+        settled = settle_charge(LANED_RUNS[0])
+        charge = milled_charge(LANED_START)
+        bad = LANED_BASE.with_(speed_rpm=300.0, max_overlap_fraction=1e-4)  # trips the overlap guard at once
+        cases = [(LANED_RUNS[:4], settled, None), (LANED_RUNS[4:] + [bad], charge, LANED_START), (LANED_RUNS[4:6], None, LANED_START)]
+        for configs, made, start in cases:
+            keys = [f"k{i}" for i in range(len(configs))]
+            lane_steps.clear()
+            batch = sweep_mod._simulate_batch(keys, [c.resolved() for c in configs], SECONDS, 1e-3, made, start)
+            assert all(n > 0 for n in lane_steps[:4 if len(configs) > 2 else 2])
+            for key, cfg, out in zip(keys, configs, batch):
+                if cfg is bad:
+                    with pytest.raises(InstabilityError) as err:
+                        sweep_mod._simulate_record(key, cfg.resolved(), SECONDS, 1e-3, start=made)
+                    assert isinstance(out, InstabilityError) and str(out) == str(err.value)
+                    continue
+                args = {"settled": made} if start is None else {"start": made or start}
+                version, alone = sweep_mod._simulate_record(key, cfg.resolved(), SECONDS, 1e-3, **args)
+                assert out[0] == version
+                assert_same_runs([out[1]], [alone])
+                assert out[1].start == alone.start and out[1].config == alone.config
+    finally:
+        _core.allow_lanes(before)
+
+
+def test_the_process_pool_hands_a_worker_the_runs_of_one_start_together(tmp_path, monkeypatch):
+    from planetmill import _core
+
+    monkeypatch.setattr(_core, "uses_lanes", lambda: True)
+    assert [sweep_mod.runs_per_job(n, 2) for n in (100, 8, 7, 5, 4, 3, 1)] == [4, 4, 3, 2, 2, 1, 1]
+    todo = [(str(i), c.resolved()) for i, c in enumerate(LANED_RUNS)]
+    plan = sweep_mod._Plan(todo, SECONDS, 1e-3, {str(i): s for i, s in enumerate(LANED_STARTS) if s is not None})
+    assert [keys for _, keys in plan.groups] == [["0", "1", "2", "3"], ["4", "5", "6", "7"]]
+    ok = (sweep_mod.CODE_VERSION, None)
+    assert plan.settled(0, ok, 4)[0] == [("batch", ("0", "1", "2", "3"), None)]
+    assert plan.settled(1, ok, 3)[0] == [("batch", ("4", "5", "6"), None), ("run", "7", None)]
+    assert plan.settled(0, ok, 1)[0] == [("run", k, None) for k in "0123"]
+    # Runs that cannot share lanes (another step) are not put in one job.
+    mixed = [(str(i), LANED_BASE.with_(speed_rpm=300.0, dt=dt).resolved()) for i, dt in enumerate((2e-7, 1e-7, 2e-7))]
+    mixed_plan = sweep_mod._Plan(mixed, SECONDS, 1e-3, dict.fromkeys("012", LANED_START))
+    assert mixed_plan.settled(0, ok, 4)[0] == [("batch", ("0", "2"), None), ("run", "1", None)]
+    # End to end: the store holds what the one-run path (serial) gives, bit for bit.
+    monkeypatch.undo()
+    serial = run_sweep(LANED_RUNS, SECONDS, workers=1, progress=False, starts=LANED_STARTS)
+    store = tmp_path / "s.sqlite"
+    handed: list = []
+    real = sweep_mod._Plan.settled
+    monkeypatch.setattr(sweep_mod._Plan, "settled", lambda self, *a: handed.extend(real(self, *a)[0]) or real(self, *a))
+    pooled = run_sweep(LANED_RUNS, SECONDS, workers=2, progress=False, starts=LANED_STARTS, store=store)
+    if _core.uses_lanes():  # a CPU with AVX2: the first group's four runs go to one worker
+        assert [len(j[1]) for j in handed if j[0] == "batch"][:1] == [4], handed
+    assert_same_runs(pooled, serial)
+    with ResultStore(store) as st:
+        assert_same_runs([st.get(r.key) for r in serial], serial)

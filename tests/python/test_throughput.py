@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from planetmill import MillConfig, _core
 from planetmill.simulate import simulate, simulate_many
 from planetmill.sweep import comparable
@@ -147,3 +148,55 @@ def test_steps_per_second_counts_the_steps_an_early_settle_ran():
     r = simulate(cfg, 0.002)
     steps = round(0.005 / DT) + round(0.002 / DT)
     assert abs(r.summary["steps_per_second"] * r.summary["wall_seconds"] - steps) < 1e-6 * steps
+
+
+def test_mill_many_steps_built_mills_in_lanes_each_equal_to_its_own_run():
+    # Issue 23: mills built in Python (continued from a shared settle, from a milled charge, or
+    # fresh) milled together by one call, mills of one shape in lanes; each is bit for bit the
+    # same mill built the same way and run alone. A mill whose run fails fails alone.
+    from planetmill.simulate import MilledStart, _continue_milled, milled_charge, settle_charge
+
+    base = MillConfig(dt=DT, settle_seconds=0.01)
+    charge = settle_charge(base)
+    milled = milled_charge(MilledStart(base.with_(speed_rpm=300.0), 0.005))
+    builders = [lambda s=s: _core.Mill.from_settled(base.with_(speed_rpm=s).resolved().core_dict(), charge)
+                for s in (200.0, 300.0, 400.0, 500.0)]
+    builders += [lambda ld=ld: _continue_milled(base.with_(speed_rpm=300.0, local_damping=ld).resolved(), milled, False, False)
+                 for ld in (0.0, 0.3)]
+    builders += [lambda: _core.Mill(base.with_(seed=3).resolved().core_dict()),  # fresh: settles first
+                 lambda: _core.Mill(base.with_(max_overlap_fraction=1e-4).resolved().core_dict())]  # fails in its settle
+    seconds, interval = 0.01, 1e-3
+    before = _core.uses_lanes()
+    _core.allow_lanes(True)
+    try:
+        mills = [b() for b in builders]
+        outcomes = _core.mill_many(mills, seconds, interval, 2)
+    finally:
+        _core.allow_lanes(before)
+    steps = round(seconds / DT)
+    assert [m.lane_steps for m in mills[:6]] == [steps] * 6
+    assert all(o is None for o in outcomes[:7]) and isinstance(outcomes[7], _core.InstabilityError)
+    for build, mill in zip(builders[:7], mills):
+        single = build()
+        single.run(seconds, interval)
+        assert single.lane_steps == 0
+        assert mill.ledger() == single.ledger()
+        for part in ("positions", "velocities", "spins"):
+            assert np.array_equal(getattr(mill, part)(), getattr(single, part)()), part
+        series, single_series = mill.series(), single.series()
+        assert set(series) == set(single_series) and all(np.array_equal(series[k], single_series[k]) for k in single_series)
+        assert _same(mill.impacts(), single.impacts())
+    alone = builders[7]()
+    with pytest.raises(_core.InstabilityError) as err:
+        alone.run(seconds, interval)
+    assert str(err.value) == str(outcomes[7])
+
+
+def test_mill_many_refuses_a_mill_given_twice_and_bad_durations():
+    mill = _core.Mill(MillConfig(dt=DT, settle_seconds=0.001).resolved().core_dict())
+    with pytest.raises(_core.ConfigError, match="twice"):
+        _core.mill_many([mill, mill], 0.001)
+    with pytest.raises(_core.ConfigError, match="entry 1"):
+        _core.mill_many([mill, "not a mill"], 0.001)  # type: ignore[list-item]
+    out = _core.mill_many([mill], -1.0)
+    assert isinstance(out[0], _core.ConfigError) and not mill.is_milling  # untouched
