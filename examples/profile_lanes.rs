@@ -1,5 +1,5 @@
 //! Timings of the lanes over mills (`planetmill::lanes`) on one thread: `PLANETMILL_LANES_K`
-//! (default 4) paper mills at 200-500 r/min (different seeds, dt 2.5e-7 s), settled 0.01 s and
+//! (default 4; 2 or 3 for a group of that width) paper mills at 200-500 r/min (different seeds, dt 2.5e-7 s), settled 0.01 s and
 //! milled 0.01 s beforehand, then `PLANETMILL_PROFILE_STEPS` (default 100 000) steps of each,
 //! once in lanes (`run_in_lanes`, groups of 4) and once one mill after the other (`Mill::run`),
 //! in `PLANETMILL_ROUNDS` (default 5) interleaved rounds. Prints the medians in mill-steps per
@@ -104,7 +104,9 @@ fn main() {
         .all(|(a, b)| a.ledger().values().map(f64::to_bits) == b.ledger().values().map(f64::to_bits));
     let (l, p) = (median(lanes.clone()), median(plain.clone()));
     let lane_steps: u64 = in_lanes.iter().map(|m| m.lane_steps()).sum();
-    assert_eq!(lane_steps, k as u64 / 4 * 4 * steps, "the groups of 4 ran in lanes");
+    // Every group of two or more mills (chunks of 4) runs in lanes; a mill left alone does not.
+    let in_groups: u64 = (0..k).step_by(4).map(|g| (k - g).min(4) as u64).filter(|&n| n >= 2).sum();
+    assert_eq!(lane_steps, in_groups * steps, "the groups of 2 to 4 ran in lanes");
     println!(
         "K={k}{}, {steps} steps each, {rounds} rounds: lanes {:.3} M mill-steps/s, one after the other {:.3} M (ratio {:.2}); rounds lanes {:?}, plain {:?}; ledgers equal bit for bit: {same}",
         if effects { " (rolling, drag, charge damping mixed)" } else { "" },

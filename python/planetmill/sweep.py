@@ -240,16 +240,18 @@ def runs_per_job(unfinished: int, workers: int) -> int:
     """How many runs of a start group a local worker process gets as one job: four (the
     lanes' width, 1.27-1.35x the plain path per core) while the sweep has at least four runs
     left per worker, fewer towards its end so that no worker idles while another steps four
-    (at most ``unfinished // workers``, and 1 when that is under 2), and 1 where the lanes do
-    not pay (``_core.uses_lanes()`` false: a CPU without AVX2)."""
+    (at most ``unfinished // workers``), and 1 where that is under ``MIN_LANES_PER_JOB`` or the
+    lanes do not pay (``_core.uses_lanes()`` false: a CPU without AVX2)."""
     if not _core.uses_lanes():
         return 1
     n = min(_core.LANES, unfinished // max(1, workers))
     return n if n >= MIN_LANES_PER_JOB else 1
 
 
-#: The fewest runs worth stepping together in one job (below, one run per job).
-MIN_LANES_PER_JOB = 2
+#: The fewest runs worth stepping together in one job (below, one run per job): a group of two
+#: lanes steps slower than two plain runs (0.8-0.9x), one of three faster (1.1-1.2x), one of four
+#: 1.3x (examples/profile_lanes, docs/performance.md).
+MIN_LANES_PER_JOB = 3
 
 
 class _Plan:
@@ -291,7 +293,8 @@ class _Plan:
         to make from the charge, or, when the start failed, each run of the group with that
         error (the start every run of the group would make fails for each). With ``per_job``
         > 1, runs that can share lanes (``_lane_key``) go in "batch" jobs of up to ``per_job``
-        runs, in sweep order; a run left on its own is a "run" job."""
+        runs, in sweep order; a remainder of fewer than ``MIN_LANES_PER_JOB`` runs goes in "run"
+        jobs, one run each."""
         keys = self.groups[group][1]
         if isinstance(out, BaseException):
             return [], [(k, out) for k in keys]
@@ -306,7 +309,10 @@ class _Plan:
         for same in alike.values():
             for at in range(0, len(same), per_job):
                 chunk = same[at : at + per_job]
-                jobs.append(("batch", tuple(chunk), charge) if len(chunk) > 1 else ("run", chunk[0], charge))
+                if len(chunk) >= MIN_LANES_PER_JOB:
+                    jobs.append(("batch", tuple(chunk), charge))
+                else:
+                    jobs += [("run", k, charge) for k in chunk]
         return jobs, []
 
     @staticmethod

@@ -482,7 +482,8 @@ def test_the_process_pool_hands_a_worker_the_runs_of_one_start_together(tmp_path
     from planetmill import _core
 
     monkeypatch.setattr(_core, "uses_lanes", lambda: True)
-    assert [sweep_mod.runs_per_job(n, 2) for n in (100, 8, 7, 5, 4, 3, 1)] == [4, 4, 3, 2, 2, 1, 1]
+    # Four runs a job while there are four a worker left; three lanes pay, two do not.
+    assert [sweep_mod.runs_per_job(n, 2) for n in (100, 8, 7, 6, 5, 4, 1)] == [4, 4, 3, 3, 1, 1, 1]
     todo = [(str(i), c.resolved()) for i, c in enumerate(LANED_RUNS)]
     plan = sweep_mod._Plan(todo, SECONDS, 1e-3, {str(i): s for i, s in enumerate(LANED_STARTS) if s is not None})
     assert [keys for _, keys in plan.groups] == [["0", "1", "2", "3"], ["4", "5", "6", "7"]]
@@ -490,10 +491,11 @@ def test_the_process_pool_hands_a_worker_the_runs_of_one_start_together(tmp_path
     assert plan.settled(0, ok, 4)[0] == [("batch", ("0", "1", "2", "3"), None)]
     assert plan.settled(1, ok, 3)[0] == [("batch", ("4", "5", "6"), None), ("run", "7", None)]
     assert plan.settled(0, ok, 1)[0] == [("run", k, None) for k in "0123"]
+    assert plan.settled(0, ok, 2)[0] == [("run", k, None) for k in "0123"]
     # Runs that cannot share lanes (another step) are not put in one job.
-    mixed = [(str(i), LANED_BASE.with_(speed_rpm=300.0, dt=dt).resolved()) for i, dt in enumerate((2e-7, 1e-7, 2e-7))]
-    mixed_plan = sweep_mod._Plan(mixed, SECONDS, 1e-3, dict.fromkeys("012", LANED_START))
-    assert mixed_plan.settled(0, ok, 4)[0] == [("batch", ("0", "2"), None), ("run", "1", None)]
+    mixed = [(str(i), LANED_BASE.with_(speed_rpm=300.0, dt=dt).resolved()) for i, dt in enumerate((2e-7, 1e-7, 2e-7, 2e-7))]
+    mixed_plan = sweep_mod._Plan(mixed, SECONDS, 1e-3, dict.fromkeys("0123", LANED_START))
+    assert mixed_plan.settled(0, ok, 4)[0] == [("batch", ("0", "2", "3"), None), ("run", "1", None)]
     # End to end: the store holds what the one-run path (serial) gives, bit for bit.
     monkeypatch.undo()
     serial = run_sweep(LANED_RUNS, SECONDS, workers=1, progress=False, starts=LANED_STARTS)
