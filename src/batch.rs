@@ -209,6 +209,42 @@ mod tests {
     }
 
     #[test]
+    fn mills_built_already_and_milled_together_equal_their_own_runs() {
+        // Four copies of one settled charge (one lane shape), a fresh mill that settles first, and
+        // one whose settle fails: each ends as its own `run`, bit for bit, or with its error.
+        let base = MillConfig { settle_seconds: 0.01, dt: Some(2.5e-7), ..MillConfig::default() };
+        let mut leader = Mill::new(base.clone()).expect("valid");
+        leader.settle().expect("stable");
+        let mut built: Vec<Mill> = [200.0, 300.0, 400.0, 500.0]
+            .iter()
+            .map(|&s| leader.settled_copy_for(MillConfig { speed_rpm: s, ..base.clone() }).expect("same charge"))
+            .collect();
+        built.push(Mill::new(MillConfig { seed: 3, ..base.clone() }).expect("valid"));
+        built.push(Mill::new(MillConfig { max_overlap_fraction: 1e-4, ..base.clone() }).expect("valid"));
+        let mut alone = built.clone();
+        let was_allowed = uses_lanes();
+        crate::lanes::allow_lanes(true);
+        let outcomes = {
+            let mut refs: Vec<&mut Mill> = built.iter_mut().collect();
+            mill_many(&mut refs, 0.005, 1e-3, 2)
+        };
+        crate::lanes::allow_lanes(was_allowed);
+        assert!(built[..4].iter().all(|m| m.lane_steps() == 20_000), "the copies milled in lanes");
+        assert!(outcomes[..5].iter().all(Result::is_ok) && matches!(outcomes[5], Err(Error::Unstable { .. })));
+        for (k, (mill, outcome)) in built.iter_mut().zip(outcomes).enumerate() {
+            let single = alone[k].run(0.005, 1e-3);
+            match (outcome, single) {
+                (Ok(()), Ok(())) => assert_eq!(bits(mill), bits(&mut alone[k]), "mill {k}"),
+                (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "mill {k}"),
+                (a, b) => panic!("mill {k}: {a:?} together, {b:?} alone"),
+            }
+        }
+        let mut one = Mill::new(base).expect("valid");
+        assert!(matches!(&mill_many(&mut [&mut one], -1.0, 1e-3, 1)[0], Err(Error::Config { field, .. }) if field == "seconds"));
+        assert!(!one.is_milling(), "untouched");
+    }
+
+    #[test]
     fn a_settled_copy_needs_a_settled_mill_and_may_change_only_the_speed() {
         let cfg = MillConfig { settle_seconds: 0.002, ..MillConfig::default() };
         let fresh = Mill::new(cfg.clone()).expect("valid");
