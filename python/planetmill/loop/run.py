@@ -45,6 +45,7 @@ from .selection import (
     _supported_in_order,
     first_step,
     judge,
+    new_parameter_counts,
     score,
     signature,
     telling_measurement,
@@ -230,17 +231,9 @@ def run_loop(
 
     def confirmed_step(before: Candidate, after: Candidate) -> dict[str, Any]:
         """The direct runs' likelihood ratio of ``after`` against ``before``."""
-        assert after.model is not None
-        by_name = {p.name: p for p in after.model.family.params}
-        new = [n for n in after.fit.names if n not in before.fit.names]
-
-        def off_at_bound(name: str) -> bool:
-            off = by_name[name].off if name in by_name else 0.0
-            return name not in by_name or (off is not None and off <= by_name[name].physical[0])
-
-        boundary = sum(1 for n in new if off_at_bound(n))
+        boundary, interior = new_parameter_counts(after, before)
         row_before, row_after = direct_row(before), direct_row(after)
-        verdict = direct_verdict(row_before, row_after, boundary, len(new) - boundary)
+        verdict = direct_verdict(row_before, row_after, boundary, interior)
         return {"effects": list(after.fit.effects), "added": after.fit.effects[-1],
                 "chi2_before": row_before["chi2"], "chi2_after": row_after["chi2"], **verdict}
 

@@ -120,6 +120,24 @@ def chi_bar_square_sf(lr: float, boundary: int, interior: int = 0) -> float:
     return total
 
 
+def new_parameter_counts(cand: Candidate, ref: Candidate) -> tuple[int, int]:
+    """How many of ``cand``'s parameters that ``ref`` lacks have their 'off' value on the edge
+    of their physical range (drive-train terms, and kernel effects whose 'off' is the bottom of
+    their range), and how many have it inside: the chi-bar-square reference of the likelihood
+    ratio of ``cand`` against ``ref`` mixes over the first, not the second."""
+    model = cand.model
+    assert model is not None
+    by_name = {p.name: p for p in model.family.params}
+    new = [name for name in cand.fit.names if name not in ref.fit.names]
+
+    def off_on_bound(name: str) -> bool:
+        param = by_name.get(name)
+        return param is None or (param.off is not None and param.off <= param.physical[0])
+
+    boundary = sum(1 for name in new if off_on_bound(name))
+    return boundary, len(new) - boundary
+
+
 def judge(cand: Candidate, ref: Candidate, data: Measured, err: Errors = DEFAULT_ERRORS, off: Candidate | None = None,
           bootstrap: bool = True) -> None:
     """The acceptance rules (issues 12 and 25) against the reference model ``ref`` (the base
@@ -140,13 +158,7 @@ def judge(cand: Candidate, ref: Candidate, data: Measured, err: Errors = DEFAULT
     assert model is not None
     by_name = {p.name: p for p in model.family.params}
     new = [(i, name) for i, name in enumerate(cand.fit.names) if name not in ref.fit.names]
-    # Drive-train terms and kernel effects whose 'off' is the bottom of their range sit on a bound.
-    def on_bound(name: str) -> bool:
-        param = by_name.get(name)
-        return param is None or (param.off is not None and param.off <= param.physical[0])
-
-    boundary = sum(1 for _, name in new if on_bound(name))
-    interior = len(new) - boundary
+    boundary, interior = new_parameter_counts(cand, ref)
     refs = [ref] + ([off] if off is not None and off is not ref else [])
     cand.reference_chi2 = min(r.fit.chi2 for r in refs)
     cand.lr = max(0.0, cand.reference_chi2 - cand.fit.chi2)
