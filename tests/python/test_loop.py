@@ -29,7 +29,10 @@ TRUTH = BASE.with_(viscous_normal=0.3, viscous_shear=0.3)
 #: The verdict tests run directly only the models a step tests: every candidate's direct runs
 #: change no verdict (the same seeds give the same runs either way) and cost ~20 % more runs;
 #: test_loop_fast.py checks the per-candidate table.
-LOOP_KW = {"max_replicas": 1, "progress": False, "premill_seconds": 0.0, "direct_every_candidate": False}
+#: The slow verdict tests' settings (as measured when their verdicts were written): one seed a
+#: design point, design runs from rest, direct runs of the steps only, and no sequential seeds
+#: for a close step (``direct_max_seeds`` = the 3 direct replicas; test_loop_fast runs the default).
+LOOP_KW = {"max_replicas": 1, "progress": False, "premill_seconds": 0.0, "direct_every_candidate": False, "direct_max_seeds": 3}
 #: The LIGGGHTS data continue planetmill's milled charge: so do the design runs compared with them.
 LIGGGHTS_KW = {**LOOP_KW, "premill_seconds": PREMILL_SECONDS}
 

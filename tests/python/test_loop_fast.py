@@ -10,11 +10,12 @@ import math
 
 import pytest
 from planetmill.loop import run_loop
+from planetmill.loop.defaults import DIRECT_MAX_SEEDS
 from test_loop import BASE, SECONDS, assert_intervals_physical, data_for
 from test_loop import LOOP_KW as SLOW_KW
 
 #: Every scorable candidate run directly, as a user's loop does by default.
-LOOP_KW = {**SLOW_KW, "direct_every_candidate": True}
+LOOP_KW = {**SLOW_KW, "direct_every_candidate": True, "direct_max_seeds": DIRECT_MAX_SEEDS}
 
 
 def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
@@ -34,6 +35,11 @@ def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
     for st in d["steps"]:
         assert st["lr_statistic"] == pytest.approx(max(0.0, st["chi2_before"] - st["chi2_after"]))
         assert st["confirmed"] == (st["lr_p_value"] < 0.05)
+        # Sequential seeds: decided once the ratio is 2 of its own sd from the critical value
+        # (2.71: one parameter on its bound), else seeded up to the cap.
+        assert st["lr_critical"] == pytest.approx(2.7055, rel=1e-4)
+        assert st["decided"] == (abs(st["chi2_before"] - st["chi2_after"] - st["lr_critical"]) >= 2 * st["lr_sd"])
+    assert max(n for row in (d["base"], d["final"]) for n in row["replicas"]) <= j["settings"]["direct_max_seeds"] == DIRECT_MAX_SEEDS
     # Every scorable candidate is run at its fit, whatever the emulators said of it, and tested
     # against the base's direct runs the same way.
     table = {t["effect"]: t for t in d["candidates"]}

@@ -266,3 +266,107 @@ def test_a_wave_goes_where_the_region_is_not_resolved():
     assert np.allclose(pts[0], region.samples[region.unresolved][np.argmax(region.resolution[region.unresolved])])
     exact = Model(analytic_family(speeds, design_sem=1e-4, seed=3))
     assert wave_points(screen(exact, data, ERR), 2) == []
+
+
+def _direct_stand_in(monkeypatch, truths, sem_per_seed):
+    """``DirectRuns`` on a stand-in simulator: a model is a viscous ratio, and each seed of a
+    direct value observes its model's closed-form power ``truths[viscous](speed)`` plus a
+    Gaussian error of sd ``sem_per_seed(speed)`` x that power, drawn from (seed, speed, model),
+    and reports that sd as its SEM. Returns a factory of candidates for a viscous ratio."""
+    from types import SimpleNamespace
+
+    from planetmill.config import MillConfig
+    from planetmill.loop import design, direct
+    from planetmill.loop.selection import Candidate
+
+    def run_points(points, seconds, sweep_kw, desc):
+        for pt in points:
+            for cfg in pt.configs[len(pt.observed):]:
+                truth = truths[cfg.viscous_normal](cfg.speed_rpm)
+                noise = np.random.default_rng([cfg.seed, int(cfg.speed_rpm), int(1000 * cfg.viscous_normal)]).standard_normal()
+                sem = sem_per_seed(cfg.speed_rpm)
+                pt.observed.append({"power_w": (truth * (1 + sem * noise), sem * truth)})
+
+    monkeypatch.setattr(design, "_run_points", run_points)
+    monkeypatch.setattr(direct, "_run_points", run_points)
+
+    def candidate(viscous, effects=("none",)):
+        family = SimpleNamespace(config=lambda base, speed, values: base.with_(speed_rpm=speed, viscous_normal=values[0],
+                                                                               viscous_shear=values[0]))
+        model = SimpleNamespace(family=family, kernel_values=lambda x: [viscous], loss=lambda x, speed: 0.0)
+        fit = SimpleNamespace(x=np.array([viscous]), effects=list(effects), chi2=0.0)
+        return Candidate(fit=fit, errors=np.zeros(1), loo=np.zeros(1), model=model)
+
+    return candidate, MillConfig()
+
+
+SPEEDS = np.array([200.0, 300.0, 400.0, 500.0])
+
+
+def _data(power):
+    return Measured("stand-in", SPEEDS, {"power_w": np.asarray(power, dtype=float)}, 0.03 * np.asarray(power, dtype=float))
+
+
+def test_chi_bar_square_critical_values_are_the_closed_forms():
+    """One parameter on a bound: 0.5 P(chi^2_1 > x) = 0.05, x = chi^2_1's 0.9 quantile (2.706);
+    one inside: chi^2_1's 0.95 quantile (3.841); none: 0."""
+    from planetmill.loop.selection import chi_bar_square_critical
+    from scipy import stats
+
+    assert chi_bar_square_critical(0.05, 1, 0) == pytest.approx(stats.chi2.isf(0.10, 1), rel=1e-8)
+    assert chi_bar_square_critical(0.05, 0, 1) == pytest.approx(stats.chi2.isf(0.05, 1), rel=1e-8)
+    assert chi_bar_square_critical(0.05, 0, 0) == 0.0
+
+
+def test_the_direct_likelihood_ratios_sd_is_its_scatter_over_seeds(monkeypatch):
+    """The ratio's simulation sd ``lr_sd`` (first order in the direct values' SEMs) against the
+    sd of the ratio itself over 400 independent sets of seeds of the stand-in, within 15 %."""
+    from planetmill.loop.direct import DirectRuns
+
+    measured = 100.0 + 0.2 * SPEEDS
+    truths = {0.1: lambda s: 0.85 * (100.0 + 0.2 * s), 0.2: lambda s: 0.99 * (100.0 + 0.2 * s)}
+    candidate, base = _direct_stand_in(monkeypatch, truths, sem_per_seed=lambda s: 0.02)
+    data = _data(measured)
+    ratios, sds = [], []
+    for k in range(400):
+        runs = DirectRuns(data, base.with_(seed=10 * k), 1.0, ERR, {float(s): {"power_w": 0.01} for s in SPEEDS}, 1, {})
+        v = runs.verdict(candidate(0.1), candidate(0.2, ("none", "liner")), 1, 0)
+        ratios.append(v["chi2_before"] - v["chi2_after"])
+        sds.append(v["lr_sd"])
+    assert float(np.median(sds)) == pytest.approx(float(np.std(ratios)), rel=0.15)
+
+
+def test_a_close_verdict_gets_seeds_where_its_error_lies_and_a_clear_one_none(monkeypatch):
+    """Sequential direct runs: a step far from the critical value is decided on the first seed
+    and gets no more; one near it gets seeds only at the direct values that carry the ratio's
+    sd (never at a speed where both models meet the measurement, whose share is 0), its sd
+    falls, and where the cap stops it the output says how many seeds would decide it."""
+    from planetmill.loop.direct import DirectRuns
+
+    measured = 100.0 + 0.2 * SPEEDS
+    exact = lambda s: 100.0 + 0.2 * s
+    targets = {float(s): {"power_w": 0.01} for s in SPEEDS}
+    # Clear: the base 20 % low everywhere, the candidate exact.
+    candidate, base = _direct_stand_in(monkeypatch, {0.1: lambda s: 0.8 * exact(s), 0.2: exact}, sem_per_seed=lambda s: 0.02)
+    runs = DirectRuns(_data(measured), base, 1.0, ERR, targets, 1, {})
+    clear = runs.settle(candidate(0.1), candidate(0.2, ("none", "liner")), 1, 0, max_seeds=8)
+    assert clear["decided"] and clear["confirmed"] and clear["added_seeds"] == 0
+    # Close: the base 4.5 % low at 300-500 r/min, the candidate exact; 5 % a seed, except at
+    # 200 r/min, where both are exact and the simulator has no scatter (no share of the sd).
+    def low(s):
+        return exact(s) * (1.0 if s == 200.0 else 0.955)
+
+    candidate, base = _direct_stand_in(monkeypatch, {0.1: low, 0.2: exact}, sem_per_seed=lambda s: 0.0 if s == 200.0 else 0.05)
+    runs = DirectRuns(_data(measured), base, 1.0, ERR, targets, 1, {})
+    b, a = candidate(0.1), candidate(0.2, ("none", "liner"))
+    first = runs.verdict(b, a, 1, 0)
+    assert not first["decided"], first
+    settled = runs.settle(b, a, 1, 0, max_seeds=6)
+    assert settled["added_seeds"] > 0 and settled["lr_sd"] < first["lr_sd"]
+    seeds = [runs.row(c)["replicas"] for c in (b, a)]
+    assert all(row[0] == 1 for row in seeds) and max(max(row) for row in seeds) <= 6, seeds
+    assert settled["decided"] or (settled["seeds_to_decide"] > 6 and all(n == 6 for row in seeds for n in row[1:])), (settled, seeds)
+    # A cap of one seed: no sequential seeds, the verdict as it stands.
+    runs = DirectRuns(_data(measured), base.with_(seed=7), 1.0, ERR, targets, 1, {})
+    capped = runs.settle(candidate(0.1), candidate(0.2, ("none", "liner")), 1, 0, max_seeds=1)
+    assert capped["added_seeds"] == 0 and capped["decided"] == runs.verdict(candidate(0.1), candidate(0.2), 1, 0)["decided"]

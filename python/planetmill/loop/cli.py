@@ -12,6 +12,7 @@ from ..measured import load_measured
 from .defaults import (
     ASSUMED_SD,
     DESIGN_SECONDS,
+    DIRECT_MAX_SEEDS,
     DIRECT_REPLICAS,
     EMULATOR,
     EMULATORS,
@@ -56,6 +57,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid option: --max-replicas = {args.max_replicas}: a whole number >= 1")
     if args.direct_replicas is not None and args.direct_replicas < 1:
         raise ConfigError(f"invalid option: --direct-replicas = {args.direct_replicas}: a whole number >= 1")
+    if args.direct_max_seeds is not None and args.direct_max_seeds < 1:
+        raise ConfigError(f"invalid option: --direct-max-seeds = {args.direct_max_seeds}: a whole number >= 1")
     if args.waves is not None and args.waves < 0:
         raise ConfigError(f"invalid option: --waves = {args.waves}: a whole number >= 0")
     if args.max_effects is not None and args.max_effects < 1:
@@ -75,6 +78,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         max_effects=2 if args.max_effects is None else args.max_effects,
         waves=WAVES if args.waves is None else args.waves,
         direct_replicas=DIRECT_REPLICAS if args.direct_replicas is None else args.direct_replicas,
+        direct_max_seeds=DIRECT_MAX_SEEDS if args.direct_max_seeds is None else args.direct_max_seeds,
         direct_every_candidate=not args.direct_steps_only,
         emulator=EMULATOR if args.emulator is None else args.emulator,
         store=args.store,
@@ -114,6 +118,10 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
                    help=f"waves of runs at the fits where an emulator is too uncertain to compare with the data (default {WAVES})")
     p.add_argument("--direct-replicas", type=int, metavar="N",
                    help=f"at most max(N, --max-replicas) runs (seeds) per speed of each direct run that confirms a step (default {DIRECT_REPLICAS})")
+    p.add_argument("--direct-max-seeds", type=int, metavar="N",
+                   help="while a step's verdict on direct runs is within 2 of its own sd of the test's critical value, "
+                        "add seeds to the direct values that carry that sd, up to N a value (default "
+                        f"{DIRECT_MAX_SEEDS}; at most the replicas above: no sequential seeds)")
     p.add_argument("--direct-steps-only", action="store_true",
                    help="run directly only the models a selection step tests, not every scorable candidate "
                         "(fewer runs; no per-candidate table in direct_runs.candidates)")

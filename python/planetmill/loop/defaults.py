@@ -52,3 +52,9 @@ DIRECT_SEED_OFFSET = 1000
 #: --precision x the measurement sd: they decide each step, so they get more seeds than a design
 #: point (a single 0.15-1 s run's steady SEM is 5-30 %, docs/loop.md).
 DIRECT_REPLICAS = 3
+#: A step's verdict on direct runs is decided once its likelihood ratio is at least this many of
+#: its own simulation sd from the test's critical value (``direct.DirectRuns.settle``); until
+#: then the direct values that carry that sd get more seeds, up to ``DIRECT_MAX_SEEDS``.
+VERDICT_Z = 2.0
+#: At most this many seeds per direct value while a step's verdict is undecided (``--direct-max-seeds``).
+DIRECT_MAX_SEEDS = 8

@@ -101,6 +101,19 @@ def format_report(result: LoopResult) -> str:
         for st in d.get("steps", [])[1:]:
             lines.append(f"    step + {st['added']}: direct likelihood ratio {st['lr_statistic']:.2f}, p = {st['lr_p_value']:.3g}: "
                          + ("confirmed" if st["confirmed"] else "NOT confirmed, not added"))
+    for st in (d or {}).get("steps", []):
+        if "decided" not in st:
+            continue
+        seeds = f" after {st['added_seeds']} more seeds" if st.get("added_seeds") else ""
+        if st["decided"]:
+            if st.get("added_seeds"):
+                lines.append(f"    + {st['added']} decided on direct runs{seeds}: likelihood ratio {st['lr_statistic']:.2f} +- "
+                             f"{st['lr_sd']:.2f} against the critical {st['lr_critical']:.2f}")
+        else:
+            more = (f"about {st['seeds_to_decide']} seeds a direct value would decide it" if st.get("seeds_to_decide")
+                    else "the ratio sits on the critical value")
+            lines.append(f"    + {st['added']} is NOT decided on direct runs{seeds}: likelihood ratio {st['lr_statistic']:.2f} +- "
+                         f"{st['lr_sd']:.2f} against the critical {st['lr_critical']:.2f} ({more}; --direct-max-seeds)")
     if d and d.get("candidates"):
         lines.append(f"  every candidate on direct runs (base chi^2 {d['base']['chi2']:.1f}):")
         for t in d["candidates"]:

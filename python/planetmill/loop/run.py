@@ -16,6 +16,7 @@ from .defaults import (
     ALPHA,
     ASSUMED_SD,
     DESIGN_SECONDS,
+    DIRECT_MAX_SEEDS,
     DIRECT_REPLICAS,
     EMULATOR,
     EMULATORS,
@@ -25,10 +26,11 @@ from .defaults import (
     PRECISION,
     PREMILL_SECONDS,
     UNRESOLVED_FRACTION,
+    VERDICT_Z,
     WAVES,
 )
 from .design import Family, _targets, build_families, extend_family, joint_family, refine_at_fits
-from .direct import direct_scores, direct_verdict
+from .direct import DirectRuns
 from .effects import BASE_PARAMS, EFFECT_NAMES, KERNEL_EFFECTS, LOSS_EFFECTS
 from .error_model import Errors
 from .fits import Model
@@ -73,6 +75,7 @@ def run_loop(
     extend_ranges: bool = True,
     waves: int = WAVES,
     direct_replicas: int = DIRECT_REPLICAS,
+    direct_max_seeds: int = DIRECT_MAX_SEEDS,
     direct_every_candidate: bool = True,
     emulator: str = EMULATOR,
     propose: bool = True,
@@ -107,6 +110,8 @@ def run_loop(
         raise ConfigError(f"invalid option: --max-replicas = {max_replicas!r}: a whole number >= 1")
     if isinstance(direct_replicas, bool) or not isinstance(direct_replicas, int) or direct_replicas < 1:
         raise ConfigError(f"invalid option: --direct-replicas = {direct_replicas!r}: a whole number >= 1")
+    if isinstance(direct_max_seeds, bool) or not isinstance(direct_max_seeds, int) or direct_max_seeds < 1:
+        raise ConfigError(f"invalid option: --direct-max-seeds = {direct_max_seeds!r}: a whole number >= 1")
     if isinstance(waves, bool) or not isinstance(waves, int) or waves < 0:
         raise ConfigError(f"invalid option: --waves = {waves!r}: a whole number >= 0")
     if emulator not in EMULATORS:
@@ -217,28 +222,18 @@ def run_loop(
     # best fits at every measured speed, and every step of the selection is confirmed on the
     # simulator itself before it is taken (the model with the step against the model without
     # it). The emulators propose; the direct runs decide.
-    direct_rows: dict[int, dict[str, Any]] = {}
+    direct_runs = DirectRuns(data, base, seconds, err, targets, max(max_replicas, direct_replicas), sweep_kw)
 
-    def run_direct(cands: Sequence[Candidate]) -> None:
-        todo = list({id(c): c for c in cands if id(c) not in direct_rows}.values())
-        # One batch, so the process pool runs every model's speeds and seeds at once.
-        for cand, row in zip(todo, direct_scores(todo, data, base, seconds, err, targets, max(max_replicas, direct_replicas), sweep_kw)):
-            direct_rows[id(cand)] = row
-
-    def direct_row(cand: Candidate) -> dict[str, Any]:
-        run_direct([cand])
-        return direct_rows[id(cand)]
-
-    def confirmed_step(before: Candidate, after: Candidate) -> dict[str, Any]:
-        """The direct runs' likelihood ratio of ``after`` against ``before``."""
+    def confirmed_step(before: Candidate, after: Candidate, settle: bool = True) -> dict[str, Any]:
+        """The direct runs' likelihood ratio of ``after`` against ``before``; a step the loop
+        takes or refuses on it (``settle``) gets seeds until its verdict is decided or capped."""
         boundary, interior = new_parameter_counts(after, before)
-        row_before, row_after = direct_row(before), direct_row(after)
-        verdict = direct_verdict(row_before, row_after, boundary, interior)
-        return {"effects": list(after.fit.effects), "added": after.fit.effects[-1],
-                "chi2_before": row_before["chi2"], "chi2_after": row_after["chi2"], **verdict}
+        verdict = (direct_runs.settle(before, after, boundary, interior, max(direct_max_seeds, max_replicas, direct_replicas))
+                   if settle else direct_runs.verdict(before, after, boundary, interior))
+        return {"effects": list(after.fit.effects), "added": after.fit.effects[-1], **verdict}
 
     if confirm:
-        run_direct([base_cand, *(scorable if direct_every_candidate else [])])
+        direct_runs.run([base_cand, *(scorable if direct_every_candidate else [])])
     # The first step: the supported candidates in the rules' order, each put to the simulator
     # until one holds there (``first_step``).
     ordered = _supported_in_order(scored_list)
@@ -344,16 +339,17 @@ def run_loop(
             + "; no further candidate is supported")
     nm = next_measurement(rivals, data, base, seconds, err, sweep_kw) if propose and rivals else None
     direct: dict[str, Any] | None = None
-    if confirm and direct_rows:
+    if confirm and base_cand in direct_runs:
         # The verdict read against the simulator: the base and the final model (or the first
         # choice, where the direct runs withheld it) at their fits, the whole model's test
         # against the base, each step's own, and every scorable candidate's own test against
         # the base (run whatever the emulators said of it).
         top = final if final is not None else first_choice
         table = []
-        for scored_cand in [c for c in scorable if id(c) in direct_rows]:
-            test = confirmed_step(base_cand, scored_cand)
-            row = direct_rows[id(scored_cand)]
+        for scored_cand in [c for c in scorable if c in direct_runs]:
+            # The table reads each candidate as its direct runs stand: no seeds are added for it.
+            test = confirmed_step(base_cand, scored_cand, settle=False)
+            row = direct_runs.row(scored_cand)
             was_refuted = any(scored_cand is r for r in refuted)
             table.append({"effect": scored_cand.effect, "chi2": row["chi2"], "error_pct": row["error_pct"],
                           "emulator_chi2": row["emulator_chi2"], "emulator_error_pct": row["emulator_error_pct"],
@@ -364,11 +360,11 @@ def run_loop(
         # What the emulators missed: a candidate they did not support that beats the base on
         # the simulator itself is a reason to run its family more densely, not an answer.
         missed = [t["effect"] for t in table if t["beats_base"] and not t["supported_on_emulators"]]
-        direct = {"base": direct_rows[id(base_cand)], "steps": direct_steps, "candidates": table,
+        direct = {"base": direct_runs.row(base_cand), "steps": direct_steps, "candidates": table,
                   "beat_base_not_supported_on_emulators": missed}
         if top is not None:
-            whole = confirmed_step(base_cand, top)
-            direct.update({"final": direct_row(top), "lr_statistic": whole["lr_statistic"], "lr_p_value": whole["lr_p_value"],
+            whole = confirmed_step(base_cand, top, settle=False)
+            direct.update({"final": direct_runs.row(top), "lr_statistic": whole["lr_statistic"], "lr_p_value": whole["lr_p_value"],
                            "confirmed": final is not None and bool(whole["confirmed"])})
     all_families = [f for name, f in families.items() if name not in LOSS_EFFECTS]  # a loss shares the base's points
     records = [r for f in all_families for r in f.records]
@@ -393,6 +389,8 @@ def run_loop(
         "history_matching": history,
         "implausibility_cutoff": IMPLAUSIBILITY_CUTOFF,
         "direct_replicas": max(max_replicas, direct_replicas),
+        "direct_max_seeds": max(direct_max_seeds, max_replicas, direct_replicas),
+        "verdict_z": VERDICT_Z,
         "direct_every_candidate": direct_every_candidate,
         "design_points_short_of_precision": sum(1 for r in design_rows if not r["precision_reached"]),
         "dt": sorted({r.config.dt for r in records}),

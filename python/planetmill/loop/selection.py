@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 from scipy import stats
+from scipy.optimize import brentq
 
 from ..measured import Measured
 from .bootstrap import bootstrap_lr_p
@@ -118,6 +119,17 @@ def chi_bar_square_sf(lr: float, boundary: int, interior: int = 0) -> float:
         dof = interior + j
         total += w * (float(stats.chi2.sf(lr, dof)) if dof > 0 else 0.0)
     return total
+
+
+def chi_bar_square_critical(alpha: float, boundary: int, interior: int = 0) -> float:
+    """The likelihood ratio at which ``chi_bar_square_sf`` is ``alpha``: the test's critical
+    value (2.71 for one parameter on a bound at 5 %, 3.84 for one inside); 0 with no parameter."""
+    if boundary + interior == 0:
+        return 0.0
+    hi = 1.0
+    while chi_bar_square_sf(hi, boundary, interior) > alpha:
+        hi *= 2
+    return float(brentq(lambda x: chi_bar_square_sf(x, boundary, interior) - alpha, 0.0, hi, xtol=1e-10))
 
 
 def new_parameter_counts(cand: Candidate, ref: Candidate) -> tuple[int, int]:
