@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -44,6 +44,22 @@ def run_observables(rec: Any) -> dict[str, Any]:
     out["start_s"] = p.start_s
     out["ess"] = p.ess
     return out
+
+
+#: Whether the design runs of a family at a speed share one time step when the user left ``dt``
+#: unset (``shared_design_step``). False only to measure what the rule changes
+#: (benches/loop_shared_step.py); not a user setting.
+SHARED_STEP = True
+
+
+def shared_design_step(configs: Iterable[MillConfig]) -> float:
+    """The one time step [s] that design runs differing only in their parameters (damping,
+    friction, drag, ...) share when the user left ``dt`` unset: the smallest of their own
+    recommended steps (``MillConfig.step_s``: the core's ``recommended_dt``, which falls with the
+    dashpots' damping ratio), i.e. the step of the point that needs the smallest one, usually the
+    most damped. No run then steps above its own recommended (stable, accurate) step, and all
+    share one lane shape (``sweep._lane_key``), so a sweep worker steps them together."""
+    return min(cfg.step_s for cfg in configs)
 
 
 @dataclass
@@ -99,6 +115,8 @@ class Family:
     #: 'gp': Gaussian-process emulators of the mean response (``emulators``, the default);
     #: 'polynomial': the weighted polynomial surfaces of issue 12 (``surfaces``).
     emulator: str = EMULATOR
+    #: ``step``'s cache: per (base config, speed), the family's shared step [s].
+    _steps: dict[tuple[MillConfig, float], float] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def kernel_effects(self) -> tuple[str, ...]:
@@ -131,10 +149,30 @@ class Family:
     def scale(self, values: Sequence[float]) -> np.ndarray:
         return np.array([float(p.to_unit(v)) for v, p in zip(values, self.params)])
 
-    def config(self, base: MillConfig, speed: float, values: Sequence[float] | np.ndarray) -> MillConfig:
+    def _own_config(self, base: MillConfig, speed: float, values: Sequence[float] | np.ndarray) -> MillConfig:
         cfg = base.with_(speed_rpm=float(speed))
         for p, v in zip(self.params, values):
             cfg = p.apply(cfg, v)
+        return cfg
+
+    def step(self, base: MillConfig, speed: float) -> float:
+        """The time step [s] the family's runs at ``speed`` share when ``base.dt`` is unset:
+        ``shared_design_step`` over its design points at that speed, as the design stood when
+        the family first made a config (a range extension keeps it: a new point past the old
+        box runs at the smaller of this and its own recommended step)."""
+        key = (base, float(speed))
+        if key not in self._steps:
+            self._steps[key] = shared_design_step(self._own_config(base, speed, v) for v in self.design())
+        return self._steps[key]
+
+    def config(self, base: MillConfig, speed: float, values: Sequence[float] | np.ndarray) -> MillConfig:
+        """The config of the point ``values`` at ``speed``: ``base`` with the family's parameters
+        set. With ``dt`` unset in ``base`` (and ``SHARED_STEP``), every point of the family at
+        one speed runs at its shared ``step`` (never above the point's own recommended step),
+        so that points differing only in damping share lanes; a ``dt`` the user set is kept."""
+        cfg = self._own_config(base, speed, values)
+        if SHARED_STEP and base.dt is None:
+            cfg = cfg.with_(dt=min(self.step(base, speed), cfg.step_s))
         return cfg
 
     @property
