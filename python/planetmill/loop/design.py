@@ -47,9 +47,11 @@ def run_observables(rec: Any) -> dict[str, Any]:
 
 
 #: Whether the design runs of a family at a speed share one time step when the user left ``dt``
-#: unset (``shared_design_step``). False only to measure what the rule changes
-#: (benches/loop_shared_step.py); not a user setting.
-SHARED_STEP = True
+#: unset (``shared_design_step``; issue 23). Off: measured, the extra steps of the points that
+#: would run at a larger step cost more than the lanes gain (the loop 1.31x slower on the fast
+#: loop test's data with the premilled start, benches/loop_shared_step.py, docs/performance.md).
+#: Kept to measure again when the step rule changes (the time-step study); not a user setting.
+SHARED_STEP = False
 
 
 def shared_design_step(configs: Iterable[MillConfig]) -> float:
