@@ -7,8 +7,7 @@ gain), each point runs at its own recommended step. No run is made here."""
 import pytest
 from planetmill import MillConfig
 from planetmill import sweep as sweep_mod
-from planetmill.loop import BASE_PARAMS, KERNEL_EFFECTS
-from planetmill.loop import design
+from planetmill.loop import BASE_PARAMS, KERNEL_EFFECTS, design
 from planetmill.loop.design import Family, milled_start, shared_design_step
 from planetmill.store import CODE_VERSION
 
