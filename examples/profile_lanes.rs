@@ -1,8 +1,11 @@
 //! Timings of the lanes over mills (`planetmill::lanes`) on one thread: `PLANETMILL_LANES_K`
-//! (default 4; 2 or 3 for a group of that width) paper mills at 200-500 r/min (different seeds, dt 2.5e-7 s), settled 0.01 s and
-//! milled 0.01 s beforehand, then `PLANETMILL_PROFILE_STEPS` (default 100 000) steps of each,
-//! once in lanes (`run_in_lanes`, groups of 4) and once one mill after the other (`Mill::run`),
-//! in `PLANETMILL_ROUNDS` (default 5) interleaved rounds. Prints the medians in mill-steps per
+//! (default 4; 2 or 3 for a group of that width) paper mills at 200-500 r/min (different seeds),
+//! settled 0.01 s and milled 0.01 s beforehand, then `PLANETMILL_PROFILE_STEPS` (default
+//! 100 000) steps of each, once in lanes (`run_in_lanes`, groups of 4) and once one mill after
+//! the other (`Mill::run`), in `PLANETMILL_ROUNDS` (default 5) interleaved rounds, for each
+//! contact law of `PLANETMILL_LANES_LAW` (`linear`: PFC's, dt 2.5e-7 s; `hertz`: Hertz–Mindlin
+//! at its recommended step; `both`, the default: both, interleaved in each round, and the ratio
+//! of their rates). Prints the medians in mill-steps per
 //! second of wall time and of the thread's CPU time (Linux: `/proc/thread-self/schedstat`, so
 //! that time spent waiting for a core on a loaded machine does not count), the median of the
 //! rounds' own ratios, and checks that both give the same ledgers bit for bit. With
@@ -12,9 +15,11 @@
 //!
 //!     cargo build --release --example profile_lanes
 //!     target/release/examples/profile_lanes
+//!     PLANETMILL_LANES_LAW=hertz PLANETMILL_LANES_K=3 target/release/examples/profile_lanes
 //!     PLANETMILL_LANES_EFFECTS=1 target/release/examples/profile_lanes
 //!     valgrind --tool=callgrind --toggle-collect='*measure*' target/release/examples/profile_lanes
 
+use planetmill::config::ContactLawKind;
 use planetmill::lanes::run_in_lanes;
 use planetmill::{Mill, MillConfig};
 use std::hint::black_box;
@@ -59,19 +64,27 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn main() {
-    if std::env::var("PLANETMILL_NO_AVX2").is_ok() {
-        planetmill::allow_avx2(false);
-    }
-    let k = setting("PLANETMILL_LANES_K", 4) as usize;
-    let steps = setting("PLANETMILL_PROFILE_STEPS", 100_000);
-    let rounds = setting("PLANETMILL_ROUNDS", 5);
-    let effects = setting("PLANETMILL_LANES_EFFECTS", 0) != 0;
-    let dt = 2.5e-7;
+/// The mills of one law, their step, and the rounds' rates (mill-steps per second: lanes and
+/// plain, of wall and CPU time), the last round's end states.
+struct Case {
+    name: &'static str,
+    start: Vec<Mill>,
+    dt: f64,
+    rates: [Vec<f64>; 4],
+    ends: (Vec<Mill>, Vec<Mill>),
+}
+
+/// `k` mills of `law` at 200-500 r/min (seeds 1..k; with `effects` the mixed effects), at one
+/// step (the linear law's 2.5e-7 s, Hertz–Mindlin's recommended step), settled and milled
+/// 0.01 s.
+fn case(name: &'static str, k: usize, effects: bool) -> Case {
+    let law = if name == "hertz" { ContactLawKind::HertzMindlin } else { ContactLawKind::Linear };
+    let base = MillConfig { contact_law: law, settle_seconds: 0.01, ..MillConfig::default() };
+    let dt = if law == ContactLawKind::Linear { 2.5e-7 } else { base.recommended_dt() };
     let start: Vec<Mill> = (0..k)
         .map(|i| {
             let speed = 200.0 + 300.0 * i as f64 / (k.max(2) - 1) as f64;
-            let mut cfg = MillConfig { speed_rpm: speed, seed: 1 + i as u64, settle_seconds: 0.01, dt: Some(dt), ..MillConfig::default() };
+            let mut cfg = MillConfig { speed_rpm: speed, seed: 1 + i as u64, dt: Some(dt), ..base.clone() };
             if effects {
                 cfg.rolling_friction = [0.05, 0.0, 0.02, 0.1][i % 4];
                 cfg.air_drag_cd = [0.0, 800.0, 0.0, 1600.0][i % 4];
@@ -82,22 +95,60 @@ fn main() {
             mill
         })
         .collect();
-    let seconds = steps as f64 * dt;
-    let (mut lanes, mut plain, mut lanes_cpu, mut plain_cpu) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut in_lanes, mut alone) = (start.clone(), start.clone());
-    let work = (k as u64 * steps) as f64;
-    for _ in 0..rounds {
-        in_lanes = start.clone();
-        let (wall, cpu) = timed(|| measure_lanes(&mut in_lanes, seconds));
-        lanes.push(work / wall);
-        lanes_cpu.push(work / cpu);
-        alone = start.clone();
-        let (wall, cpu) = timed(|| measure_plain(&mut alone, seconds));
-        plain.push(work / wall);
-        plain_cpu.push(work / cpu);
+    Case { name, ends: (start.clone(), start.clone()), start, dt, rates: Default::default() }
+}
+
+fn main() {
+    if std::env::var("PLANETMILL_NO_AVX2").is_ok() {
+        planetmill::allow_avx2(false);
     }
-    let round_ratios: Vec<f64> = lanes.iter().zip(&plain).map(|(a, b)| a / b).collect();
-    let round_ratios_cpu: Vec<f64> = lanes_cpu.iter().zip(&plain_cpu).map(|(a, b)| a / b).collect();
+    let k = setting("PLANETMILL_LANES_K", 4) as usize;
+    let steps = setting("PLANETMILL_PROFILE_STEPS", 100_000);
+    let rounds = setting("PLANETMILL_ROUNDS", 5);
+    let effects = setting("PLANETMILL_LANES_EFFECTS", 0) != 0;
+    let laws: Vec<&'static str> = match std::env::var("PLANETMILL_LANES_LAW").as_deref() {
+        Ok("linear") => vec!["linear"],
+        Ok("hertz") => vec!["hertz"],
+        Ok("both") | Err(_) => vec!["linear", "hertz"],
+        Ok(other) => panic!("PLANETMILL_LANES_LAW must be linear, hertz or both, got {other:?}"),
+    };
+    let mut cases: Vec<Case> = laws.iter().map(|&law| case(law, k, effects)).collect();
+    let work = (k as u64 * steps) as f64;
+    // Interleaved: in each round every law's lanes, then its plain path.
+    for _ in 0..rounds {
+        for c in cases.iter_mut() {
+            let seconds = steps as f64 * c.dt;
+            let mut in_lanes = c.start.clone();
+            let (wall, cpu) = timed(|| measure_lanes(&mut in_lanes, seconds));
+            c.rates[0].push(work / wall);
+            c.rates[2].push(work / cpu);
+            let mut alone = c.start.clone();
+            let (wall, cpu) = timed(|| measure_plain(&mut alone, seconds));
+            c.rates[1].push(work / wall);
+            c.rates[3].push(work / cpu);
+            c.ends = (in_lanes, alone);
+        }
+    }
+    for c in cases.iter_mut() {
+        report(c, k, steps, rounds, effects);
+    }
+    if cases.len() == 2 {
+        let ratio = |i: usize| median(cases[1].rates[i].clone()) / median(cases[0].rates[i].clone());
+        println!(
+            "hertz / linear mill-steps per second: plain {:.2} (CPU {:.2}), lanes {:.2} (CPU {:.2})",
+            ratio(1),
+            ratio(3),
+            ratio(0),
+            ratio(2)
+        );
+    }
+}
+
+fn report(c: &mut Case, k: usize, steps: u64, rounds: u64, effects: bool) {
+    let [lanes, plain, lanes_cpu, plain_cpu] = &c.rates;
+    let round_ratios: Vec<f64> = lanes.iter().zip(plain).map(|(a, b)| a / b).collect();
+    let round_ratios_cpu: Vec<f64> = lanes_cpu.iter().zip(plain_cpu).map(|(a, b)| a / b).collect();
+    let (in_lanes, alone) = (&mut c.ends.0, &mut c.ends.1);
     let same = in_lanes
         .iter_mut()
         .zip(alone.iter_mut())
@@ -108,17 +159,20 @@ fn main() {
     let in_groups: u64 = (0..k).step_by(4).map(|g| (k - g).min(4) as u64).filter(|&n| n >= 2).sum();
     assert_eq!(lane_steps, in_groups * steps, "the groups of 2 to 4 ran in lanes");
     println!(
-        "K={k}{}, {steps} steps each, {rounds} rounds: lanes {:.3} M mill-steps/s, one after the other {:.3} M (ratio {:.2}); rounds lanes {:?}, plain {:?}; ledgers equal bit for bit: {same}",
+        "{} K={k}{}, dt {:.3e} s, {steps} steps each, {rounds} rounds: lanes {:.3} M mill-steps/s, one after the other {:.3} M (ratio {:.2}); rounds lanes {:?}, plain {:?}; ledgers equal bit for bit: {same}",
+        c.name,
         if effects { " (rolling, drag, charge damping mixed)" } else { "" },
+        c.dt,
         l / 1e6,
         p / 1e6,
         l / p,
         lanes.iter().map(|x| (x / 1e4).round() / 1e2).collect::<Vec<_>>(),
         plain.iter().map(|x| (x / 1e4).round() / 1e2).collect::<Vec<_>>(),
     );
-    let (lc, pc) = (median(lanes_cpu), median(plain_cpu));
+    let (lc, pc) = (median(lanes_cpu.clone()), median(plain_cpu.clone()));
     println!(
-        "CPU time: lanes {:.3} M mill-steps/s, one after the other {:.3} M (ratio {:.2}); median of the rounds' ratios: wall {:.2}, CPU {:.2}",
+        "{} CPU time: lanes {:.3} M mill-steps/s, one after the other {:.3} M (ratio {:.2}); median of the rounds' ratios: wall {:.2}, CPU {:.2}",
+        c.name,
         lc / 1e6,
         pc / 1e6,
         lc / pc,

@@ -1,8 +1,8 @@
 //! Mills of one shape stepped in lockstep: lane k of a SIMD register holds mill k.
 //!
-//! A group of up to [`LANES`] mills with the same ball count, ball, bowl, time step and code path
-//! of the contact law (their speeds, damping, friction, stiffness, rolling resistance, air drag,
-//! charge damping and seeds may differ) steps
+//! A group of up to [`LANES`] mills with the same ball count, ball, bowl, time step, contact law
+//! and code path of that law (their speeds, damping, friction, stiffness or materials and
+//! restitutions, rolling resistance, air drag, charge damping and seeds may differ) steps
 //! together. Walls and ball pairs are the same slots in every lane, so nothing is padded: the
 //! pairs of a union of the lanes' Verlet lists are tested in the single mill's (i, j) order, all
 //! three walls of every ball near a wall in some lane, and a contact that touches in some lanes only is applied through masks (a select,
@@ -18,7 +18,12 @@
 //! force and energy terms are not added there (masks, as for contacts that touch in some lanes
 //! only), so that lane's sums are those of a mill without the effect bit for bit.
 //!
-//! What runs in lanes ([`lane_shape`]): the linear contact law, up to [`MAX_LANE_BALLS`] balls,
+//! Every contact law runs in lanes: the group step is generic over the law ([`LaneLaw`]: four
+//! mills' laws gather into one law over the lane type), compiled once per law and picked once
+//! per group (PFC's linear law and Hertz–Mindlin today; a mill's law is part of its
+//! [`LaneShape`], so mills of two laws never share a group).
+//!
+//! What runs in lanes ([`lane_shape`]): either contact law, up to [`MAX_LANE_BALLS`] balls,
 //! no settle that ends at rest, one thread. Everything else, and
 //! a group in which any lane fails (an overlap, a blow-up, the energy check), runs the plain
 //! path from the group's start, so that errors and results are the single runs' own.
@@ -28,10 +33,8 @@
 //! [`allow_lanes`]`(true)`; on a CPU without AVX2 they would run as two SSE2 halves, slower
 //! than the plain path (docs/performance.md, issues 15 and 23).
 
-use crate::contact::Lane;
-use crate::contact::{
-    ConstantShear, ContactForces, ContactLaw, ContactLaws, FixedDashpots, LinearContactLaw, LinearSpring, PairLaws, splat,
-};
+use crate::contact::material::with_laws;
+use crate::contact::{ContactForces, Lane, LaneLaw, LawIn, PairLaws, splat};
 use crate::energy::Term;
 use crate::error::Result;
 use crate::f64x4::F64x4;
@@ -47,7 +50,7 @@ use crate::step::{
     end_contact, pair_dissipation, pair_geometry, pair_record, scatter_pair, scatter_wall, start_contact, wall_dissipation, wall_extras,
     wall_geometry,
 };
-use crate::walls::WALLS;
+use crate::walls::{WALLS, Wall};
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdValue};
 
@@ -127,37 +130,31 @@ pub struct LaneShape {
     sizes: [u64; 7],
     step_index: i64,
     milling: bool,
-    /// Code path of the two laws (mode and variants), as their debug names.
+    /// Code path of the three laws (ball-ball, ball-wall, ball-lid): the law's type, its mode
+    /// and variants ([`LaneLaw::path`]), so that mills of two laws never share a group.
     path: String,
 }
 
 /// The lane shape of `mill` (see [`LaneShape`]), or `None` if it must run the plain path.
 pub fn lane_shape(mill: &Mill) -> Option<LaneShape> {
-    let p = mill.step_params(mill.cfg.local_damping, 0.0, linear_laws(mill)?);
+    with_laws!(mill.laws, laws => shape_with(mill, laws))
+}
+
+/// [`lane_shape`] of `mill`, whose laws are `laws`.
+fn shape_with<L: LaneLaw>(mill: &Mill, laws: PairLaws<L>) -> Option<LaneShape> {
+    let p = mill.step_params(mill.cfg.local_damping, 0.0, laws);
     let supported = mill.x.len() <= MAX_LANE_BALLS && (mill.milling || mill.cfg.settle_rest_speed == 0.0) && mill.pool.is_none();
     if !supported {
         return None;
     }
-    let (bb, bw) = (&p.laws.ball_ball, &p.laws.ball_wall);
+    let laws = &p.laws;
     Some(LaneShape {
         n_balls: mill.x.len(),
         sizes: [p.radius, p.mass, p.inertia, p.geometry.radius, p.geometry.height, p.dt, p.max_overlap].map(f64::to_bits),
         step_index: mill.step_index,
         milling: mill.milling,
-        path: format!(
-            "{:?}{:?}{:?}{:?}{:?}{:?}",
-            bb.mode, bb.coulomb_normal, bb.shear_history, bw.mode, bw.coulomb_normal, bw.shear_history
-        ),
+        path: format!("{} | {} | {}", laws.ball_ball.path(), laws.ball_wall.path(), laws.ball_lid.path()),
     })
-}
-
-/// The linear laws of `mill`, or `None` for another law (the lanes run the linear law only;
-/// its lid law is its wall law, so the lanes apply that at every wall).
-fn linear_laws(mill: &Mill) -> Option<PairLaws<LinearContactLaw>> {
-    match mill.laws {
-        ContactLaws::Linear(laws) => Some(laws),
-        _ => None,
-    }
 }
 
 /// Four f64 values as lanes.
@@ -185,19 +182,6 @@ fn lane3<W: Wide>(v: &Vector3<W>, l: usize) -> Vec3 {
     Vec3::new(v.x.extract(l), v.y.extract(l), v.z.extract(l))
 }
 
-/// The four laws of a group as one law over lanes (their code paths are equal: [`LaneShape`]).
-fn law_lanes<W: Wide>(laws: [LinearContactLaw; LANES]) -> LinearContactLaw<W> {
-    ContactLaw {
-        normal: LinearSpring { kn: gather(laws.map(|l| l.normal.kn)) },
-        damping: FixedDashpots { cn: gather(laws.map(|l| l.damping.cn)), cs: gather(laws.map(|l| l.damping.cs)) },
-        tangential: ConstantShear { ks: gather(laws.map(|l| l.tangential.ks)) },
-        mu: gather(laws.map(|l| l.mu)),
-        mode: laws[0].mode,
-        coulomb_normal: laws[0].coulomb_normal,
-        shear_history: laws[0].shear_history,
-    }
-}
-
 /// The lanes whose bit is set in `bits`.
 fn lanes_of(bits: u64) -> impl Iterator<Item = usize> {
     (0..LANES).filter(move |l| bits & (1 << l) != 0)
@@ -211,7 +195,7 @@ fn lanes_of(bits: u64) -> impl Iterator<Item = usize> {
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn law_in_lanes<W: Wide>(
-    law: &LinearContactLaw<W>,
+    law: &impl LawIn<W>,
     hist: &mut [ContactHistory; LANES],
     touch_bits: u64,
     open_bits: u64,
@@ -413,12 +397,12 @@ fn pair_index(n: usize, i: usize, j: usize) -> usize {
     i * n - i * (i + 1) / 2 + (j - i - 1)
 }
 
-/// The per-lane settings of a group's steps.
-struct Settings<W: Wide> {
-    params: [StepParams; LANES],
+/// The per-lane settings of a group's steps, whose mills run the law `L`.
+struct Settings<W: Wide, L: LaneLaw> {
+    params: [StepParams<L>; LANES],
     motion: [crate::kinematics::BowlMotion; LANES],
-    law_ball_ball: LinearContactLaw<W>,
-    law_ball_wall: LinearContactLaw<W>,
+    /// The lanes' laws of the three kinds of contact (ball-ball, ball-wall, ball-lid).
+    laws: PairLaws<L::Lanes<W>>,
     /// The rolling resistance, the ball update's settings (the bowl's frame set at each step)
     /// and the weight -m g.
     rolling: Rolling<W>,
@@ -426,12 +410,12 @@ struct Settings<W: Wide> {
     weight: W,
 }
 
-impl<W: Wide> Settings<W> {
+impl<W: Wide, L: LaneLaw> Settings<W, L> {
     fn of(mills: &[&mut Mill], settle: bool) -> Self {
         let k = mills.len();
-        let params: [StepParams; LANES] = std::array::from_fn(|l| {
+        let params: [StepParams<L>; LANES] = std::array::from_fn(|l| {
             let m = &*mills[source(l, k)];
-            let laws = linear_laws(m).expect("mills of a lane shape run the linear law");
+            let laws = m.laws.as_law::<L>().expect("the mills of a lane shape run one law");
             if settle {
                 m.step_params(m.cfg.local_damping.max(SETTLE_LOCAL_DAMPING), SETTLE_DRAG_RATE, laws)
             } else {
@@ -464,8 +448,11 @@ impl<W: Wide> Settings<W> {
                 inertia: gather(rolling.map(|r| r.inertia)),
                 dt: gather(rolling.map(|r| r.dt)),
             },
-            law_ball_ball: law_lanes(params.map(|p| p.laws.ball_ball)),
-            law_ball_wall: law_lanes(params.map(|p| p.laws.ball_wall)),
+            laws: PairLaws {
+                ball_ball: L::gather(params.map(|p| p.laws.ball_ball)),
+                ball_wall: L::gather(params.map(|p| p.laws.ball_wall)),
+                ball_lid: L::gather(params.map(|p| p.laws.ball_lid)),
+            },
             motion: std::array::from_fn(|l| mills[source(l, k)].motion),
             weight: gather(params.map(|p| -p.mass * p.gravity)),
             body,
@@ -477,7 +464,12 @@ impl<W: Wide> Settings<W> {
 /// One step of the group at step index `step_index` (time step_index dt); adds each lane's sums
 /// to its mill's ledger and records its events. On failure returns the failing lane.
 #[inline(always)]
-fn step_group<W: Wide>(g: &mut Group<W>, s: &mut Settings<W>, mills: &mut [&mut Mill], step_index: i64) -> std::result::Result<(), usize> {
+fn step_group<W: Wide, L: LaneLaw>(
+    g: &mut Group<W>,
+    s: &mut Settings<W, L>,
+    mills: &mut [&mut Mill],
+    step_index: i64,
+) -> std::result::Result<(), usize> {
     let p0 = s.params[0];
     let t = step_index as f64 * p0.dt;
     let bowl: [crate::kinematics::BowlState; LANES] = std::array::from_fn(|l| s.motion[l].at(t));
@@ -558,7 +550,7 @@ fn step_group<W: Wide>(g: &mut Group<W>, s: &mut Settings<W>, mills: &mut [&mut 
                 return Err(l);
             }
         }
-        let o = law_in_lanes(&s.law_ball_ball, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
+        let o = law_in_lanes(&s.laws.ball_ball, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
         let pc = pair_record(&s.rolling, slot, i, j, &touch, &o, &w[i], &w[j]);
         scatter_pair(&pc, touching, force, torque, s.rolling.on, &mut sums);
         pair_contacts.push((touching, pc));
@@ -596,7 +588,8 @@ fn step_group<W: Wide>(g: &mut Group<W>, s: &mut Settings<W>, mills: &mut [&mut 
                 }
             }
             let touch = wall_geometry(&cw, r, &x[i], &v[i], &w[i], &frame);
-            let law = law_in_lanes(&s.law_ball_wall, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
+            let wall_law = if wall == Wall::Lid { &s.laws.ball_lid } else { &s.laws.ball_wall };
+            let law = law_in_lanes(wall_law, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
             let extras = wall_extras(&s.rolling, &touch, &law, &w[i], frame.spin);
             // Scattered at once: the walls' additions still come after the pairs', ball by
             // ball, wall by wall, as in the single mill.
@@ -653,9 +646,9 @@ fn step_group<W: Wide>(g: &mut Group<W>, s: &mut Settings<W>, mills: &mut [&mut 
 /// `every`, 0: never), written back; on failure the failing lane (the caller restores the
 /// mills).
 #[inline(always)]
-fn run_as<W: Wide>(mills: &mut [&mut Mill], settle: bool, n_steps: u64, every: u64) -> std::result::Result<(), usize> {
+fn run_as<W: Wide, L: LaneLaw>(mills: &mut [&mut Mill], settle: bool, n_steps: u64, every: u64) -> std::result::Result<(), usize> {
     let mut group = Group::<W>::of(mills);
-    let mut settings = Settings::<W>::of(mills, settle);
+    let mut settings = Settings::<W, L>::of(mills, settle);
     run_group_loop(&mut group, &mut settings, mills, n_steps, every)?;
     group.write_back(mills);
     Ok(())
@@ -667,25 +660,32 @@ fn run_as<W: Wide>(mills: &mut [&mut Mill], settle: bool, n_steps: u64, every: u
 /// The CPU must support AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn run_avx2(mills: &mut [&mut Mill], settle: bool, n_steps: u64, every: u64) -> std::result::Result<(), usize> {
-    run_as::<F64x4Avx>(mills, settle, n_steps, every)
+unsafe fn run_avx2<L: LaneLaw>(mills: &mut [&mut Mill], settle: bool, n_steps: u64, every: u64) -> std::result::Result<(), usize> {
+    run_as::<F64x4Avx, L>(mills, settle, n_steps, every)
 }
 
 /// The group run at the widest lanes this CPU has: AVX registers when it has AVX2 (and the
-/// AVX2 copies are allowed, [`crate::step::uses_avx2`]), else [`F64x4`] in the baseline copy.
-fn run_group(mills: &mut [&mut Mill], settle: bool, n_steps: u64, every: u64) -> std::result::Result<(), usize> {
+/// AVX2 copies are allowed, [`crate::step::uses_avx2`]), else [`F64x4`] in the baseline copy;
+/// compiled once per law, the mills' law `L` (`_laws`, the first mill's: one type for all).
+fn run_group<L: LaneLaw>(
+    _laws: PairLaws<L>,
+    mills: &mut [&mut Mill],
+    settle: bool,
+    n_steps: u64,
+    every: u64,
+) -> std::result::Result<(), usize> {
     #[cfg(target_arch = "x86_64")]
     if crate::step::uses_avx2() {
         // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { run_avx2(mills, settle, n_steps, every) };
+        return unsafe { run_avx2::<L>(mills, settle, n_steps, every) };
     }
-    run_as::<F64x4>(mills, settle, n_steps, every)
+    run_as::<F64x4, L>(mills, settle, n_steps, every)
 }
 
 #[inline(always)]
-fn run_group_loop<W: Wide>(
+fn run_group_loop<W: Wide, L: LaneLaw>(
     g: &mut Group<W>,
-    s: &mut Settings<W>,
+    s: &mut Settings<W, L>,
     mills: &mut [&mut Mill],
     n_steps: u64,
     sample_every: u64,
@@ -745,7 +745,9 @@ fn in_lanes(mills: &mut [&mut Mill], settle: bool, seconds: f64, sample_interval
         let every = if sample_interval > 0.0 { ((sample_interval / dt).round() as u64).max(1) } else { 0 };
         ((seconds / dt).round() as u64, every)
     };
-    if run_group(mills, settle, n_steps, every).is_err() {
+    // The one match over the laws of a group (its lane shape gave them one law).
+    let outcome = with_laws!(mills[0].laws, laws => run_group(laws, mills, settle, n_steps, every));
+    if outcome.is_err() {
         for (m, s) in mills.iter_mut().zip(saved) {
             **m = s;
         }
@@ -767,7 +769,7 @@ fn in_lanes(mills: &mut [&mut Mill], settle: bool, seconds: f64, sample_interval
 mod tests {
     use super::*;
     use crate::config::{CoulombNormal, DashpotMode, ShearHistory};
-    use crate::contact::ContactForces;
+    use crate::contact::{ContactForces, HertzMindlinLaw, HertzSpring, LinearContactLaw, MindlinShear, StiffnessDashpots};
     use crate::math::SplitMix64;
 
     /// The bits of every output of a law's step.
@@ -795,48 +797,68 @@ mod tests {
         bits(&one, &lane3(shear, l))
     }
 
+    /// Random laws of both kinds: (PFC's linear law, Hertz–Mindlin) of one mode and variants.
+    fn random_laws(
+        u: &mut impl FnMut(f64, f64) -> f64,
+        mode: DashpotMode,
+        coulomb: CoulombNormal,
+        history: ShearHistory,
+    ) -> (LinearContactLaw, HertzMindlinLaw) {
+        let k = u(1e8, 3e9);
+        let beta = if u(0.0, 1.0) < 0.2 { 0.0 } else { u(0.0, 0.9) };
+        let linear = LinearContactLaw::new(k, k, k * u(0.5, 1.0), k, u(0.0, 0.5), beta, beta, u(1e-3, 2e-2), mode);
+        // Hertz factors 4/3 Y* sqrt(R*) and 8 G* sqrt(R*) of moduli 1-200 GPa, radii 1-10 mm.
+        let (y, r) = (u(1e9, 2e11), u(1e-3, 1e-2));
+        let a_n = if u(0.0, 1.0) < 0.2 { 0.0 } else { u(0.0, 2.0) };
+        let hertz = HertzMindlinLaw::of_parts(
+            HertzSpring::new(y, r),
+            StiffnessDashpots::new(a_n, a_n * u(0.5, 1.0), u(1e-3, 2e-2)),
+            MindlinShear::new(y * u(0.3, 0.5), r),
+            u(0.0, 0.5),
+            mode,
+        );
+        (linear.with_variants(coulomb, history), hertz.with_variants(coulomb, history))
+    }
+
     #[test]
-    fn the_law_in_lanes_equals_the_f64_law_lane_by_lane_bit_for_bit() {
-        law_in_lanes_equals_the_f64_law::<F64x4>();
+    fn the_laws_in_lanes_equal_the_f64_laws_lane_by_lane_bit_for_bit() {
+        laws_in_lanes_equal_the_f64_laws::<F64x4>();
     }
 
     /// The AVX register type in a function compiled for AVX2, as the group step runs it.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn law_in_avx_lanes() {
-        law_in_lanes_equals_the_f64_law::<F64x4Avx>();
+    fn laws_in_avx_lanes() {
+        laws_in_lanes_equal_the_f64_laws::<F64x4Avx>();
     }
 
     #[test]
     #[cfg(target_arch = "x86_64")]
-    fn the_law_in_avx_lanes_equals_the_f64_law_lane_by_lane_bit_for_bit() {
+    fn the_laws_in_avx_lanes_equal_the_f64_laws_lane_by_lane_bit_for_bit() {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2, checked just above.
-            unsafe { law_in_avx_lanes() };
+            unsafe { laws_in_avx_lanes() };
         } else {
             eprintln!("no AVX2 on this CPU: the AVX lane type is not tested here");
         }
     }
 
     #[inline(always)]
-    fn law_in_lanes_equals_the_f64_law<W: Wide>() {
+    fn laws_in_lanes_equal_the_f64_laws<W: Wide>() {
         // Random contacts through every branch: stuck and sliding, tension limited or not,
         // the stored shear turned onto a new plane or not (zero, parallel, tilted), zero
-        // approach speeds; every dashpot mode and both variants; four different laws at once.
+        // approach speeds and overlaps; every dashpot mode and both variants; four different
+        // laws at once, of each kind (linear, Hertz–Mindlin).
         let mut rng = SplitMix64::new(42);
         let mut u = move |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
-        let mut seen = [0usize; 4];
+        let mut seen = [[0usize; 4]; 2];
         for mode in [DashpotMode::Full, DashpotMode::NoTension, DashpotMode::NoShearWhileSliding, DashpotMode::NoTensionNoShearWhileSliding]
         {
             for coulomb in [CoulombNormal::Spring, CoulombNormal::Total] {
                 for history in [ShearHistory::Rotate, ShearHistory::Project] {
                     for _ in 0..500 {
-                        let laws: [LinearContactLaw; LANES] = std::array::from_fn(|_| {
-                            let k = u(1e8, 3e9);
-                            let beta = if u(0.0, 1.0) < 0.2 { 0.0 } else { u(0.0, 0.9) };
-                            LinearContactLaw::new(k, k, k * u(0.5, 1.0), k, u(0.0, 0.5), beta, beta, u(1e-3, 2e-2), mode)
-                                .with_variants(coulomb, history)
-                        });
+                        let laws: [(LinearContactLaw, HertzMindlinLaw); LANES] =
+                            std::array::from_fn(|_| random_laws(&mut u, mode, coulomb, history));
                         let mut shears = [Vec3::zeros(); LANES];
                         let mut args = Vec::new();
                         for (l, shear) in shears.iter_mut().enumerate() {
@@ -851,58 +873,89 @@ mod tests {
                             if l == 3 && kind == 0 {
                                 v = Vec3::zeros();
                             }
-                            args.push((u(0.0, 1e-5), n, v));
+                            let overlap = if l == 2 && kind == 1 { 0.0 } else { u(0.0, 1e-5) };
+                            args.push((overlap, n, v));
                         }
-                        let dt = 2.5e-7;
-                        let lanes_law = law_lanes::<W>(laws);
-                        let mut shear = gather3(shears);
-                        let o = lanes_law.apply(
-                            &mut shear,
-                            gather(std::array::from_fn(|l| args[l].0)),
-                            &gather3(std::array::from_fn(|l| args[l].1)),
-                            &gather3(std::array::from_fn(|l| args[l].2)),
-                            splat(dt),
-                        );
-                        for l in 0..LANES {
-                            let mut one = shears[l];
-                            let (overlap, n, v) = args[l];
-                            let single = laws[l].apply(&mut one, overlap, &n, &v, dt);
-                            assert_eq!(lane_bits(&o, &shear, l), bits(&single, &one), "{mode:?} {coulomb:?} {history:?} lane {l}");
-                            seen[0] += single.sliding as usize;
-                            seen[1] += (!single.sliding) as usize;
-                            seen[2] += (single.normal_total == 0.0 && single.normal_spring > 0.0) as usize;
-                            seen[3] += (o.sliding.bitmask() != 0 && o.sliding.bitmask() != 0b1111) as usize;
-                        }
+                        let (linear, hertz) = (laws.map(|l| l.0), laws.map(|l| l.1));
+                        check_lanes::<W, _>(linear, &shears, &args, &mut seen[0], &format!("linear {mode:?} {coulomb:?} {history:?}"));
+                        check_lanes::<W, _>(hertz, &shears, &args, &mut seen[1], &format!("hertz {mode:?} {coulomb:?} {history:?}"));
                     }
                 }
             }
         }
-        // Every branch was taken, and lanes disagreed about sliding (the masks were used).
-        assert!(seen.iter().all(|&c| c > 100), "{seen:?}");
+        // Every branch was taken by both laws, and lanes disagreed about sliding (the masks
+        // were used).
+        assert!(seen.iter().flatten().all(|&c| c > 100), "{seen:?}");
+    }
+
+    /// Four laws of one kind run as one over lanes `W` on contacts `shears`, `args` (overlap,
+    /// normal, relative velocity), each lane against its own law's f64 step, bit for bit; the
+    /// branches seen counted into `seen` (sliding, stuck, tension limited, lanes that disagree).
+    #[inline(always)]
+    fn check_lanes<W: Wide, L: LaneLaw>(
+        laws: [L; LANES],
+        shears: &[Vec3; LANES],
+        args: &[(f64, Vec3, Vec3)],
+        seen: &mut [usize; 4],
+        what: &str,
+    ) {
+        let dt = 2.5e-7;
+        let lanes_law = L::gather::<W>(laws);
+        let mut shear = gather3(*shears);
+        let o = lanes_law.apply(
+            &mut shear,
+            gather(std::array::from_fn(|l| args[l].0)),
+            &gather3(std::array::from_fn(|l| args[l].1)),
+            &gather3(std::array::from_fn(|l| args[l].2)),
+            splat(dt),
+        );
+        for l in 0..LANES {
+            let mut one = shears[l];
+            let (overlap, n, v) = args[l];
+            let single = laws[l].apply(&mut one, overlap, &n, &v, dt);
+            assert_eq!(lane_bits(&o, &shear, l), bits(&single, &one), "{what} lane {l}");
+            seen[0] += single.sliding as usize;
+            seen[1] += (!single.sliding) as usize;
+            seen[2] += (single.normal_total == 0.0 && single.normal_spring > 0.0) as usize;
+            seen[3] += (o.sliding.bitmask() != 0 && o.sliding.bitmask() != 0b1111) as usize;
+        }
     }
 
     /// Four settled paper mills (other speeds and seeds; with `effects`, rolling resistance,
-    /// air drag and charge damping on in some lanes, off in others, at other values), 5 ms of
-    /// milling each in a group of lane type `run`, against each mill's own single run: ledger
-    /// and state bit for bit.
-    fn assert_group_equals_single_runs(effects: bool, run: impl Fn(&mut [&mut Mill], u64) -> std::result::Result<(), usize>) {
-        let dt = 2.5e-7;
+    /// air drag and charge damping on in some lanes, off in others, at other values; with
+    /// `hertz`, Hertz–Mindlin with other restitutions of the balls, walls and lid), 5 ms of
+    /// milling each in a group (in AVX registers with `avx`), against each mill's own single
+    /// run: ledger and state bit for bit.
+    fn assert_group_equals_single_runs(effects: bool, hertz: bool, avx: bool) {
+        let config = |k: usize| {
+            let speed_rpm = 200.0 + 100.0 * k as f64;
+            let mut cfg =
+                crate::MillConfig { speed_rpm, seed: 1 + k as u64, settle_seconds: 0.005, dt: Some(2.5e-7), ..Default::default() };
+            if effects {
+                cfg.rolling_friction = [0.05, 0.0, 0.02, 0.1][k];
+                cfg.air_drag_cd = [0.0, 800.0, 0.0, 1600.0][k];
+                cfg.charge_damping = [0.0, 0.0, 25.0, 50.0][k];
+            }
+            if hertz {
+                cfg.contact_law = crate::config::ContactLawKind::HertzMindlin;
+                cfg.ball_restitution = [0.8, 0.5, 0.9, 0.7][k];
+                cfg.wall_restitution = [0.6, 0.8, 0.95, 0.7][k];
+                cfg.lid_restitution = [0.9, 0.6, 0.8, 0.5][k];
+                cfg.dt = None;
+            }
+            cfg
+        };
+        // One step for all (mills of other steps do not share lanes): the smallest recommended.
+        let dt = (0..4).map(|k| config(k).dt()).fold(f64::INFINITY, f64::min);
         let settled: Vec<Mill> = (0..4)
             .map(|k| {
-                let speed_rpm = 200.0 + 100.0 * k as f64;
-                let mut cfg = crate::MillConfig { speed_rpm, seed: 1 + k, settle_seconds: 0.005, dt: Some(dt), ..Default::default() };
-                if effects {
-                    let k = k as usize;
-                    cfg.rolling_friction = [0.05, 0.0, 0.02, 0.1][k];
-                    cfg.air_drag_cd = [0.0, 800.0, 0.0, 1600.0][k];
-                    cfg.charge_damping = [0.0, 0.0, 25.0, 50.0][k];
-                }
-                let mut m = Mill::new(cfg).expect("valid");
+                let mut m = Mill::new(crate::MillConfig { dt: Some(dt), ..config(k) }).expect("valid");
                 m.settle().expect("stable");
                 m
             })
             .collect();
-        let n_steps = 20_000;
+        assert!(settled.iter().all(|m| lane_shape(m).is_some() && lane_shape(m) == lane_shape(&settled[0])), "one lane shape");
+        let n_steps = (0.005 / dt).round() as u64;
         let state_bits = |m: &mut Mill| {
             let mut out: Vec<u64> = m.ledger().values().map(f64::to_bits).to_vec();
             let s = m.state();
@@ -911,27 +964,40 @@ mod tests {
         };
         let mut grouped = settled.clone();
         let mut refs: Vec<&mut Mill> = grouped.iter_mut().collect();
-        run(&mut refs, n_steps).expect("stable");
+        with_laws!(refs[0].laws, laws => run_typed(laws, &mut refs, n_steps, avx)).expect("stable");
         for (l, (m, start)) in grouped.iter_mut().zip(&settled).enumerate() {
             let mut single = start.clone();
             single.run(n_steps as f64 * dt, 0.0).expect("stable");
             assert_eq!(state_bits(m), state_bits(&mut single), "lane {l}");
             // The effects acted where they are on, and only there.
             let (cfg, ledger) = (&start.cfg, m.ledger());
+            assert!(ledger[Term::WallWork] > 0.0 && ledger[Term::Friction] > 0.0, "lane {l}");
             assert_eq!(ledger[Term::Rolling] != 0.0, cfg.rolling_friction > 0.0, "lane {l}");
             assert_eq!(ledger[Term::AirDrag] != 0.0, cfg.air_drag_cd > 0.0, "lane {l}");
             assert_eq!(ledger[Term::ChargeDamping] != 0.0, cfg.charge_damping > 0.0, "lane {l}");
         }
     }
 
+    /// `n_steps` of milling of `mills` (law `L`) in a group, in AVX registers with `avx`.
+    fn run_typed<L: LaneLaw>(_laws: PairLaws<L>, mills: &mut [&mut Mill], n_steps: u64, avx: bool) -> std::result::Result<(), usize> {
+        if avx {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the caller checked that the CPU has AVX2.
+            return unsafe { run_avx2::<L>(mills, false, n_steps, 0) };
+        }
+        run_as::<F64x4, L>(mills, false, n_steps, 0)
+    }
+
     #[test]
     fn both_lane_types_step_a_group_as_its_single_runs_bit_for_bit() {
-        for effects in [false, true] {
-            assert_group_equals_single_runs(effects, |mills, n| run_as::<F64x4>(mills, false, n, 0));
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2, checked just above.
-                assert_group_equals_single_runs(effects, |mills, n| unsafe { run_avx2(mills, false, n, 0) });
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2 = false;
+        for (effects, hertz) in [(false, false), (true, false), (false, true), (true, true)] {
+            assert_group_equals_single_runs(effects, hertz, false);
+            if avx2 {
+                assert_group_equals_single_runs(effects, hertz, true);
             }
         }
     }

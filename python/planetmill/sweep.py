@@ -229,11 +229,12 @@ Job = tuple[Any, ...]
 def _lane_key(cfg: MillConfig) -> tuple[Any, ...] | None:
     """What runs of one start group must share to step in the lanes of one group (the core's
     ``lanes::LaneShape``, as far as the config tells it: the runs of a group share the balls,
-    the bowl and the step index already), or None for a run the lanes do not take (the
-    Hertz–Mindlin law, more than ``_core.MAX_LANE_BALLS`` balls): it runs alone."""
-    if cfg.contact_law != "linear" or cfg.n_balls > _core.MAX_LANE_BALLS:
+    the bowl and the step index already), or None for a run the lanes do not take (more than
+    ``_core.MAX_LANE_BALLS`` balls): it runs alone. Either contact law runs in lanes, runs of
+    one law in a group (the law is part of the key)."""
+    if cfg.n_balls > _core.MAX_LANE_BALLS:
         return None
-    return (cfg.step_s, cfg.dashpot_mode, cfg.coulomb_normal, cfg.shear_history, cfg.max_overlap_fraction)
+    return (cfg.contact_law, cfg.step_s, cfg.dashpot_mode, cfg.coulomb_normal, cfg.shear_history, cfg.max_overlap_fraction)
 
 
 def runs_per_job(unfinished: int, workers: int) -> int:

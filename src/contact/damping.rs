@@ -11,12 +11,22 @@
 
 use super::Lane;
 use crate::error::{Error, Result};
+use crate::lanes::LANES;
 use std::f64::consts::PI;
 
 /// Dashpot coefficients of a contact at its current stiffnesses.
 pub trait Damping<T: Lane>: Copy {
     /// (c_n, c_s) [N s/m] at normal stiffness `kn` and tangential stiffness `kt` [N/m].
     fn coefficients(&self, kn: T, kt: T) -> (T, T);
+}
+
+/// Dashpots of one mill (f64) that also run in lanes ([`crate::lanes`]): four mills' dashpots
+/// of this kind, lane l mill l, gather into one over the lane type.
+pub trait DampingLanes: Damping<f64> {
+    /// The dashpots with one value of each parameter per lane.
+    type Lanes<W: Lane>: Damping<W>;
+    /// The dashpots of four mills (lane l mill l) as one over lanes.
+    fn gather<W: Lane + From<[f64; LANES]>>(dashpots: [Self; LANES]) -> Self::Lanes<W>;
 }
 
 /// Dashpots of fixed coefficients (PFC's linear law: c = 2 beta sqrt(m_c k), computed once).
@@ -32,6 +42,13 @@ impl<T: Lane> Damping<T> for FixedDashpots<T> {
     #[inline(always)]
     fn coefficients(&self, _kn: T, _kt: T) -> (T, T) {
         (self.cn, self.cs)
+    }
+}
+
+impl DampingLanes for FixedDashpots {
+    type Lanes<W: Lane> = FixedDashpots<W>;
+    fn gather<W: Lane + From<[f64; LANES]>>(dashpots: [Self; LANES]) -> FixedDashpots<W> {
+        FixedDashpots { cn: W::from(dashpots.map(|d| d.cn)), cs: W::from(dashpots.map(|d| d.cs)) }
     }
 }
 
@@ -57,6 +74,13 @@ impl<T: Lane> Damping<T> for StiffnessDashpots<T> {
     #[inline(always)]
     fn coefficients(&self, kn: T, kt: T) -> (T, T) {
         (self.normal * kn.simd_sqrt(), self.shear * kt.simd_sqrt())
+    }
+}
+
+impl DampingLanes for StiffnessDashpots {
+    type Lanes<W: Lane> = StiffnessDashpots<W>;
+    fn gather<W: Lane + From<[f64; LANES]>>(dashpots: [Self; LANES]) -> StiffnessDashpots<W> {
+        StiffnessDashpots { normal: W::from(dashpots.map(|d| d.normal)), shear: W::from(dashpots.map(|d| d.shear)) }
     }
 }
 

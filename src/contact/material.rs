@@ -75,6 +75,12 @@ macro_rules! with_laws {
 pub(crate) use with_laws;
 
 impl ContactLaws {
+    /// The laws of the run if they are of type `L` (for code generic over the law that holds
+    /// several mills' laws, as the lanes do), else `None`.
+    pub fn as_law<L: Copy + 'static>(&self) -> Option<PairLaws<L>> {
+        with_laws!(*self, laws => (&laws as &dyn std::any::Any).downcast_ref::<PairLaws<L>>().copied())
+    }
+
     /// The laws of a validated `cfg`.
     pub fn of(cfg: &MillConfig) -> Result<Self> {
         Ok(match cfg.contact_law {

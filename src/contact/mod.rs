@@ -18,11 +18,11 @@ pub mod normal;
 pub mod rolling;
 pub mod tangential;
 
-pub use damping::{Damping, FixedDashpots, HertzDamping, StiffnessDashpots};
+pub use damping::{Damping, DampingLanes, FixedDashpots, HertzDamping, StiffnessDashpots};
 pub use material::{ContactLaws, PairLaws, dashpot_coefficient, series_stiffness};
-pub use normal::{HertzSpring, LinearSpring, NormalSpring};
+pub use normal::{HertzSpring, LinearSpring, NormalLanes, NormalSpring};
 pub use rolling::rolling_torque;
-pub use tangential::{ConstantShear, MindlinShear, ShearSpring};
+pub use tangential::{ConstantShear, MindlinShear, ShearLanes, ShearSpring};
 
 use crate::config::{CoulombNormal, DashpotMode, ShearHistory};
 use crate::math::Vec3;
@@ -145,6 +145,59 @@ where
     #[inline(always)]
     fn apply(&self, shear: &mut Vec3, overlap: f64, n: &Vec3, v_rel: &Vec3, dt: f64) -> ContactForces {
         ContactLaw::apply(self, shear, overlap, n, v_rel, dt)
+    }
+}
+
+/// A contact law over lanes (`W` one value per lane, or f64): what the lanes' step needs of it.
+pub trait LawIn<W: Lane>: Copy {
+    /// Advance one contact by one step in every lane (see [`ContactLaw::apply`]).
+    fn apply(&self, shear: &mut Vector3<W>, overlap: W, n: &Vector3<W>, v_rel: &Vector3<W>, dt: W) -> ContactForces<W>;
+}
+
+impl<W: Lane, N: NormalSpring<W>, D: Damping<W>, S: ShearSpring<W>> LawIn<W> for ContactLaw<N, D, S, W> {
+    #[inline(always)]
+    fn apply(&self, shear: &mut Vector3<W>, overlap: W, n: &Vector3<W>, v_rel: &Vector3<W>, dt: W) -> ContactForces<W> {
+        ContactLaw::apply(self, shear, overlap, n, v_rel, dt)
+    }
+}
+
+/// A contact law of one mill that also runs in lanes ([`crate::lanes`]): four mills' laws of
+/// one code path ([`LaneLaw::path`]), lane l mill l, gather into one law over the lane type,
+/// which does in each lane its own mill's operations in the same order.
+///
+/// Every [`ContactLaw`] whose parts gather ([`NormalLanes`], [`DampingLanes`], [`ShearLanes`])
+/// is one: a new law made of existing parts runs in lanes as it is, a new part implements its
+/// kind's gather next to its own code.
+pub trait LaneLaw: Law + 'static {
+    /// The law with one value of each parameter per lane.
+    type Lanes<W: Lane>: LawIn<W>;
+    /// The laws of four mills (lane l mill l, one [`LaneLaw::path`]) as one law over lanes.
+    fn gather<W: Lane + From<[f64; crate::lanes::LANES]>>(laws: [Self; crate::lanes::LANES]) -> Self::Lanes<W>;
+    /// What laws must share to run in the lanes of one group: the law (its type, so that two
+    /// laws never share a group) and the branches it takes (dashpot mode and variants).
+    fn path(&self) -> String;
+}
+
+impl<N: NormalLanes, D: DampingLanes, S: ShearLanes> LaneLaw for ContactLaw<N, D, S>
+where
+    Self: Law + 'static,
+{
+    type Lanes<W: Lane> = ContactLaw<N::Lanes<W>, D::Lanes<W>, S::Lanes<W>, W>;
+
+    fn gather<W: Lane + From<[f64; crate::lanes::LANES]>>(laws: [Self; crate::lanes::LANES]) -> Self::Lanes<W> {
+        ContactLaw {
+            normal: N::gather(laws.map(|l| l.normal)),
+            damping: D::gather(laws.map(|l| l.damping)),
+            tangential: S::gather(laws.map(|l| l.tangential)),
+            mu: W::from(laws.map(|l| l.mu)),
+            mode: laws[0].mode,
+            coulomb_normal: laws[0].coulomb_normal,
+            shear_history: laws[0].shear_history,
+        }
+    }
+
+    fn path(&self) -> String {
+        format!("{} {:?} {:?} {:?}", std::any::type_name::<Self>(), self.mode, self.coulomb_normal, self.shear_history)
     }
 }
 

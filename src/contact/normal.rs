@@ -2,6 +2,7 @@
 //! stores. PFC's linear spring has a constant k_n; Hertz's has k_n = 4/3 Y* sqrt(R* delta).
 
 use super::{Lane, splat};
+use crate::lanes::LANES;
 
 /// A normal spring: its secant stiffness at an overlap, and the energy it stores there.
 pub trait NormalSpring<T: Lane>: Copy {
@@ -10,6 +11,15 @@ pub trait NormalSpring<T: Lane>: Copy {
     /// Strain energy stored at `overlap` [J], given the spring force `force` = k_n * overlap and
     /// `stiffness` = k_n there (the law has both at hand).
     fn energy(&self, force: T, stiffness: T, overlap: T) -> T;
+}
+
+/// A normal spring of one mill (f64) that also runs in lanes ([`crate::lanes`]): four mills'
+/// springs of this kind, lane l mill l, gather into one spring over the lane type.
+pub trait NormalLanes: NormalSpring<f64> {
+    /// The spring with one value of each parameter per lane.
+    type Lanes<W: Lane>: NormalSpring<W>;
+    /// The springs of four mills (lane l mill l) as one spring over lanes.
+    fn gather<W: Lane + From<[f64; LANES]>>(springs: [Self; LANES]) -> Self::Lanes<W>;
 }
 
 /// PFC's linear spring (SPEC §4): constant k_n, energy F_n^2 / 2 k_n.
@@ -28,6 +38,13 @@ impl<T: Lane> NormalSpring<T> for LinearSpring<T> {
     #[inline(always)]
     fn energy(&self, force: T, stiffness: T, _overlap: T) -> T {
         splat::<T>(0.5) * force * force / stiffness
+    }
+}
+
+impl NormalLanes for LinearSpring {
+    type Lanes<W: Lane> = LinearSpring<W>;
+    fn gather<W: Lane + From<[f64; LANES]>>(springs: [Self; LANES]) -> LinearSpring<W> {
+        LinearSpring { kn: W::from(springs.map(|s| s.kn)) }
     }
 }
 
@@ -55,6 +72,13 @@ impl<T: Lane> NormalSpring<T> for HertzSpring<T> {
     #[inline(always)]
     fn energy(&self, force: T, _stiffness: T, overlap: T) -> T {
         splat::<T>(0.4) * force * overlap
+    }
+}
+
+impl NormalLanes for HertzSpring {
+    type Lanes<W: Lane> = HertzSpring<W>;
+    fn gather<W: Lane + From<[f64; LANES]>>(springs: [Self; LANES]) -> HertzSpring<W> {
+        HertzSpring { factor: W::from(springs.map(|s| s.factor)) }
     }
 }
 

@@ -5,6 +5,7 @@
 
 use super::{Lane, splat};
 use crate::config::ShearHistory;
+use crate::lanes::LANES;
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdValue};
 
@@ -12,6 +13,15 @@ use simba::simd::{SimdBool, SimdValue};
 pub trait ShearSpring<T: Lane>: Copy {
     /// Tangential stiffness k_t at `overlap` [N/m].
     fn stiffness(&self, overlap: T) -> T;
+}
+
+/// A tangential spring of one mill (f64) that also runs in lanes ([`crate::lanes`]): four
+/// mills' springs of this kind, lane l mill l, gather into one spring over the lane type.
+pub trait ShearLanes: ShearSpring<f64> {
+    /// The spring with one value of each parameter per lane.
+    type Lanes<W: Lane>: ShearSpring<W>;
+    /// The springs of four mills (lane l mill l) as one spring over lanes.
+    fn gather<W: Lane + From<[f64; LANES]>>(springs: [Self; LANES]) -> Self::Lanes<W>;
 }
 
 /// PFC's constant shear stiffness k_s (SPEC §4).
@@ -25,6 +35,13 @@ impl<T: Lane> ShearSpring<T> for ConstantShear<T> {
     #[inline(always)]
     fn stiffness(&self, _overlap: T) -> T {
         self.ks
+    }
+}
+
+impl ShearLanes for ConstantShear {
+    type Lanes<W: Lane> = ConstantShear<W>;
+    fn gather<W: Lane + From<[f64; LANES]>>(springs: [Self; LANES]) -> ConstantShear<W> {
+        ConstantShear { ks: W::from(springs.map(|s| s.ks)) }
     }
 }
 
@@ -53,6 +70,13 @@ impl<T: Lane> ShearSpring<T> for MindlinShear<T> {
     #[inline(always)]
     fn stiffness(&self, overlap: T) -> T {
         self.factor * overlap.simd_max(splat::<T>(MINDLIN_MIN_OVERLAP)).simd_sqrt()
+    }
+}
+
+impl ShearLanes for MindlinShear {
+    type Lanes<W: Lane> = MindlinShear<W>;
+    fn gather<W: Lane + From<[f64; LANES]>>(springs: [Self; LANES]) -> MindlinShear<W> {
+        MindlinShear { factor: W::from(springs.map(|s| s.factor)) }
     }
 }
 

@@ -1,9 +1,7 @@
 //! The paper's mill under Hertz–Mindlin: the ledger closes at the recommended step, serial and
-//! threaded steps agree bit for bit, the lanes leave a Hertz mill to the plain path.
+//! threaded steps agree bit for bit (the lanes agree too: tests/integration/lanes.rs).
 
-use planetmill::batch::run_batch;
 use planetmill::config::ContactLawKind;
-use planetmill::lanes::lane_shape;
 use planetmill::{Mill, MillConfig, Term};
 
 fn hertz_mill(speed_rpm: f64) -> MillConfig {
@@ -48,21 +46,4 @@ fn serial_and_threaded_hertz_steps_are_bit_identical() {
     let (serial, threaded) = (run(1), run(2));
     assert!(serial.1[Term::WallWork] > 0.0);
     assert_eq!(serial, threaded);
-}
-
-#[test]
-fn the_lanes_run_a_hertz_mill_on_the_plain_path_with_its_single_result() {
-    let cfg = MillConfig { settle_seconds: 0.01, ..hertz_mill(400.0) };
-    let mill = Mill::new(cfg.clone()).unwrap();
-    assert!(lane_shape(&mill).is_none());
-    planetmill::allow_lanes(true);
-    let configs = vec![cfg.clone(), MillConfig { seed: 2, ..cfg.clone() }];
-    let batch = run_batch(&configs, 0.005, 0.0, 1);
-    for (c, got) in configs.iter().zip(batch) {
-        let mut alone = Mill::new(c.clone()).unwrap();
-        alone.run(0.005, 0.0).unwrap();
-        let mut got = got.unwrap();
-        assert_eq!(got.state(), alone.state());
-        assert_eq!(got.ledger().residual(), alone.ledger().residual());
-    }
 }

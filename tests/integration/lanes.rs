@@ -5,9 +5,9 @@
 //! a group in which a lane fails, run the plain path with the single run's result or error.
 
 use planetmill::batch::{run_batch, run_batch_with};
-use planetmill::config::{DashpotMode, MillConfig};
+use planetmill::config::{ContactLawKind, DashpotMode, MillConfig};
 use planetmill::error::Error;
-use planetmill::lanes::{run_in_lanes, settle_in_lanes};
+use planetmill::lanes::{lane_shape, run_in_lanes, settle_in_lanes};
 use planetmill::mill::Mill;
 use planetmill::{Term, allow_lanes, uses_lanes};
 
@@ -224,4 +224,89 @@ fn a_failing_lane_with_the_effects_on_leaves_its_group_to_the_plain_path() {
         assert_eq!(mills[k].lane_steps(), 0, "run {k} ran the plain path");
         assert_eq!(bits(&mut mills[k]), bits(&mut alone(&configs[k], 0.01, 1e-3, false)), "run {k}");
     }
+}
+
+/// A Hertz–Mindlin paper mill at speed `speed_rpm` (seed `seed`) with restitutions `e` (balls,
+/// walls, lid), the lid `lid_young` stiff, at time step `dt`: the mills of one step share lanes.
+fn hertz(speed_rpm: f64, seed: u64, e: [f64; 3], lid_young: f64, dt: f64) -> MillConfig {
+    MillConfig {
+        contact_law: ContactLawKind::HertzMindlin,
+        speed_rpm,
+        seed,
+        ball_restitution: e[0],
+        wall_restitution: e[1],
+        lid_restitution: e[2],
+        lid_young,
+        settle_seconds: 0.01,
+        dt: Some(dt),
+        ..MillConfig::default()
+    }
+}
+
+/// The Hertz mills of the tests: other speeds, seeds, restitutions (balls, walls, lid) and lid
+/// stiffness in each, at the smallest recommended step of the four (the lowest restitution's).
+fn hertz_group() -> Vec<MillConfig> {
+    let spec =
+        [(250.0, [0.8, 0.6, 0.9], 70e9), (600.0, [0.5, 0.8, 0.6], 5e9), (400.0, [0.9, 0.95, 0.8], 70e9), (700.0, [0.7, 0.7, 0.5], 20e9)];
+    let dt = spec.iter().map(|&(n, e, y)| MillConfig { dt: None, ..hertz(n, 1, e, y, 1.0) }.dt()).fold(f64::INFINITY, f64::min);
+    spec.iter().enumerate().map(|(k, &(n, e, y))| hertz(n, 11 + k as u64, e, y, dt)).collect()
+}
+
+#[test]
+fn hertz_mindlin_mills_settle_and_mill_in_lanes_as_their_single_runs_bit_for_bit() {
+    allow_lanes(true);
+    let configs = hertz_group();
+    let dt = configs[0].dt();
+    // Each settles (0.01 s) and mills (0.01 s) in the lanes of one group of four.
+    let (seconds, interval) = (0.01, 1e-3);
+    let prepare = |k: usize, m: &mut Mill| m.set_keep_impact_log(k == 2);
+    let batch = run_batch_with(&configs, seconds, interval, 2, prepare);
+    for (k, (cfg, out)) in configs.iter().zip(batch).enumerate() {
+        let mut out = out.expect("stable");
+        let mut single = alone(cfg, seconds, interval, k == 2);
+        assert_eq!(bits(&mut out), bits(&mut single), "run {k}");
+        assert_eq!(out.lane_steps(), (0.02 / dt).round() as u64, "run {k}: settle and milling in lanes");
+        let ledger = out.ledger();
+        assert!(ledger.residual().abs() < 0.01 * ledger[Term::WallWork].abs(), "run {k}: {ledger:?}");
+        assert!(out.impacts().kinds[0].count > 0 && out.impacts().kinds[1].count > 0, "run {k}: the balls hit each other and the walls");
+    }
+}
+
+#[test]
+fn the_lanes_apply_each_hertz_mills_own_lid_law() {
+    // In a bowl of 6 cm the balls reach the lid: a softer lid changes the run (shown on the
+    // plain path), and the lanes, which give each lane its lid law, still equal the single runs.
+    allow_lanes(true);
+    let configs: Vec<MillConfig> = hertz_group().into_iter().map(|c| MillConfig { bowl_height: 0.06, ..c }).collect();
+    let (seconds, interval) = (0.01, 0.0);
+    let stiff_lid = MillConfig { lid_young: configs[3].wall_young, lid_restitution: configs[3].wall_restitution, ..configs[3].clone() };
+    let (mut soft, mut stiff) = (alone(&configs[3], seconds, interval, false), alone(&stiff_lid, seconds, interval, false));
+    assert_ne!(bits(&mut soft), bits(&mut stiff), "the lid was touched");
+    let mixed = vec![configs[0].clone(), stiff_lid.clone(), configs[2].clone(), configs[3].clone()];
+    for (k, (cfg, out)) in mixed.iter().zip(run_batch(&mixed, seconds, interval, 1)).enumerate() {
+        let mut out = out.expect("stable");
+        assert!(out.lane_steps() > 0, "run {k} in lanes");
+        assert_eq!(bits(&mut out), bits(&mut alone(cfg, seconds, interval, false)), "run {k}");
+    }
+}
+
+#[test]
+fn linear_and_hertz_mills_of_one_batch_step_in_groups_of_their_own_law() {
+    allow_lanes(true);
+    // Linear and Hertz runs interleaved: a group of three of each law (never one of both).
+    let hertz_runs = hertz_group();
+    let linear_runs: Vec<MillConfig> =
+        (0..3).map(|k| MillConfig { speed_rpm: 300.0 + 100.0 * k as f64, seed: 21 + k, settle_seconds: 0.01, ..paper() }).collect();
+    let configs: Vec<MillConfig> =
+        (0..6).map(|k| if k % 2 == 0 { linear_runs[k / 2].clone() } else { hertz_runs[k / 2].clone() }).collect();
+    let (seconds, interval) = (0.005, 1e-3);
+    for (k, (cfg, out)) in configs.iter().zip(run_batch(&configs, seconds, interval, 2)).enumerate() {
+        let mut out = out.expect("stable");
+        assert_eq!(out.lane_steps(), ((cfg.settle_seconds + seconds) / cfg.dt()).round() as u64, "run {k} in lanes");
+        assert_eq!(bits(&mut out), bits(&mut alone(cfg, seconds, interval, false)), "run {k}");
+    }
+    // The lane shapes of the two laws differ even where everything else is alike.
+    let linear = Mill::new(MillConfig { dt: Some(1e-7), ..paper() }).expect("valid");
+    let hertz = Mill::new(MillConfig { contact_law: ContactLawKind::HertzMindlin, dt: Some(1e-7), ..paper() }).expect("valid");
+    assert!(lane_shape(&linear).is_some() && lane_shape(&hertz).is_some() && lane_shape(&linear) != lane_shape(&hertz));
 }

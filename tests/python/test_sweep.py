@@ -509,3 +509,56 @@ def test_the_process_pool_hands_a_worker_the_runs_of_one_start_together(tmp_path
     assert_same_runs(pooled, serial)
     with ResultStore(store) as st:
         assert_same_runs([st.get(r.key) for r in serial], serial)
+
+
+#: The Hertz–Mindlin counterpart (issue 22): four speeds sharing a settle, and four restitutions
+#: continuing one milled charge, at one step (the recommended step of the lowest restitution:
+#: the restitution sets the dashpot and so the recommended step).
+HERTZ_BASE = MillConfig(contact_law="hertz_mindlin", settle_seconds=0.01)
+HERTZ_BASE = HERTZ_BASE.with_(dt=HERTZ_BASE.with_(ball_restitution=0.5, wall_restitution=0.5).resolved().step_s)
+HERTZ_START = MilledStart(HERTZ_BASE.with_(speed_rpm=300.0), 0.01)
+HERTZ_RUNS = [HERTZ_BASE.with_(speed_rpm=s) for s in (200.0, 300.0, 450.0, 600.0)] + [
+    HERTZ_BASE.with_(speed_rpm=300.0, ball_restitution=e, wall_restitution=w) for e, w in ((0.5, 0.6), (0.7, 0.5), (0.9, 0.8), (0.95, 0.9))
+]
+
+
+def test_hertz_runs_share_lanes_by_law_and_a_batch_job_makes_their_one_run_records_bit_for_bit(monkeypatch):
+    from planetmill import _core
+    from planetmill.simulate import milled_charge, settle_charge
+
+    # The lane key takes either law and tells them apart.
+    linear_key, hertz_key = sweep_mod._lane_key(MillConfig().resolved()), sweep_mod._lane_key(HERTZ_BASE.resolved())
+    assert linear_key is not None and hertz_key is not None and linear_key != hertz_key
+    assert sweep_mod._lane_key(MillConfig(dt=HERTZ_BASE.step_s).resolved()) != hertz_key  # one step, two laws
+    lane_steps = []
+    real = _core.mill_many
+
+    def counting(mills, *args):
+        out = real(mills, *args)
+        lane_steps.extend(m.lane_steps for m in mills)
+        return out
+
+    monkeypatch.setattr(_core, "mill_many", counting)
+    before = _core.uses_lanes()
+    _core.allow_lanes(True)
+    try:
+        settled = settle_charge(HERTZ_RUNS[0])
+        charge = milled_charge(HERTZ_START)
+        for configs, made, start in [(HERTZ_RUNS[:4], settled, None), (HERTZ_RUNS[4:], charge, HERTZ_START)]:
+            keys = [f"h{i}" for i in range(len(configs))]
+            lane_steps.clear()
+            batch = sweep_mod._simulate_batch(keys, [c.resolved() for c in configs], SECONDS, 1e-3, made, start)
+            assert len(lane_steps) == 4 and all(n > 0 for n in lane_steps), lane_steps
+            for key, cfg, out in zip(keys, configs, batch):
+                args = {"settled": made} if start is None else {"start": made or start}
+                version, alone = sweep_mod._simulate_record(key, cfg.resolved(), SECONDS, 1e-3, **args)
+                assert out[0] == version
+                assert_same_runs([out[1]], [alone])
+                assert out[1].start == alone.start and out[1].config == alone.config
+    finally:
+        _core.allow_lanes(before)
+    # A sweep plans Hertz runs of one start into batch jobs, and linear ones apart from them.
+    todo = [(str(i), c.resolved()) for i, c in enumerate(HERTZ_RUNS[:4])] + [("L", HERTZ_BASE.with_(contact_law="linear", speed_rpm=300.0).resolved())]
+    plan = sweep_mod._Plan(todo, SECONDS, 1e-3)
+    jobs = [j for g in range(len(plan.groups)) for j in plan.settled(g, (sweep_mod.CODE_VERSION, None), 4)[0]]
+    assert ("batch", ("0", "1", "2", "3"), None) in jobs and all("L" not in j[1] for j in jobs if j[0] == "batch"), jobs
