@@ -373,8 +373,17 @@ impl<W: Wide> Group<W> {
         let skin = SKIN_FRACTION * radius;
         let limit2 = splat::<W>(0.25 * skin * skin);
         // Negated, so that a NaN position rebuilds.
-        let moved = self.reference.len() != self.n
-            || self.x.iter().zip(&self.reference).any(|(x, x0)| (!(x - x0).norm_squared().simd_le(limit2)).any());
+        // A plain loop, not `Iterator::any`: its closure may be left out of line, compiled
+        // without AVX (each lane operation a call; measured: 9 % of the group step).
+        let mut moved = self.reference.len() != self.n;
+        if !moved {
+            for (x, x0) in self.x.iter().zip(&self.reference) {
+                if (!(x - x0).norm_squared().simd_le(limit2)).any() {
+                    moved = true;
+                    break;
+                }
+            }
+        }
         if !moved {
             return;
         }
