@@ -111,8 +111,9 @@ class DirectRuns:
     def verdict(self, before: Candidate, after: Candidate, boundary: int, interior: int) -> dict[str, Any]:
         """The direct runs' test of ``after`` against ``before`` as they stand (``direct_verdict``),
         with the likelihood ratio's simulation sd ``lr_sd`` (the two models' shares added: their
-        seeds are common, so where both models move alike with a seed this is an upper bound), the test's critical value and whether the
-        verdict is ``decided``: the ratio at least ``VERDICT_Z`` sd from the critical value."""
+        seeds are common, so where both models move alike with a seed this is an upper bound),
+        the test's critical value ``lr_critical`` and whether the verdict is ``decided``: the
+        ratio at least ``VERDICT_Z`` sd from the critical value."""
         self.run([before, after])
         (row_b, share_b), (row_a, share_a) = self._score(before), self._score(after)
         out = direct_verdict(row_b, row_a, boundary, interior)
@@ -125,10 +126,11 @@ class DirectRuns:
 
     def settle(self, before: Candidate, after: Candidate, boundary: int, interior: int, max_seeds: int) -> dict[str, Any]:
         """``verdict``, made sequential: while it is undecided, every direct value (model and
-        speed) whose share of the ratio's variance is at least a quarter of the largest one gets
-        one more seed, up to ``max_seeds`` a value; then the verdict as it stands, with
-        ``added_seeds`` and, if still undecided, ``seeds_to_decide`` (the seeds a value that the
-        ratio's sd, shrinking as 1 / sqrt(seeds), says would decide it)."""
+        speed) below ``max_seeds`` seeds whose share of the ratio's variance is at least a
+        quarter of the largest such share gets one more seed; then the verdict as it stands,
+        with ``added_seeds`` and, if still undecided, ``seeds_to_decide``: the seeds a value
+        would need if the ratio's sd fell as 1 / sqrt(seeds) (an overestimate: its e^4 part
+        falls faster)."""
         added = 0
         while True:
             out = self.verdict(before, after, boundary, interior)
