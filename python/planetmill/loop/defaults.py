@@ -42,8 +42,10 @@ EMULATORS = ("gp", "polynomial")
 UNRESOLVED_FRACTION = 1.0 / 3.0
 #: Waves of runs at the fits after the first design (issue 25, item 2; ``design.refine_at_fits``):
 #: each adds a point at every unresolved candidate's best fit at every speed, then refits.
-#: Off by default until the verdict tests agree with it (docs/loop.md, 'Waves'): with 2 waves
-#: the null data made under another dashpot law came back `liner`, confirmed on direct runs.
+#: Off by default until its cost on the paper's data is measured (docs/loop.md, 'Waves': each
+#: wave adds (1 + k + 1) points per family and speed, times their replicas). The earlier reason,
+#: that with 2 waves the LIGGGHTS null data came back `liner`, no longer tells waves apart:
+#: since issue 25's rules they come back `liner` without waves too (test_loop.py's strict xfail).
 WAVES = 0
 #: Direct runs (``direct.direct_scores``) place their balls with seeds from base seed + this,
 #: so they are independent of the design runs (seeds from the base seed up) they check.
