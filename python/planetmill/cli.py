@@ -12,12 +12,14 @@ import json
 import math
 import os
 import re
+import signal
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -464,5 +466,19 @@ def main(argv: list[str] | None = None) -> int:
         return 141
 
 
+def run() -> NoReturn:
+    """The ``planetmill`` command: ``main()``, then exit with its code.
+
+    When ``main`` returns, whatever the command could store is stored. A Ctrl-C during the
+    interpreter's shutdown that follows (multiprocessing's exit handlers, module teardown) then
+    ends the process by the signal's default action, quietly, as one during Python's own
+    finalization does, instead of printing a KeyboardInterrupt traceback from an exit handler.
+    A SIGINT the caller set to be ignored stays ignored."""
+    code = main()
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -1,6 +1,7 @@
 """The planetmill command line: the simulate contract and bad input."""
 
 import json
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -359,3 +360,22 @@ def test_version_is_the_release_in_pyproject_and_cargo(capsys):
         main(["--version"])
     assert e.value.code == 0
     assert capsys.readouterr().out.strip() == f"planetmill {py}" and py == rust == "0.2.0"
+
+
+@pytest.mark.parametrize("entry, expected_rc", [("run", -signal.SIGINT), ("main", 0)])
+def test_a_ctrl_c_while_the_command_exits_ends_it_quietly(entry, expected_rc):
+    # A SIGINT sent from an exit handler arrives after the command's work is done. Through
+    # `run` (the `planetmill` command) it ends the process by the signal, with nothing printed;
+    # `main` alone (as a script calling it would) leaves Python's handler, which complains.
+    script = (
+        "import atexit, os, signal, sys\n"
+        "from planetmill import cli\n"
+        "atexit.register(lambda: os.kill(os.getpid(), signal.SIGINT))\n"
+        f"code = cli.{entry}()\n"
+        "sys.exit(code)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script, "config-reference"], capture_output=True, timeout=60,
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert done.returncode == expected_rc, done.stderr.decode()
+    assert (b"KeyboardInterrupt" in done.stderr) == (entry == "main"), done.stderr.decode()
+    assert b"[mill]" in done.stdout  # the command itself ran to its end

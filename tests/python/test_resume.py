@@ -160,13 +160,17 @@ def kill_trial(cmd: list[str], store: Path, kind: str, rng: random.Random, n_run
         os.killpg(p.pid, signal.SIGKILL)
         pytest.fail(f"{kind} after {delay:.2f} s: the sweep hung\n{err.decode()[-6000:]}")
     rc = p.returncode
+    after = stored(store)
     expected = {"SIGKILL": (0, -9), "SIGINT": (0, 130), "worker": (0,)}[kind]
-    assert rc in expected, f"{kind} after {delay:.2f} s: exit {rc}\n{err.decode()}"
+    if kind == "SIGINT" and len(after) == n_runs and not err:
+        # The sweep had finished and the interpreter was exiting: Python gives SIGINT back its
+        # default action during finalization, so a Ctrl-C then ends the process by the signal.
+        expected = (0, 130, -signal.SIGINT)
+    assert rc in expected, f"{kind} after {delay:.2f} s: exit {rc}, {len(after)} of {n_runs} runs stored\n{err.decode()}"
     assert b"Traceback" not in err, err.decode()
     # No worker outlives the sweep (they watch their parent).
     _, alive = psutil.wait_procs(kids, timeout=10)
     assert not alive, f"{kind}: processes left running: {alive}"
-    after = stored(store)
     assert set(before) <= set(after), "a stored run was lost"
     assert all(after[k] == t for k, t in before.items()), "a stored run was written again"
     return Trial(kind, target, delay, rc, len(before), len(after))
