@@ -90,11 +90,29 @@ def test_report_states_dt_time_runs_and_residuals(tiny_report):
     assert "disagrees with the paper" in md or "every measured power is reached" in md
 
 
-def test_rerun_with_the_store_reuses_every_run(tiny_report, tmp_path):
+#: The section test_sections_are_extensible looks for in the rerun's report.
+EXTRA_SECTION = "Extra section 4f2a"
+
+
+@pytest.fixture(scope="module")
+def tiny_rerun(tiny_report, tmp_path_factory):
+    """``reproduce --tiny`` again on the first run's store, with one section appended to
+    planetmill.report.SECTIONS, as the docs say to extend the report. One rerun serves the
+    reuse test and the section test: each rerun makes the Burgio comparison again."""
     _, store = tiny_report
-    rc = cli.main(["reproduce", "--tiny", "--out", str(tmp_path), "--no-progress", "--store", str(store)])
+    out = tmp_path_factory.mktemp("rerun")
+    extra = lambda study: f"## {EXTRA_SECTION}\n\n{len(study.runs)} runs."
+    report_mod.SECTIONS.append(extra)
+    try:
+        rc = cli.main(["reproduce", "--tiny", "--out", str(out), "--no-progress", "--store", str(store)])
+    finally:
+        report_mod.SECTIONS.remove(extra)
     assert rc == 0
-    runs = json.loads((tmp_path / "summary.json").read_text())["runs"]
+    return out
+
+
+def test_rerun_with_the_store_reuses_every_run(tiny_rerun):
+    runs = json.loads((tiny_rerun / "summary.json").read_text())["runs"]
     # Since issue 13 'runs' lists every run, the Burgio comparison's too; those need impact
     # statistics the store does not keep, so they are made again (and say so). Every other run
     # is reused, as before.
@@ -120,22 +138,12 @@ def test_bad_options_exit_2(tmp_path, capsys, argv, msg):
     assert msg in capsys.readouterr().err
 
 
-def test_sections_are_extensible(tiny_report, tmp_path, monkeypatch):
+def test_sections_are_extensible(tiny_rerun):
     """A function appended to SECTIONS becomes a section of report.md and report.html (the
     stored runs are reused, so only the report is written again)."""
-    _, store = tiny_report
-    marker = "Extra section 4f2a"
-    # As the docs say: append to planetmill.report.SECTIONS (the list every module shares).
-    extra = lambda study: f"## {marker}\n\n{len(study.runs)} runs."
-    report_mod.SECTIONS.append(extra)
-    try:
-        rc = cli.main(["reproduce", "--tiny", "--out", str(tmp_path), "--no-progress", "--store", str(store)])
-    finally:
-        report_mod.SECTIONS.remove(extra)
-    assert rc == 0
-    md = (tmp_path / "report.md").read_text()
-    assert re.search(rf"## {marker}\n\n\d+ runs\.", md)  # the section as its function wrote it
-    assert f"<h2>{marker}</h2>" in (tmp_path / "report.html").read_text()
+    md = (tiny_rerun / "report.md").read_text()
+    assert re.search(rf"## {EXTRA_SECTION}\n\n\d+ runs\.", md)  # the section as its function wrote it
+    assert f"<h2>{EXTRA_SECTION}</h2>" in (tiny_rerun / "report.html").read_text()
 
 
 def test_markdown_to_html_renders_the_reports_constructs():
