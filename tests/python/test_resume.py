@@ -239,7 +239,9 @@ def report(episodes: list[Episode]) -> str:
 
 def test_killed_sweeps_resume_without_loss_or_duplicates(tmp_path, reference_cache):
     rng = random.Random(20261214)
-    speeds = [150.0, 200.0, 250.0, 300.0, 350.0, 400.0, 450.0, 500.0]
+    # 12 runs on 2 workers: two jobs of four runs stepped in lanes (their 8 rows land together),
+    # then 4 one-run jobs, so a kill after the first 8 rows finds the sweep part-way.
+    speeds = [float(s) for s in range(150, 510, 30)]
     plans = [["SIGKILL", "SIGINT"], ["worker", "SIGKILL", "SIGINT"], ["SIGINT", "SIGKILL", "SIGKILL"]]
     episodes = [episode(tmp_path, speeds, kinds, rng, reference_cache) for kinds in plans]
     print(report(episodes))
