@@ -183,7 +183,8 @@ def test_chi_bar_square_reference_on_a_boundary():
 
 @pytest.mark.parametrize("option, value", [("--model-error-pct", "-1"), ("--precision", "0"), ("--max-replicas", "0"),
                                            ("--max-effects", "0"), ("--model-error-pct", "nan"), ("--emulator", "kriging"),
-                                           ("--direct-replicas", "0"), ("--direct-max-seeds", "0"), ("--waves", "-1")])
+                                           ("--direct-replicas", "0"), ("--direct-max-seeds", "0"), ("--waves", "-1"),
+                                           ("--direct-seconds", "0"), ("--direct-seconds", "inf")])
 def test_loop_cli_refuses_bad_settings_before_running(option, value):
     r = subprocess.run([sys.executable, "-m", "planetmill.cli", "loop", option, value], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and option in r.stderr and "Traceback" not in r.stderr, r.stderr

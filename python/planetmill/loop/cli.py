@@ -59,6 +59,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid option: --direct-replicas = {args.direct_replicas}: a whole number >= 1")
     if args.direct_max_seeds is not None and args.direct_max_seeds < 1:
         raise ConfigError(f"invalid option: --direct-max-seeds = {args.direct_max_seeds}: a whole number >= 1")
+    if args.direct_seconds is not None and not (math.isfinite(args.direct_seconds) and args.direct_seconds > 0):
+        raise ConfigError(f"invalid option: --direct-seconds = {args.direct_seconds}: a number of seconds > 0")
     if args.waves is not None and args.waves < 0:
         raise ConfigError(f"invalid option: --waves = {args.waves}: a whole number >= 0")
     if args.max_effects is not None and args.max_effects < 1:
@@ -79,6 +81,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         waves=WAVES if args.waves is None else args.waves,
         direct_replicas=DIRECT_REPLICAS if args.direct_replicas is None else args.direct_replicas,
         direct_max_seeds=DIRECT_MAX_SEEDS if args.direct_max_seeds is None else args.direct_max_seeds,
+        direct_seconds=args.direct_seconds,
         direct_every_candidate=not args.direct_steps_only,
         emulator=EMULATOR if args.emulator is None else args.emulator,
         store=args.store,
@@ -122,6 +125,9 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
                    help="while a step's verdict on direct runs is within 2 of its own sd of the test's critical value, "
                         "add seeds to the direct values that carry that sd, up to N a value (default "
                         f"{DIRECT_MAX_SEEDS}; at most the replicas above: no sequential seeds)")
+    p.add_argument("--direct-seconds", type=number("s"), metavar="S",
+                   help="milled time of each direct run [s], after its premilled start (default: the design runs' --seconds); "
+                        "longer direct runs read less of a charge's relaxation after a change of setting")
     p.add_argument("--direct-steps-only", action="store_true",
                    help="run directly only the models a selection step tests, not every scorable candidate "
                         "(fewer runs; no per-candidate table in direct_runs.candidates)")

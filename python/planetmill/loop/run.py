@@ -76,6 +76,7 @@ def run_loop(
     waves: int = WAVES,
     direct_replicas: int = DIRECT_REPLICAS,
     direct_max_seeds: int = DIRECT_MAX_SEEDS,
+    direct_seconds: float | None = None,
     direct_every_candidate: bool = True,
     emulator: str = EMULATOR,
     propose: bool = True,
@@ -112,6 +113,8 @@ def run_loop(
         raise ConfigError(f"invalid option: --direct-replicas = {direct_replicas!r}: a whole number >= 1")
     if isinstance(direct_max_seeds, bool) or not isinstance(direct_max_seeds, int) or direct_max_seeds < 1:
         raise ConfigError(f"invalid option: --direct-max-seeds = {direct_max_seeds!r}: a whole number >= 1")
+    if direct_seconds is not None and not (math.isfinite(direct_seconds) and direct_seconds > 0):
+        raise ConfigError(f"invalid option: --direct-seconds = {direct_seconds:g}: a number of seconds > 0")
     if isinstance(waves, bool) or not isinstance(waves, int) or waves < 0:
         raise ConfigError(f"invalid option: --waves = {waves!r}: a whole number >= 0")
     if emulator not in EMULATORS:
@@ -222,7 +225,10 @@ def run_loop(
     # best fits at every measured speed, and every step of the selection is confirmed on the
     # simulator itself before it is taken (the model with the step against the model without
     # it). The emulators propose; the direct runs decide.
-    direct_runs = DirectRuns(data, base, seconds, err, targets, max(max_replicas, direct_replicas), sweep_kw)
+    # Direct runs may be longer than the design runs: a verdict read from runs shorter than the
+    # charge's relaxation after a change of setting (~0.5 s, docs/loop.md) reads their bias too.
+    direct_s = seconds if direct_seconds is None else float(direct_seconds)
+    direct_runs = DirectRuns(data, base, direct_s, err, targets, max(max_replicas, direct_replicas), sweep_kw)
 
     def confirmed_step(before: Candidate, after: Candidate, settle: bool = True) -> dict[str, Any]:
         """The direct runs' likelihood ratio of ``after`` against ``before``; a step the loop
@@ -390,6 +396,7 @@ def run_loop(
         "implausibility_cutoff": IMPLAUSIBILITY_CUTOFF,
         "direct_replicas": max(max_replicas, direct_replicas),
         "direct_max_seeds": max(direct_max_seeds, max_replicas, direct_replicas),
+        "direct_seconds": direct_s,
         "verdict_z": VERDICT_Z,
         "direct_every_candidate": direct_every_candidate,
         "design_points_short_of_precision": sum(1 for r in design_rows if not r["precision_reached"]),
