@@ -1,0 +1,387 @@
+//! The phases of one step, run serially or on a rayon pool with the same result bit for bit.
+//!
+//! 1. ball-ball contacts, over chunks of the pair list: forces, shear histories, finished
+//!    contacts -> a list of active contacts per chunk;
+//! 2. ball-wall contacts, over chunks of balls, likewise;
+//! 3. serially: the contacts' forces into per-ball sums, pairs in list order then walls ball by
+//!    ball (exactly the order in which the plain loop adds them);
+//! 4. per ball: body forces, local damping, leapfrog;
+//! 5. dashpot and rolling dissipation at the mid-step velocities, per contact;
+//! 6. the energy sums, serially over the stored per-contact and per-ball terms in the plain
+//!    loop's order.
+//!
+//! No floating-point sum is split between chunks: every sum is taken in one fixed order, so the
+//! result does not depend on the number of chunks or threads at all.
+//!
+//! With one thread the same per-contact and per-ball kernels run in the fused loop of the plain
+//! algorithm (contacts scatter their forces straight into per-ball sums as they are found, the
+//! ball update runs in cache-sized blocks over flat components), which is cheaper; each ball
+//! receives the same additions in the same order either way.
+
+mod balls;
+mod pairs;
+mod phased;
+mod sums;
+#[cfg(test)]
+mod tests;
+mod walls;
+
+pub(crate) use balls::{BallRun, BodyParams, BodyScratch, advance_balls};
+pub(crate) use pairs::{PairContact, pair_dissipation, pair_geometry, pair_record, scatter_pair};
+pub(crate) use sums::{BallTerms, StepSums, add_ball_energy, add_dissipation};
+pub(crate) use walls::{WallExtras, WallTouch, scatter_wall, wall_dissipation, wall_extras, wall_geometry};
+
+use crate::contact::{ContactForces, Lane, Law, LinearContactLaw, PairLaws, rolling_torque, splat};
+use crate::energy::Term;
+use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
+use crate::kinematics::BowlState;
+use crate::math::Vec3;
+use crate::neighbors::NeighborList;
+use crate::walls::{Bowl, Wall};
+use nalgebra::Vector3;
+use pairs::pair_contact;
+use phased::step_phased;
+use simba::simd::SimdBool;
+use sums::add_ball_terms;
+use walls::{WallContactOut, needs_wall_tests, wall_finish, wall_touch};
+
+/// The settings of one step.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct StepParams<L = LinearContactLaw> {
+    pub dt: f64,
+    pub t: f64,
+    pub bowl: BowlState,
+    pub geometry: Bowl,
+    pub radius: f64,
+    pub mass: f64,
+    pub inertia: f64,
+    pub max_overlap: f64,
+    pub rolling_friction: f64,
+    /// The contact laws of the run (ball-ball, ball-wall, ball-lid).
+    pub laws: PairLaws<L>,
+    pub gravity: f64,
+    pub alpha: f64,
+    pub drag_rate: f64,
+    pub drag_factor: f64,
+    pub charge_rate: f64,
+}
+
+impl<L> StepParams<L> {
+    /// The law of a ball's contact with wall `wi` (an index into [`WALLS`]).
+    #[inline(always)]
+    pub fn wall_law(&self, wi: usize) -> &L {
+        if wi == Wall::Lid as usize { &self.laws.ball_lid } else { &self.laws.ball_wall }
+    }
+
+    /// Whether air drag or charge damping act on the balls (the one place this is decided).
+    #[inline(always)]
+    pub fn has_body_forces(&self) -> bool {
+        self.drag_factor > 0.0 || self.charge_rate > 0.0
+    }
+
+    /// What the rolling torque needs of the step's settings.
+    #[inline(always)]
+    pub fn rolling(&self) -> Rolling {
+        let mu_r = self.rolling_friction;
+        Rolling { mu_r, on: mu_r > 0.0, radius: self.radius, inertia: self.inertia, dt: self.dt }
+    }
+}
+
+/// The rolling resistance of a step (`T` = f64, or one mill per lane): the CDT torque
+/// ([`rolling_torque`]) of ball-ball and ball-wall contacts, where mu_r > 0 (`on`; for f64 a
+/// bool). Where it is off the torque is zero, and the scatters add neither it nor the wall's
+/// work against it (`on` is their mask), as a mill without rolling resistance does.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Rolling<T: Lane = f64> {
+    pub mu_r: T,
+    pub on: T::SimdBool,
+    /// Ball radius [m] and moment of inertia [kg m^2] (a ball-ball contact's effective radius
+    /// and reduced inertia are half of them).
+    pub radius: T,
+    pub inertia: T,
+    pub dt: T,
+}
+
+impl<T: Lane> Rolling<T> {
+    /// The rolling torque on ball a of a ball-ball contact with spring normal force
+    /// `normal_spring`, spins `w_a` and `w_b`.
+    #[inline(always)]
+    pub fn pair(&self, normal_spring: T, w_a: &Vector3<T>, w_b: &Vector3<T>) -> Vector3<T> {
+        if !self.on.any() {
+            return Vector3::zeros();
+        }
+        let half = splat::<T>(0.5);
+        rolling_torque(self.mu_r, half * self.radius, normal_spring, &(w_a - w_b), half * self.inertia, self.dt)
+    }
+
+    /// The rolling torque on a ball of spin `w` touching a wall of the bowl turning at `spin`
+    /// (about z), and the wall's work against it this step.
+    #[inline(always)]
+    pub fn wall(&self, normal_spring: T, w: &Vector3<T>, spin: T) -> (Vector3<T>, T) {
+        let zero = T::zero();
+        if !self.on.any() {
+            return (Vector3::zeros(), zero);
+        }
+        let omega_bowl = Vector3::new(zero, zero, spin);
+        let torque = rolling_torque(self.mu_r, self.radius, normal_spring, &(w - omega_bowl), self.inertia, self.dt);
+        // The wall turning at the bowl spin does work against the rolling torque.
+        (torque, torque.dot(&omega_bowl) * self.dt)
+    }
+}
+
+/// Aligned to two cache lines: the threads push into neighbouring chunks at once, and chunks
+/// sharing a line would pass it to and fro at every push.
+#[derive(Clone, Debug, Default)]
+#[repr(align(128))]
+struct Chunk<C> {
+    contacts: Vec<C>,
+    events: Vec<ImpactEvent>,
+    /// First failure in the chunk: (ball, what).
+    error: Option<(usize, String)>,
+}
+
+impl<C> Chunk<C> {
+    fn clear(&mut self) {
+        self.contacts.clear();
+        self.events.clear();
+        self.error = None;
+    }
+
+    /// Run `find` on the chunk's contact and event lists, keeping its failure (the first of
+    /// the chunk: `find` stops there).
+    fn fill(&mut self, find: impl FnOnce(&mut Vec<C>, &mut Vec<ImpactEvent>) -> Result<(), (usize, String)>) {
+        if let Err(e) = find(&mut self.contacts, &mut self.events) {
+            self.error = Some(e);
+        }
+    }
+}
+
+/// Scratch space of the step, reused from step to step (nothing here grows with the steps).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Workspace {
+    pair_chunks: Vec<Chunk<PairContact>>,
+    wall_chunks: Vec<Chunk<WallContactOut>>,
+    terms: Vec<BallTerms>,
+    /// Forces and torques scattered from the contacts; serial path: the active contacts.
+    force: Vec<Vec3>,
+    torque: Vec<Vec3>,
+    serial: Chunk<PairContact>,
+    /// Serial path: the impact events of the wall contacts that ended.
+    wall_events: Vec<ImpactEvent>,
+    /// Serial path: the ball update's scratch; threaded path: one per chunk of balls.
+    body: BodyScratch,
+    body_chunks: Vec<BodyScratch>,
+    /// Serial path: the wall contacts of the step ((ball, wall), geometry), their shear springs,
+    /// their contact-law results and the extras of [`wall_finish`].
+    touches: Vec<((u32, u32), WallTouch)>,
+    shears: Vec<Vec3>,
+    laws: Vec<ContactForces>,
+    extras: Vec<WallExtras>,
+    /// Mid-step velocities and spins.
+    pub v_mid: Vec<Vec3>,
+    pub w_mid: Vec<Vec3>,
+}
+
+impl Workspace {
+    /// Heap bytes in use now.
+    pub fn heap_bytes(&self) -> usize {
+        let chunk_bytes = |c: &Chunk<PairContact>| {
+            c.contacts.capacity() * std::mem::size_of::<PairContact>() + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
+        };
+        let wall_bytes = |c: &Chunk<WallContactOut>| {
+            c.contacts.capacity() * std::mem::size_of::<WallContactOut>() + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
+        };
+        self.pair_chunks.iter().map(chunk_bytes).sum::<usize>()
+            + self.wall_chunks.iter().map(wall_bytes).sum::<usize>()
+            + self.terms.capacity() * std::mem::size_of::<BallTerms>()
+            + (self.force.capacity() + self.torque.capacity()) * std::mem::size_of::<Vec3>()
+            + chunk_bytes(&self.serial)
+            + self.wall_events.capacity() * std::mem::size_of::<ImpactEvent>()
+            + (self.v_mid.capacity() + self.w_mid.capacity()) * std::mem::size_of::<Vec3>()
+            + self.body.heap_bytes()
+            + self.body_chunks.iter().map(BodyScratch::heap_bytes).sum::<usize>()
+            + self.touches.capacity() * std::mem::size_of::<((u32, u32), WallTouch)>()
+            + self.shears.capacity() * std::mem::size_of::<Vec3>()
+            + self.laws.capacity() * std::mem::size_of::<ContactForces>()
+            + self.extras.capacity() * std::mem::size_of::<WallExtras>()
+    }
+}
+
+/// Mutable state the step advances.
+pub(crate) struct Balls<'a> {
+    pub x: &'a mut [Vec3],
+    pub v: &'a mut [Vec3],
+    pub w: &'a mut [Vec3],
+    pub neighbors: &'a mut NeighborList,
+    pub wall_history: &'a mut [ContactHistory],
+    /// Per ball, bit k set when `wall_history[3 i + k]` is active (a compact copy of the flags,
+    /// so that balls away from the walls cost one byte here instead of three histories).
+    pub wall_open: &'a mut [u8],
+    pub impacts: &'a mut ImpactStats,
+}
+
+pub(crate) fn start_contact(hist: &mut ContactHistory, t: f64, approach_speed: f64) {
+    *hist = ContactHistory { active: true, t_start: t, approach_speed, ..ContactHistory::default() };
+}
+
+/// End a contact: its impact event (if it began and ended while milling), history cleared.
+pub(crate) fn end_contact(events: &mut Vec<ImpactEvent>, hist: &mut ContactHistory, kind: ContactKind, t: f64, reduced_mass: f64) {
+    if t >= 0.0 && hist.t_start >= 0.0 {
+        let v = hist.approach_speed.max(0.0);
+        events.push(ImpactEvent {
+            kind,
+            t_start: hist.t_start,
+            duration: t - hist.t_start,
+            approach_speed: v,
+            impact_energy: 0.5 * reduced_mass * v * v,
+            peak_force: hist.peak_force,
+            dissipated: hist.dissipated,
+        });
+    }
+    *hist = ContactHistory::default();
+}
+
+/// a × b, the operations of nalgebra's `cross` in its order (so the bits are its own), forced
+/// inline: the lanes' AVX2 copy then keeps it in AVX registers (nalgebra's is left out of
+/// line there, and its AVX operations become calls).
+#[inline(always)]
+pub(crate) fn cross<T: Lane>(a: &Vector3<T>, b: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x)
+}
+
+const NOT_FINITE: &str = "velocity is not finite: dt too large for the stiffness, or a bad setting";
+
+/// One step; `chunks` = 1 runs the fused serial loop, more share the phases on the pool. On
+/// failure returns (ball, what) of the first failure in the plain loop's order (the state is
+/// then not to be continued).
+pub(crate) fn step<L: Law>(
+    p: &StepParams<L>,
+    s: Balls<'_>,
+    ws: &mut Workspace,
+    pool: Option<&rayon::ThreadPool>,
+    chunks: usize,
+) -> Result<StepSums, (usize, String)> {
+    match pool {
+        Some(pool) if chunks > 1 => step_phased(p, s, ws, pool, chunks),
+        _ => step_fused(p, s, ws),
+    }
+}
+
+/// Whether the serial step may use AVX2 where the CPU has it (default: yes). The AVX2 copy is
+/// the same code compiled for wider registers: no fused multiply-add, the same operations in
+/// the same order, so the results are bit-identical either way (tested); turning it off only
+/// serves that test and comparisons of speed.
+static AVX2_ALLOWED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+
+/// Allow or forbid the AVX2 copy of the serial step (process-wide).
+pub fn allow_avx2(allowed: bool) {
+    AVX2_ALLOWED.store(allowed, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Whether the serial step runs its AVX2 copy now.
+pub fn uses_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        AVX2_ALLOWED.load(std::sync::atomic::Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The plain loop, dispatched to the AVX2 copy when the CPU has it.
+fn step_fused<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+    #[cfg(target_arch = "x86_64")]
+    if uses_avx2() {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { step_fused_avx2(p, s, ws) };
+    }
+    fused_loop(p, s, ws)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn step_fused_avx2<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+    fused_loop(p, s, ws)
+}
+
+/// The plain loop: contacts scatter into per-ball force and torque sums as they are found.
+#[inline(always)]
+fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+    let n = s.x.len();
+    let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, laws, extras, terms, .. } = ws;
+    touches.clear();
+    shears.clear();
+    serial.clear();
+    wall_events.clear();
+    let weight = Vec3::new(0.0, 0.0, -p.mass * p.gravity);
+    force.clear();
+    force.resize(n, weight);
+    torque.clear();
+    torque.resize(n, Vec3::zeros());
+    v_mid.resize(n, Vec3::zeros());
+    w_mid.resize(n, Vec3::zeros());
+    let mu_r = p.rolling_friction;
+    let mut sums = StepSums::default();
+    {
+        let (x, v, w): (&[Vec3], &[Vec3], &[Vec3]) = (s.x, s.v, s.w);
+        let list = &mut *s.neighbors;
+        for (k, (slot, hist)) in list.pairs.iter_mut().zip(list.histories.iter_mut()).enumerate() {
+            let Some(pc) = pair_contact(p, x, v, w, slot, hist, k, &mut serial.events)? else { continue };
+            scatter_pair(&pc, true, force, torque, mu_r > 0.0, &mut sums);
+            serial.contacts.push(pc);
+        }
+        let balls = s.wall_history[..3 * n].as_chunks_mut::<3>().0.iter_mut().zip(&mut s.wall_open[..n]).zip(x);
+        for (i, ((hists, open), xi)) in balls.enumerate() {
+            if !needs_wall_tests(p, xi, *open) {
+                continue;
+            }
+            for (wi, hist) in hists.iter_mut().enumerate() {
+                let Some(t) = wall_touch(p, x, v, w, i, wi, hist, open, wall_events)? else { continue };
+                touches.push(((i as u32, wi as u32), t));
+                shears.push(hist.shear);
+            }
+        }
+        // The contact law over all wall contacts of the step in one loop without branches
+        // between contacts, which keeps several in flight at once; then the contacts in order.
+        laws.clear();
+        laws.extend(
+            touches
+                .iter()
+                .zip(shears.iter_mut())
+                .map(|(((_, wi), t), shear)| p.wall_law(*wi as usize).apply(shear, t.overlap, &t.normal, &t.v_rel, p.dt)),
+        );
+        extras.clear();
+        for ((((i, wi), t), shear), o) in touches.iter().zip(shears.iter()).zip(laws.iter()) {
+            let (i, wi) = (*i as usize, *wi as usize);
+            let hist = &mut s.wall_history[3 * i + wi];
+            hist.shear = *shear;
+            let e = wall_finish(p, w, i, t, o, hist);
+            scatter_wall(i, true, t, o, &e, force, torque, mu_r > 0.0, &mut sums);
+            extras.push(e);
+        }
+    }
+    terms.resize(n, BallTerms::default());
+    let run = BallRun { force, torque, x: &mut s.x[..n], v: &mut s.v[..n], w: &mut s.w[..n], v_mid, w_mid, terms };
+    advance_balls(&BodyParams::of(p), run, body).map_err(|i| (i, NOT_FINITE.to_string()))?;
+    add_ball_terms(p, terms, &mut sums);
+    let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
+    for pc in &serial.contacts {
+        let [e_n, e_s, e_r] = pair_dissipation(pc, v_mid, w_mid, p.dt);
+        sums.energy[Term::ViscousNormal] += e_n;
+        sums.energy[Term::ViscousShear] += e_s;
+        sums.energy[Term::Rolling] += e_r;
+        s.neighbors.histories[pc.slot as usize].dissipated += e_n + e_s + e_r;
+    }
+    for ((((i, wi), t), o), e) in touches.iter().zip(laws.iter()).zip(extras.iter()) {
+        let (i, wi) = (*i as usize, *wi as usize);
+        let [e_n, e_s, e_r] = wall_dissipation(i, t, &o.dashpot_normal, &o.dashpot_shear, &e.rolling, v_mid, w_mid, &omega_bowl, p.dt);
+        sums.energy[Term::ViscousNormal] += e_n;
+        sums.energy[Term::ViscousShear] += e_s;
+        sums.energy[Term::Rolling] += e_r;
+        s.wall_history[3 * i + wi].dissipated += e_n + e_s + e_r;
+    }
+    serial.events.iter().chain(wall_events.iter()).for_each(|e| s.impacts.record(*e));
+    Ok(sums)
+}
