@@ -46,9 +46,9 @@ use crate::math::Vec3;
 use crate::mill::{Mill, SETTLE_DRAG_RATE, SETTLE_LOCAL_DAMPING};
 use crate::neighbors::NeighborList;
 use crate::step::{
-    BallRun, BallTerms, BodyParams, BodyScratch, PairContact, Rolling, StepParams, StepSums, WallTouch, add_ball_energy, add_dissipation,
-    end_contact, pair_dissipation, pair_geometry, pair_record, scatter_pair, scatter_wall, start_contact, wall_dissipation, wall_extras,
-    wall_geometry,
+    BallRun, BallTerms, BodyParams, BodyScratch, MidStep, PairContact, Rolling, Scatter, StepParams, StepSums, WallTouch, add_ball_energy,
+    add_dissipation, end_contact, pair_dissipation, pair_geometry, pair_record, scatter_pair, scatter_wall, start_contact,
+    wall_dissipation, wall_extras, wall_geometry,
 };
 use crate::walls::{WALLS, Wall};
 use nalgebra::Vector3;
@@ -530,6 +530,7 @@ fn step_group<W: Wide, L: LaneLaw>(
     torque.clear();
     torque.resize(n, Vector3::zeros());
     let mut sums = StepSums::<W>::default();
+    let mut to = Scatter { force, torque, rolling: s.rolling.on, sums: &mut sums };
 
     // Ball-ball contacts, all pairs in the pair list's order.
     for &slot in listed.iter() {
@@ -560,8 +561,8 @@ fn step_group<W: Wide, L: LaneLaw>(
             }
         }
         let o = law_in_lanes(&s.laws.ball_ball, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
-        let pc = pair_record(&s.rolling, slot, i, j, &touch, &o, &w[i], &w[j]);
-        scatter_pair(&pc, touching, force, torque, s.rolling.on, &mut sums);
+        let pc = pair_record(&s.rolling, slot, i, j, &touch, &o, w);
+        scatter_pair(&pc, touching, &mut to);
         pair_contacts.push((touching, pc));
     }
 
@@ -602,7 +603,7 @@ fn step_group<W: Wide, L: LaneLaw>(
             let extras = wall_extras(&s.rolling, &touch, &law, &w[i], frame.spin);
             // Scattered at once: the walls' additions still come after the pairs', ball by
             // ball, wall by wall, as in the single mill.
-            scatter_wall(i, touching, &touch, &law, &extras, force, torque, s.rolling.on, &mut sums);
+            scatter_wall(i, touching, &touch, &law, &extras, &mut to);
             let (dashpot_normal, dashpot_shear, rolling) = (law.dashpot_normal, law.dashpot_shear, extras.rolling);
             walls.push(WallSlot { ball: i, wall: wi, mask: touching, touch, dashpot_normal, dashpot_shear, rolling });
         }
@@ -618,9 +619,9 @@ fn step_group<W: Wide, L: LaneLaw>(
     add_ball_energy(body.body_forces, terms, &mut sums);
 
     // Dissipation at the mid-step velocities, pairs then walls.
-    let omega_bowl = Vector3::new(zero, zero, frame.spin);
+    let mid = MidStep { v: v_mid, w: w_mid, omega_bowl: Vector3::new(zero, zero, frame.spin), dt };
     for (mask, pc) in pair_contacts.iter() {
-        let e = pair_dissipation(pc, v_mid, w_mid, dt);
+        let e = pair_dissipation(pc, &mid);
         add_dissipation(&mut sums, *mask, e);
         let e = e.map(arr);
         let hist = &mut pair_history[pc.slot as usize];
@@ -629,7 +630,7 @@ fn step_group<W: Wide, L: LaneLaw>(
         }
     }
     for c in walls.iter() {
-        let e = wall_dissipation(c.ball, &c.touch, &c.dashpot_normal, &c.dashpot_shear, &c.rolling, v_mid, w_mid, &omega_bowl, dt);
+        let e = wall_dissipation(c.ball, &c.touch, &c.dashpot_normal, &c.dashpot_shear, &c.rolling, &mid);
         add_dissipation(&mut sums, c.mask, e);
         let e = e.map(arr);
         let hist = &mut wall_history[3 * c.ball + c.wall];

@@ -17,6 +17,10 @@
 //! algorithm (contacts scatter their forces straight into per-ball sums as they are found, the
 //! ball update runs in cache-sized blocks over flat components), which is cheaper; each ball
 //! receives the same additions in the same order either way.
+//!
+//! Here: the settings, the scratch and the fused loop; `phased` the threaded step; `pairs`
+//! and `walls` the ball-ball and ball-wall contacts; `balls` the ball update; `sums` the
+//! energy booking.
 
 mod balls;
 mod pairs;
@@ -28,7 +32,7 @@ mod walls;
 
 pub(crate) use balls::{BallRun, BodyParams, BodyScratch, advance_balls};
 pub(crate) use pairs::{PairContact, pair_dissipation, pair_geometry, pair_record, scatter_pair};
-pub(crate) use sums::{BallTerms, StepSums, add_ball_energy, add_dissipation};
+pub(crate) use sums::{BallTerms, Scatter, StepSums, add_ball_energy, add_dissipation};
 pub(crate) use walls::{WallExtras, WallTouch, scatter_wall, wall_dissipation, wall_extras, wall_geometry};
 
 use crate::contact::{ContactForces, Lane, Law, LinearContactLaw, PairLaws, rolling_torque, splat};
@@ -207,6 +211,26 @@ impl Workspace {
     }
 }
 
+/// What every contact of a step reads: the step's settings and the balls' positions,
+/// velocities and spins at its start.
+#[derive(Clone, Copy)]
+pub(super) struct Inputs<'a, L> {
+    pub p: &'a StepParams<L>,
+    pub x: &'a [Vec3],
+    pub v: &'a [Vec3],
+    pub w: &'a [Vec3],
+}
+
+/// What a contact's dissipation is taken at (`T` = f64, or one mill per lane): the balls'
+/// mid-step velocities and spins, the bowl's spin vector (about z) and the step dt.
+#[derive(Clone, Copy)]
+pub(crate) struct MidStep<'a, T: Lane = f64> {
+    pub v: &'a [Vector3<T>],
+    pub w: &'a [Vector3<T>],
+    pub omega_bowl: Vector3<T>,
+    pub dt: T,
+}
+
 /// Mutable state the step advances.
 pub(crate) struct Balls<'a> {
     pub x: &'a mut [Vec3],
@@ -326,10 +350,12 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
     let mut sums = StepSums::default();
     {
         let (x, v, w): (&[Vec3], &[Vec3], &[Vec3]) = (s.x, s.v, s.w);
+        let inputs = Inputs { p, x, v, w };
+        let mut to = Scatter { force, torque, rolling: mu_r > 0.0, sums: &mut sums };
         let list = &mut *s.neighbors;
         for (k, (slot, hist)) in list.pairs.iter_mut().zip(list.histories.iter_mut()).enumerate() {
-            let Some(pc) = pair_contact(p, x, v, w, slot, hist, k, &mut serial.events)? else { continue };
-            scatter_pair(&pc, true, force, torque, mu_r > 0.0, &mut sums);
+            let Some(pc) = pair_contact(&inputs, slot, hist, k, &mut serial.events)? else { continue };
+            scatter_pair(&pc, true, &mut to);
             serial.contacts.push(pc);
         }
         let balls = s.wall_history[..3 * n].as_chunks_mut::<3>().0.iter_mut().zip(&mut s.wall_open[..n]).zip(x);
@@ -338,7 +364,7 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
                 continue;
             }
             for (wi, hist) in hists.iter_mut().enumerate() {
-                let Some(t) = wall_touch(p, x, v, w, i, wi, hist, open, wall_events)? else { continue };
+                let Some(t) = wall_touch(&inputs, i, wi, hist, open, wall_events)? else { continue };
                 touches.push(((i as u32, wi as u32), t));
                 shears.push(hist.shear);
             }
@@ -357,8 +383,8 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
             let (i, wi) = (*i as usize, *wi as usize);
             let hist = &mut s.wall_history[3 * i + wi];
             hist.shear = *shear;
-            let e = wall_finish(p, w, i, t, o, hist);
-            scatter_wall(i, true, t, o, &e, force, torque, mu_r > 0.0, &mut sums);
+            let e = wall_finish(&inputs, i, t, o, hist);
+            scatter_wall(i, true, t, o, &e, &mut to);
             extras.push(e);
         }
     }
@@ -366,9 +392,9 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
     let run = BallRun { force, torque, x: &mut s.x[..n], v: &mut s.v[..n], w: &mut s.w[..n], v_mid, w_mid, terms };
     advance_balls(&BodyParams::of(p), run, body).map_err(|i| (i, NOT_FINITE.to_string()))?;
     add_ball_terms(p, terms, &mut sums);
-    let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
+    let mid = MidStep { v: v_mid, w: w_mid, omega_bowl: Vec3::new(0.0, 0.0, p.bowl.spin), dt: p.dt };
     for pc in &serial.contacts {
-        let [e_n, e_s, e_r] = pair_dissipation(pc, v_mid, w_mid, p.dt);
+        let [e_n, e_s, e_r] = pair_dissipation(pc, &mid);
         sums.energy[Term::ViscousNormal] += e_n;
         sums.energy[Term::ViscousShear] += e_s;
         sums.energy[Term::Rolling] += e_r;
@@ -376,7 +402,7 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
     }
     for ((((i, wi), t), o), e) in touches.iter().zip(laws.iter()).zip(extras.iter()) {
         let (i, wi) = (*i as usize, *wi as usize);
-        let [e_n, e_s, e_r] = wall_dissipation(i, t, &o.dashpot_normal, &o.dashpot_shear, &e.rolling, v_mid, w_mid, &omega_bowl, p.dt);
+        let [e_n, e_s, e_r] = wall_dissipation(i, t, &o.dashpot_normal, &o.dashpot_shear, &e.rolling, &mid);
         sums.energy[Term::ViscousNormal] += e_n;
         sums.energy[Term::ViscousShear] += e_s;
         sums.energy[Term::Rolling] += e_r;

@@ -3,12 +3,11 @@
 //! sums and its dissipation at the mid-step velocities (over f64, and over lanes for
 //! `crate::lanes`).
 
-use super::sums::{StepSums, add_where, add3_where, sub3_where};
-use super::{Rolling, StepParams, cross, end_contact, start_contact};
+use super::sums::{Scatter, add_where, add3_where, sub3_where};
+use super::{Inputs, MidStep, Rolling, cross, end_contact, start_contact};
 use crate::contact::{ContactForces, Lane, Law, splat};
 use crate::energy::Term;
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent};
-use crate::math::Vec3;
 use crate::neighbors::PairSlot;
 use nalgebra::Vector3;
 use simba::simd::SimdBool;
@@ -46,7 +45,6 @@ pub(crate) struct PairTouch<T: Lane = f64> {
 /// The geometry of two balls of radius `r` closer than 2 r: `d` = x_j - x_i, `dist2` = |d|^2,
 /// velocities and spins of i and j.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn pair_geometry<T: Lane>(
     r: T,
     d: Vector3<T>,
@@ -70,14 +68,12 @@ pub(crate) fn pair_geometry<T: Lane>(
 /// and returns the geometry, or `None` when the balls do not touch.
 #[inline(always)]
 fn pair_touch<L: Law>(
-    p: &StepParams<L>,
-    x: &[Vec3],
-    v: &[Vec3],
-    w: &[Vec3],
+    c: &Inputs<'_, L>,
     slot: &mut PairSlot,
     hist: &mut ContactHistory,
     events: &mut Vec<ImpactEvent>,
 ) -> Result<Option<PairTouch>, (usize, String)> {
+    let Inputs { p, x, v, w } = *c;
     let r = p.radius;
     let contact_distance = 2.0 * r;
     let (i, j) = (slot.i as usize, slot.j as usize);
@@ -107,8 +103,7 @@ fn pair_touch<L: Law>(
 /// record of the step.
 #[inline(always)]
 fn pair_finish<L: Law>(
-    p: &StepParams<L>,
-    w: &[Vec3],
+    c: &Inputs<'_, L>,
     slot: &PairSlot,
     k: usize,
     t: &PairTouch,
@@ -118,13 +113,12 @@ fn pair_finish<L: Law>(
     let (i, j) = (slot.i as usize, slot.j as usize);
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
-    pair_record(&p.rolling(), k, i, j, t, o, &w[i], &w[j])
+    pair_record(&c.p.rolling(), k, i, j, t, o, c.w)
 }
 
-/// The record of ball-ball contact `slot` (balls `a` < `b`, spins `w_a`, `w_b`) after the
+/// The record of ball-ball contact `slot` (balls `a` < `b`, spins `w` of all balls) after the
 /// contact law `o`, with its rolling torque (over f64 or lanes).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn pair_record<T: Lane>(
     rolling: &Rolling<T>,
     slot: usize,
@@ -132,8 +126,7 @@ pub(crate) fn pair_record<T: Lane>(
     b: usize,
     t: &PairTouch<T>,
     o: &ContactForces<T>,
-    w_a: &Vector3<T>,
-    w_b: &Vector3<T>,
+    w: &[Vector3<T>],
 ) -> PairContact<T> {
     let zero = T::zero();
     PairContact {
@@ -143,7 +136,7 @@ pub(crate) fn pair_record<T: Lane>(
         lever_a: t.lever_a,
         lever_b: t.lever_b,
         force: o.force,
-        rolling: rolling.pair(o.normal_spring, w_a, w_b),
+        rolling: rolling.pair(o.normal_spring, &w[a], &w[b]),
         dashpot_normal: o.dashpot_normal,
         dashpot_shear: o.dashpot_shear,
         friction: o.friction,
@@ -154,34 +147,26 @@ pub(crate) fn pair_record<T: Lane>(
 
 /// One listed pair in one step: its contact, or `None` when the balls do not touch.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(super) fn pair_contact<L: Law>(
-    p: &StepParams<L>,
-    x: &[Vec3],
-    v: &[Vec3],
-    w: &[Vec3],
+    c: &Inputs<'_, L>,
     slot: &mut PairSlot,
     hist: &mut ContactHistory,
     k: usize,
     events: &mut Vec<ImpactEvent>,
 ) -> Result<Option<PairContact>, (usize, String)> {
-    let Some(t) = pair_touch(p, x, v, w, slot, hist, events)? else { return Ok(None) };
+    let p = c.p;
+    let Some(t) = pair_touch(c, slot, hist, events)? else { return Ok(None) };
     let o = p.laws.ball_ball.apply(&mut hist.shear, t.overlap, &t.normal, &t.v_rel, p.dt);
-    Ok(Some(pair_finish(p, w, slot, k, &t, &o, hist)))
+    Ok(Some(pair_finish(c, slot, k, &t, &o, hist)))
 }
 
 /// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain
 /// energy to the step's sums (in the lanes of `mask`; the rolling torque in those of `mask`
 /// and `rolling`, [`Rolling::on`]).
 #[inline(always)]
-pub(crate) fn scatter_pair<T: Lane>(
-    pc: &PairContact<T>,
-    mask: T::SimdBool,
-    force: &mut [Vector3<T>],
-    torque: &mut [Vector3<T>],
-    rolling: T::SimdBool,
-    sums: &mut StepSums<T>,
-) {
+pub(crate) fn scatter_pair<T: Lane>(pc: &PairContact<T>, mask: T::SimdBool, to: &mut Scatter<'_, T>) {
+    let Scatter { force, torque, rolling, sums } = to;
+    let rolling = *rolling;
     let (i, j) = (pc.a as usize, pc.b as usize);
     add_where(&mut sums.energy[Term::Friction], mask, pc.friction);
     add_where(&mut sums.strain, mask, pc.strain);
@@ -198,7 +183,8 @@ pub(crate) fn scatter_pair<T: Lane>(
 
 /// Dashpot and rolling dissipation of a ball-ball contact at the mid-step velocities.
 #[inline(always)]
-pub(crate) fn pair_dissipation<T: Lane>(pc: &PairContact<T>, v_mid: &[Vector3<T>], w_mid: &[Vector3<T>], dt: T) -> [T; 3] {
+pub(crate) fn pair_dissipation<T: Lane>(pc: &PairContact<T>, mid: &MidStep<'_, T>) -> [T; 3] {
+    let MidStep { v: v_mid, w: w_mid, dt, .. } = *mid;
     let (a, b) = (pc.a as usize, pc.b as usize);
     let va = v_mid[a] + cross(&w_mid[a], &pc.lever_a);
     let vb = v_mid[b] + cross(&w_mid[b], &pc.lever_b);

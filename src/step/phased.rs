@@ -2,9 +2,9 @@
 //! balls, the sums taken serially in the plain loop's order, so that its result is the fused
 //! loop's bit for bit.
 
-use super::sums::{BallTerms, StepSums, add_ball_terms};
+use super::sums::{BallTerms, Scatter, StepSums, add_ball_terms};
 use super::walls::{WallContactOut, needs_wall_tests, wall_contact, wall_dissipation};
-use super::{BallRun, Balls, BodyParams, Chunk, NOT_FINITE, PairContact, StepParams, Workspace, advance_balls};
+use super::{BallRun, Balls, BodyParams, Chunk, Inputs, MidStep, NOT_FINITE, PairContact, StepParams, Workspace, advance_balls};
 use super::{pair_contact, pair_dissipation, scatter_pair, scatter_wall};
 use crate::contact::Law;
 use crate::energy::Term;
@@ -51,6 +51,7 @@ pub(super) fn step_phased<L: Law>(
     v_mid.resize(n, Vec3::zeros());
     w_mid.resize(n, Vec3::zeros());
     let (x, v, w): (&[Vec3], &[Vec3], &[Vec3]) = (s.x, s.v, s.w);
+    let inputs = Inputs { p, x, v, w };
     let mu_r = p.rolling_friction;
 
     // 1. Ball-ball contacts.
@@ -61,7 +62,7 @@ pub(super) fn step_phased<L: Law>(
         let base = c * pair_len;
         out.fill(|contacts, events| {
             for (k, (slot, hist)) in slots.iter_mut().zip(hists.iter_mut()).enumerate() {
-                contacts.extend(pair_contact(p, x, v, w, slot, hist, base + k, events)?);
+                contacts.extend(pair_contact(&inputs, slot, hist, base + k, events)?);
             }
             Ok(())
         });
@@ -79,7 +80,7 @@ pub(super) fn step_phased<L: Law>(
                     continue;
                 }
                 for (wi, hist) in hists.iter_mut().enumerate() {
-                    contacts.extend(wall_contact(p, x, v, w, base + k, wi, hist, open, events)?);
+                    contacts.extend(wall_contact(&inputs, base + k, wi, hist, open, events)?);
                 }
             }
             Ok(())
@@ -94,11 +95,12 @@ pub(super) fn step_phased<L: Law>(
     force.resize(n, Vec3::new(0.0, 0.0, -p.mass * p.gravity));
     torque.clear();
     torque.resize(n, Vec3::zeros());
+    let mut to = Scatter { force, torque, rolling: mu_r > 0.0, sums: &mut sums };
     for pc in pair_chunks.iter().flat_map(|c| &c.contacts) {
-        scatter_pair(pc, true, force, torque, mu_r > 0.0, &mut sums);
+        scatter_pair(pc, true, &mut to);
     }
     for wc in wall_chunks.iter().flat_map(|c| &c.contacts) {
-        scatter_wall(wc.ball as usize, true, &wc.touch, &wc.law, &wc.extras, force, torque, mu_r > 0.0, &mut sums);
+        scatter_wall(wc.ball as usize, true, &wc.touch, &wc.law, &wc.extras, &mut to);
     }
 
     // 4. The ball update over chunks of balls.
@@ -131,12 +133,12 @@ pub(super) fn step_phased<L: Law>(
 
     // 5. Dashpot and rolling dissipation at the mid-step velocities.
     let (v_mid, w_mid): (&[Vec3], &[Vec3]) = (v_mid, w_mid);
-    let omega_bowl = Vec3::new(0.0, 0.0, p.bowl.spin);
+    let mid = MidStep { v: v_mid, w: w_mid, omega_bowl: Vec3::new(0.0, 0.0, p.bowl.spin), dt: p.dt };
     let views = s.neighbors.histories.chunks_mut(pair_len).zip(pair_chunks.iter_mut());
     drive(pool, views, |c, (hists, out): (&mut [ContactHistory], &mut Chunk<PairContact>)| {
         let base = c * pair_len;
         for pc in out.contacts.iter_mut() {
-            pc.dissipation = pair_dissipation(pc, v_mid, w_mid, p.dt);
+            pc.dissipation = pair_dissipation(pc, &mid);
             let [e_n, e_s, e_r] = pc.dissipation;
             hists[pc.slot as usize - base].dissipated += e_n + e_s + e_r;
         }
@@ -145,17 +147,8 @@ pub(super) fn step_phased<L: Law>(
     drive(pool, views, |c, (hists, out): (&mut [ContactHistory], &mut Chunk<WallContactOut>)| {
         let base = 3 * c * ball_len;
         for wc in out.contacts.iter_mut() {
-            wc.dissipation = wall_dissipation(
-                wc.ball as usize,
-                &wc.touch,
-                &wc.law.dashpot_normal,
-                &wc.law.dashpot_shear,
-                &wc.extras.rolling,
-                v_mid,
-                w_mid,
-                &omega_bowl,
-                p.dt,
-            );
+            wc.dissipation =
+                wall_dissipation(wc.ball as usize, &wc.touch, &wc.law.dashpot_normal, &wc.law.dashpot_shear, &wc.extras.rolling, &mid);
             let [e_n, e_s, e_r] = wc.dissipation;
             hists[3 * wc.ball as usize + wc.wall as usize - base].dissipated += e_n + e_s + e_r;
         }

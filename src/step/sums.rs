@@ -20,6 +20,16 @@ pub(crate) struct StepSums<T = f64> {
     pub max_speed: f64,
 }
 
+/// Where the contacts of a step add up (`T` = f64, or one mill per lane): the balls' force and
+/// torque sums, the step's sums, and the lanes with rolling resistance ([`Rolling::on`](super::Rolling::on), for
+/// f64 a bool), whose rolling torque and its work are added.
+pub(crate) struct Scatter<'a, T: Lane = f64> {
+    pub force: &'a mut [Vector3<T>],
+    pub torque: &'a mut [Vector3<T>],
+    pub rolling: T::SimdBool,
+    pub sums: &'a mut StepSums<T>,
+}
+
 /// Per-ball energy terms of the update.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct BallTerms<T = f64> {

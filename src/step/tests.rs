@@ -205,8 +205,9 @@ fn rolling_torque_in_some_lanes_only_leaves_the_others_bit_for_bit_as_without() 
         .map(|l| {
             let (mut force, mut torque) = (vec![Vec3::zeros(); 2], vec![Vec3::new(-0.0, -0.0, -0.0); 2]);
             let mut sums = StepSums::default();
-            scatter_pair(&pc(rolling[l]), true, &mut force, &mut torque, on[l], &mut sums);
-            scatter_wall(1, true, &touch, &law, &extras(rolling[l]), &mut force, &mut torque, on[l], &mut sums);
+            let mut to = Scatter { force: &mut force, torque: &mut torque, rolling: on[l], sums: &mut sums };
+            scatter_pair(&pc(rolling[l]), true, &mut to);
+            scatter_wall(1, true, &touch, &law, &extras(rolling[l]), &mut to);
             (torque, sums.energy[Term::WallWork])
         })
         .collect();
@@ -249,8 +250,9 @@ fn rolling_torque_in_some_lanes_only_leaves_the_others_bit_for_bit_as_without() 
     let (mut force, mut torque) = (vec![s3(Vec3::zeros()); 2], vec![s3(Vec3::new(-0.0, -0.0, -0.0)); 2]);
     let mut sums = StepSums::<F64x4>::default();
     let (all, rolls) = (M64x4::from([true; 4]), M64x4::from(on));
-    scatter_pair(&wide_pc, all, &mut force, &mut torque, rolls, &mut sums);
-    scatter_wall(1, all, &wide_touch, &wide_law, &wide_extras, &mut force, &mut torque, rolls, &mut sums);
+    let mut to = Scatter { force: &mut force, torque: &mut torque, rolling: rolls, sums: &mut sums };
+    scatter_pair(&wide_pc, all, &mut to);
+    scatter_wall(1, all, &wide_touch, &wide_law, &wide_extras, &mut to);
     for (l, (t1, work)) in single.iter().enumerate() {
         for b in 0..2 {
             let lane = [torque[b].x.0[l], torque[b].y.0[l], torque[b].z.0[l]].map(f64::to_bits);

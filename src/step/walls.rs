@@ -3,8 +3,8 @@
 //! the scatter into the ball's sums and the dissipation at the mid-step velocities (over f64,
 //! and over lanes for `crate::lanes`). The bowl's shape itself is `crate::walls`.
 
-use super::sums::{StepSums, add_where, add3_where};
-use super::{Rolling, StepParams, cross, end_contact, start_contact};
+use super::sums::{Scatter, add_where, add3_where};
+use super::{Inputs, MidStep, Rolling, StepParams, cross, end_contact, start_contact};
 use crate::contact::{ContactForces, Lane, Law, splat};
 use crate::energy::Term;
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent};
@@ -77,18 +77,15 @@ pub(crate) fn wall_work<T: Lane>(t: &WallTouch<T>, o: &ContactForces<T>, dt: T) 
 /// A ball-wall contact up to the contact law: ends a finished contact (its event), starts a
 /// new one, and returns the geometry, or `None` when the ball does not touch the wall.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(super) fn wall_touch<L: Law>(
-    p: &StepParams<L>,
-    x: &[Vec3],
-    v: &[Vec3],
-    w: &[Vec3],
+    c: &Inputs<'_, L>,
     i: usize,
     wi: usize,
     hist: &mut ContactHistory,
     open: &mut u8,
     events: &mut Vec<ImpactEvent>,
 ) -> Result<Option<WallTouch>, (usize, String)> {
+    let Inputs { p, x, v, w } = *c;
     let r = p.radius;
     let bowl = &p.bowl;
     let wall = WALLS[wi];
@@ -114,14 +111,8 @@ pub(super) fn wall_touch<L: Law>(
 /// A ball-wall contact after the contact law `o`: its history, the wall's work and the
 /// rolling torque.
 #[inline(always)]
-pub(super) fn wall_finish<L: Law>(
-    p: &StepParams<L>,
-    w: &[Vec3],
-    i: usize,
-    t: &WallTouch,
-    o: &ContactForces,
-    hist: &mut ContactHistory,
-) -> WallExtras {
+pub(super) fn wall_finish<L: Law>(c: &Inputs<'_, L>, i: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallExtras {
+    let Inputs { p, w, .. } = *c;
     hist.peak_force = hist.peak_force.max(o.normal_total);
     hist.dissipated += o.friction;
     wall_extras(&p.rolling(), t, o, &w[i], p.bowl.spin)
@@ -137,21 +128,18 @@ pub(crate) fn wall_extras<T: Lane>(rolling: &Rolling<T>, t: &WallTouch<T>, o: &C
 
 /// One ball-wall contact of one step, or `None` when the ball does not touch the wall.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(super) fn wall_contact<L: Law>(
-    p: &StepParams<L>,
-    x: &[Vec3],
-    v: &[Vec3],
-    w: &[Vec3],
+    c: &Inputs<'_, L>,
     i: usize,
     wi: usize,
     hist: &mut ContactHistory,
     open: &mut u8,
     events: &mut Vec<ImpactEvent>,
 ) -> Result<Option<WallContactOut>, (usize, String)> {
-    let Some(touch) = wall_touch(p, x, v, w, i, wi, hist, open, events)? else { return Ok(None) };
+    let p = c.p;
+    let Some(touch) = wall_touch(c, i, wi, hist, open, events)? else { return Ok(None) };
     let law = p.wall_law(wi).apply(&mut hist.shear, touch.overlap, &touch.normal, &touch.v_rel, p.dt);
-    let extras = wall_finish(p, w, i, &touch, &law, hist);
+    let extras = wall_finish(c, i, &touch, &law, hist);
     Ok(Some(WallContactOut { ball: i as u32, wall: wi as u32, touch, law, extras, dissipation: [0.0; 3] }))
 }
 
@@ -159,18 +147,16 @@ pub(super) fn wall_contact<L: Law>(
 /// energy and the wall's work to the step's sums (in the lanes of `mask`; the rolling torque
 /// and the wall's work against it in those of `mask` and `rolling`, [`Rolling::on`]).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn scatter_wall<T: Lane>(
     i: usize,
     mask: T::SimdBool,
     t: &WallTouch<T>,
     o: &ContactForces<T>,
     e: &WallExtras<T>,
-    force: &mut [Vector3<T>],
-    torque: &mut [Vector3<T>],
-    rolling: T::SimdBool,
-    sums: &mut StepSums<T>,
+    to: &mut Scatter<'_, T>,
 ) {
+    let Scatter { force, torque, rolling, sums } = to;
+    let rolling = *rolling;
     add_where(&mut sums.energy[Term::Friction], mask, o.friction);
     add_where(&mut sums.strain, mask, o.strain_energy);
     add3_where(&mut force[i], mask, &o.force);
@@ -185,18 +171,15 @@ pub(crate) fn scatter_wall<T: Lane>(
 
 /// Dashpot and rolling dissipation of ball `a`'s wall contact at the mid-step velocities.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn wall_dissipation<T: Lane>(
     a: usize,
     t: &WallTouch<T>,
     dashpot_normal: &Vector3<T>,
     dashpot_shear: &Vector3<T>,
     rolling: &Vector3<T>,
-    v_mid: &[Vector3<T>],
-    w_mid: &[Vector3<T>],
-    omega_bowl: &Vector3<T>,
-    dt: T,
+    mid: &MidStep<'_, T>,
 ) -> [T; 3] {
+    let MidStep { v: v_mid, w: w_mid, omega_bowl, dt } = *mid;
     let va = v_mid[a] + cross(&w_mid[a], &t.lever_a);
     let v_rel = va - t.wall_velocity;
     let e_n = -dashpot_normal.dot(&v_rel) * dt;
