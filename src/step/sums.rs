@@ -1,6 +1,7 @@
 //! The step's energy booking: what a step adds to the ledger (its sums and each ball's terms),
-//! summed in one fixed order, and the masked accumulations that leave a lane's bits alone where
-//! a term does not act in it (adding 0.0 would turn a -0.0 into +0.0).
+//! summed in one fixed order, where the contacts' scatters add up ([`Scatter`]), and the masked
+//! accumulations that leave a lane's bits alone where a term does not act in it (adding 0.0
+//! would turn a -0.0 into +0.0).
 
 use super::StepParams;
 use crate::contact::{Lane, Law};
