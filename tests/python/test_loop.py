@@ -213,7 +213,9 @@ DATA = Path(__file__).resolve().parents[1] / "data"
     reason="known gap (measured 2026-12-20 on issue 25's rules): the loop names `liner` on these null data, "
     "ball-wall friction 0.33 (95 % 0.3-0.6) and liner dashpot 0.23, confirmed on direct runs (chi^2 91.7 -> 40.5, "
     "ratio 51; error 11.4 -> 5.4 %, leave-one-out 15.0 -> 6.5 %): the two codes' few-percent difference reads as a "
-    "wall effect at these 0.15 s runs; some design runs there exceed the 0.5 % energy residual at 2.5e-7 s",
+    "wall effect at these 0.15 s runs; some design runs there exceed the 0.5 % energy residual at 2.5e-7 s. With "
+    "1 s direct runs (--direct-seconds 1, 2026-12-21) the ratio falls to 8.8 with lr_sd 7.6 against 5.99: undecided "
+    "at 3 seeds, taken as it stands (docs/loop.md)",
 )
 def test_independent_code_without_an_effect_gives_none(store):
     """Data from LIGGGHTS (tests/data/liggghts_no_effect.csv, branch peer: its mill is L_d = 0,
