@@ -1,12 +1,13 @@
 """Does the slow suite fit what is left of CI's 90 minutes on this machine today?
 
-CI runs on a shared 2-core machine whose speed varies: on 2026-12-21 the issue-15 reference
-command (below) took 20.7 s where docs/performance.md measured 5.04 s, the same power to the
-last digit, i.e. the whole machine ran 4.1x slower. The slow suite takes ~49 min at the usual
-speed (46.7 and 48.7 min in the last two full runs), so at that slowdown CI would run out of
-time however green the code is. This script scales the slow suite's usual duration by how much
-slower the machine is now, measured two ways (the reference command, and the default suite's
-own wall time against its usual one), takes the larger, and says whether the suite fits.
+CI runs on a shared 2-core machine whose speed is not fixed: the issue-15 reference command
+(below) took 5.04 s on the host docs/performance.md was measured on, and 17.6-20.7 s on this one
+on 2026-12-21 (the same power to the last digit), a day its test suites ran at their recorded
+times. The slow suite takes ~49 min at this machine's usual speed (46.7 and 48.7 min in the last
+two full runs), with CI's other steps ~18 min: a margin of only 1.3x below 90 minutes. This script
+scales the slow suite's usual duration by how much slower than usual the machine runs now,
+measured two ways (the reference command, and the README's test command against their usual
+times here), takes the larger, and says whether the suite fits.
 
 Usage: python3 .ci/slow_budget.py ELAPSED_S REFERENCE_S DEFAULT_SUITE_S
 (CI's seconds so far, the reference command's, and the README test command's)
@@ -22,13 +23,13 @@ BUDGET_S = 90 * 60
 MARGIN_S = 6 * 60
 #: The slow suite (`pytest -m slow -n 0`) on this machine at its usual speed [s].
 SLOW_USUAL_S = 49 * 60
-#: The reference command at the machine's usual speed [s] (docs/performance.md, issue 15: median
-#: of 5 rounds): planetmill simulate --speed 400 --local-damping 0 --viscous 0.3 --dashpot-mode 3
-#: --dt 2.5e-7 --settle 0.3 --seconds 1
-REFERENCE_USUAL_S = 5.04
+#: The reference command at this machine's usual speed [s]: planetmill simulate --speed 400
+#: --local-damping 0 --viscous 0.3 --dashpot-mode 3 --dt 2.5e-7 --settle 0.3 --seconds 1 (issue 15's
+#: command); 17.6, 18.7, 19.3 and 20.7 s on 2026-12-21, the median of those.
+REFERENCE_USUAL_S = 19.0
 #: The README's test command (`cargo test --release && python3 -m pytest`) at the usual speed [s]:
-#: the cargo build and tests ~1.5 min, the Python suite 8.8 min (README).
-DEFAULT_SUITE_USUAL_S = 10.3 * 60
+#: 11.9 min in CI on 2026-12-21 (the cargo build and tests ~4 min, the Python suite 7.8 min).
+DEFAULT_SUITE_USUAL_S = 12.0 * 60
 
 
 def slowdown(reference_s: float, default_suite_s: float) -> float:
