@@ -208,26 +208,25 @@ DATA = Path(__file__).resolve().parents[1] / "data"
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="known gap (measured 2026-12-20 on issue 25's rules): the loop names `liner` on these null data, "
-    "ball-wall friction 0.33 (95 % 0.3-0.6) and liner dashpot 0.23, confirmed on direct runs (chi^2 91.7 -> 40.5, "
-    "ratio 51; error 11.4 -> 5.4 %, leave-one-out 15.0 -> 6.5 %): the two codes' few-percent difference reads as a "
-    "wall effect at these 0.15 s runs; some design runs there exceed the 0.5 % energy residual at 2.5e-7 s. With "
-    "1 s direct runs (--direct-seconds 1, 2026-12-21) the ratio falls to 8.8 with lr_sd 7.6 against 5.99: undecided "
-    "at 3 seeds, taken as it stands (docs/loop.md)",
-)
 def test_independent_code_without_an_effect_gives_none(store):
     """Data from LIGGGHTS (tests/data/liggghts_no_effect.csv, branch peer: its mill is L_d = 0,
     dashpot mode 2, V = 0.3, friction 0.3, 15 balls, no effect; steady windows of 0.5 s): the
-    few-percent differences between two codes are model error, not a missing effect."""
+    few-percent differences between two codes are model error, not a missing effect.
+
+    The verdict is read on 1 s direct runs: 0.15 s ones continuing the base's milled charge are
+    shorter than its ~0.5 s relaxation to a new setting and carry a bias that the liner's two
+    extra parameters absorb (chi^2 91.7 -> 40.5 at 0.15 s, 53.9 -> 45.1 at 1 s; docs/loop.md,
+    'Direct runs at every step'). On 1 s runs the liner's ratio is within its own simulation sd
+    of the critical value, so it may be `pending`, never taken."""
     from planetmill.measured import load_measured
 
     data = load_measured(DATA / "liggghts_no_effect.csv")
     base = MillConfig(settle_seconds=0.05, local_damping=0.0, dashpot_mode=2)
-    j = run_loop(data, base, seconds=SECONDS, store=store, **LIGGGHTS_KW).to_json()
+    j = run_loop(data, base, seconds=SECONDS, store=store, direct_seconds=1.0, **LIGGGHTS_KW).to_json()
     assert j["effect"] == "none", [(c["effect"], c["lr_p_value"], c["not_supported_because"]) for c in j["candidates"]]
     assert j["best_unsupported"]["why"]
+    for p in j["pending"]:
+        assert p["why"] and (p["seeds_to_decide"] is None or p["seeds_to_decide"] > j["settings"]["direct_max_seeds"]), p
 
 
 @pytest.mark.slow

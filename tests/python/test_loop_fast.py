@@ -40,6 +40,8 @@ def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
         assert st["lr_critical"] == pytest.approx(2.7055, rel=1e-4)
         assert st["decided"] == (abs(st["chi2_before"] - st["chi2_after"] - st["lr_critical"]) >= 2 * st["lr_sd"])
     assert max(n for row in (d["base"], d["final"]) for n in row["replicas"]) <= j["settings"]["direct_max_seeds"] == DIRECT_MAX_SEEDS
+    # A step is taken only once its verdict is decided (an undecided one is pending, never taken).
+    assert d["steps"][0]["decided"] and j["pending"] == [], (d["steps"], j["pending"])
     # Unless --direct-seconds says otherwise, a direct run mills as long as a design run.
     assert j["settings"]["direct_seconds"] == SECONDS
     # Every scorable candidate is run at its fit, whatever the emulators said of it, and tested

@@ -214,6 +214,35 @@ def test_when_every_supported_candidate_is_refuted_nothing_is_accepted_and_each_
     assert first_step([a, b], [a, b], None).chosen is a
 
 
+def test_an_undecided_direct_verdict_is_never_taken_and_says_what_would_decide_it():
+    """A step whose direct likelihood ratio sits within its own simulation noise of the critical
+    value (``decided`` False) is neither taken nor refuted, whichever side its ratio lies on: it
+    keeps its support, is listed as pending with the seeds that would decide it, and the next
+    candidate is tried; with none confirmed the answer is the model before, withheld for that
+    reason."""
+    from planetmill.loop.selection import first_step, pending_step
+
+    liner, charge = _stand_in("liner", 10.0, [0.05]), _stand_in("charge_damping", 11.0, [0.06])
+    # The LIGGGHTS null set's liner on 1 s direct runs (docs/loop.md): 8.8 +- 7.6 against 5.99.
+    undecided = {"confirmed": True, "decided": False, "lr_statistic": 8.8, "lr_p_value": 0.012, "lr_sd": 7.6,
+                 "lr_critical": 5.99, "seeds_to_decide": 89}
+    verdicts = {"liner": undecided, "charge_damping": {**undecided, "confirmed": False, "lr_statistic": 3.1, "seeds_to_decide": None}}
+    out = first_step([liner, charge], [liner, charge], lambda c: {"added": c.effect, **verdicts[c.effect]})
+    assert out.chosen is None and out.refuted == [] and liner.supported and charge.supported
+    assert [p["effect"] for p in out.pending] == ["liner", "charge_damping"]
+    assert [p["leaning"] for p in out.pending] == ["accept", "refuse"]
+    assert out.pending[0]["seeds_to_decide"] == 89 and "--direct-max-seeds 89" in out.pending[0]["why"]
+    assert "8.80 +- 7.60" in out.pending[0]["why"] and "5.99" in out.pending[0]["why"]
+    assert "more seeds alone will not decide it" in out.pending[1]["why"]
+    assert out.withheld["effect"] == "liner" and out.withheld["pending"] == ["liner", "charge_damping"]
+    # A decided confirmation after an undecided one is taken; the undecided one stays listed.
+    verdicts["charge_damping"] = {**undecided, "decided": True, "lr_statistic": 40.0}
+    out = first_step([liner, charge], [liner, charge], lambda c: {"added": c.effect, **verdicts[c.effect]})
+    assert out.chosen is charge and out.withheld is None and [p["effect"] for p in out.pending] == ["liner"]
+    # A forward step's pending entry names what it was tried on top of.
+    assert "charge_damping on top of drive_train is undecided" in pending_step("charge_damping", ["drive_train"], undecided)["why"]
+
+
 def test_a_plausible_unsupported_rival_with_the_better_leave_one_out_error_stops_the_step():
     """The rule of issue 25 (never accept an effect predicting the left-out speeds worse than a
     plausible rival the rules did not support) is applied before any direct run is spent."""

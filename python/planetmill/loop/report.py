@@ -76,6 +76,10 @@ def format_report(result: LoopResult) -> str:
         lines.append(f"  {j['still_missing']}")
     if j.get("withheld"):
         lines.append(f"  not accepted: {j['withheld']['why']}")
+    shown = " ".join([(j.get("withheld") or {}).get("why", "")] + [(st.get("not_confirmed") or {}).get("why", "") for st in j.get("steps", [])])
+    for p in j.get("pending", []):
+        if p["why"] not in shown:
+            lines.append(f"  pending: {p['why']}")
     for key, what in (("unresolved_before", "base model"), ("unresolved_after", "final model")):
         if j.get(key):
             pts = ", ".join(f"{u['observable']} at {u['speed_rpm']:g} r/min" for u in j[key])

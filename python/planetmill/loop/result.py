@@ -35,6 +35,9 @@ class LoopResult:
     withheld: dict[str, Any] | None = None
     #: The base and the final model run at their fits at every measured speed (``direct``), or None.
     direct_runs: dict[str, Any] | None = None
+    #: Steps whose direct verdict stayed undecided at the seeds allowed, never taken
+    #: (``selection.pending_step``): the effect, which way it leans and the seeds that would decide it.
+    pending: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def effect(self) -> str:
@@ -75,6 +78,7 @@ class LoopResult:
             "still_missing": self.still_missing,
             "withheld": self.withheld,
             "direct_runs": self.direct_runs,
+            "pending": self.pending,
             "unresolved_before": self.base.fit.unresolved,
             "unresolved_after": after.fit.unresolved,
             "next_measurement": self.next_measurement,

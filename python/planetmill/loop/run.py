@@ -48,6 +48,7 @@ from .selection import (
     first_step,
     judge,
     new_parameter_counts,
+    pending_step,
     score,
     signature,
     telling_measurement,
@@ -246,6 +247,7 @@ def run_loop(
     first_choice = ordered[0] if ordered else None
     first = first_step(ordered, scorable, (lambda c: confirmed_step(base_cand, c)) if confirm else None)
     chosen, refuted, withheld, direct_steps = first.chosen, first.refuted, first.withheld, first.steps
+    pending = list(first.pending)
     indistinguishable: list[dict[str, Any]] = []
     rivals: list[Candidate] = []
     if first.rival is not None:
@@ -322,6 +324,10 @@ def run_loop(
                 # model at its own fit would lose to any model fitted on them, effect or none.
                 step = confirmed_step(nxt.nested or final, nxt)
                 direct_steps.append(step)
+                if not step["decided"]:
+                    pending.append(pending_step(nxt.fit.effects[-1], final.fit.effects, step))
+                    steps[-1]["not_confirmed"] = {"effect": nxt.fit.effects[-1], "why": pending[-1]["why"], "pending": True}
+                    break
                 if not step["confirmed"]:
                     # Forward steps are where the emulators' noise fakes a gain most easily: the
                     # second effect is fitted to what the first left, on surfaces of single short runs.
@@ -409,5 +415,5 @@ def run_loop(
         data, base_cand, scored_list, chosen, indistinguishable, signature(base_cand, data, err), settings,
         bounds_hit=bounds_hit, next_measurement=nm, design_points=design_rows, best_unsupported=best_unsupported,
         steps=steps, final=final, base_on_bound=base_on_bound, still_missing=still_missing, withheld=withheld,
-        direct_runs=direct,
+        direct_runs=direct, pending=pending,
     )

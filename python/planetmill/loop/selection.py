@@ -340,6 +340,8 @@ class FirstStep:
     steps: list[dict[str, Any]]
     #: (candidate, rival) where a rival with the better leave-one-out error stopped the step.
     rival: tuple[Candidate, Candidate] | None = None
+    #: The candidates whose direct verdict stayed undecided at the seeds allowed (``pending_step``).
+    pending: list[dict[str, Any]] = field(default_factory=list)
 
 
 def first_step(
@@ -359,9 +361,12 @@ def first_step(
     left-out speeds better stops the step (the data cannot tell the two apart); a refuted
     candidate is never that rival. An effect is named only at a magnitude its physics allows:
     a catch-all (implausible fit) is tried only where no plausible candidate is supported, as
-    ``_choose`` has it, never as the fallback for refuted plausible ones."""
+    ``_choose`` has it, never as the fallback for refuted plausible ones. A candidate whose
+    direct verdict stays undecided at the seeds allowed is neither taken nor refuted: it is
+    listed as pending (``pending_step``) and the next is tried."""
     refuted: list[Candidate] = []
     steps: list[dict[str, Any]] = []
+    pending: list[dict[str, Any]] = []
     to_try = [c for c in ordered if c.plausible] or list(ordered[:1])
     for cand in to_try:
         rival = _better_loo_rival(cand, [c for c in scorable if all(c is not r for r in refuted)])
@@ -372,23 +377,46 @@ def first_step(
             withheld: dict[str, Any] = {"effect": cand.effect, "rival": rival.effect, "loo_error_pct": 100 * float(cand.loo.mean()),
                         "rival_loo_error_pct": 100 * float(rival.loo.mean()), "why": why,
                         "refuted": [c.effect for c in refuted]}
-            return FirstStep(None, refuted, withheld, steps, (cand, rival))
+            return FirstStep(None, refuted, withheld, steps, (cand, rival), pending=pending)
         if confirm is None:
             return FirstStep(cand, refuted, None, steps)
         step = confirm(cand)
         steps.append(step)
+        if not step.get("decided", True):
+            # Undecided: the simulator's own noise could put the ratio on either side of the
+            # critical value, so the step is neither taken nor refuted (its support stands) and
+            # the next candidate is tried; the answer names it with the seeds that would decide it.
+            pending.append(pending_step(cand.effect, [], step))
+            cand.why_not = [pending[-1]["why"]]
+            continue
         if step["confirmed"]:
-            return FirstStep(cand, refuted, None, steps)
+            return FirstStep(cand, refuted, None, steps, pending=pending)
         cand.supported = False
         cand.why_not = [(f"{cand.effect} passes the rules on the emulators, but on direct runs at the fits its likelihood ratio "
                          f"against the base model is {step['lr_statistic']:.2f} (p = {step['lr_p_value']:.3g}): "
                          "not confirmed by the simulator; the emulators need more or longer runs there")]
         refuted.append(cand)
-    if not refuted:
+    if not refuted and not pending:
         return FirstStep(None, refuted, None, steps)
-    withheld = {"effect": refuted[0].effect, "rival": None, "refuted": [c.effect for c in refuted],
-                "why": "; ".join(c.why_not[0] for c in refuted)}
-    return FirstStep(None, refuted, withheld, steps)
+    lead = pending[0]["effect"] if pending else refuted[0].effect
+    withheld = {"effect": lead, "rival": None, "refuted": [c.effect for c in refuted], "pending": [p["effect"] for p in pending],
+                "why": "; ".join([p["why"] for p in pending] + [c.why_not[0] for c in refuted])}
+    return FirstStep(None, refuted, withheld, steps, pending=pending)
+
+
+def pending_step(effect: str, on_top_of: Sequence[str], step: dict[str, Any]) -> dict[str, Any]:
+    """A step whose direct verdict is undecided (``DirectRuns.settle``): which way its ratio
+    leans, and what would decide it. It is never taken: an uncertainty, the emulators' or the
+    direct runs', is a reason to run the simulator more, not to accept a parameter."""
+    leaning = "accept" if step["confirmed"] else "refuse"
+    seeds = step.get("seeds_to_decide")
+    more = (f"about {seeds} seeds per direct value (--direct-max-seeds {seeds}) or longer direct runs (--direct-seconds) "
+            "would decide it" if seeds else "the ratio sits on the critical value, so more seeds alone will not decide it")
+    top = f" on top of {'+'.join(on_top_of)}" if on_top_of else ""
+    why = (f"{effect}{top} is undecided on direct runs: likelihood ratio {step['lr_statistic']:.2f} +- {step['lr_sd']:.2f} "
+           f"(its simulation sd) against the critical {step['lr_critical']:.2f}, leaning to {leaning}; not added: {more}")
+    return {"effect": effect, "on_top_of": list(on_top_of), "leaning": leaning, "lr_statistic": step["lr_statistic"],
+            "lr_sd": step["lr_sd"], "lr_critical": step["lr_critical"], "seeds_to_decide": seeds, "why": why}
 
 
 def _step(cand: Candidate, added: str, data: Measured, base_cand: Candidate | None = None, k_base: int = 0) -> dict[str, Any]:
