@@ -64,7 +64,7 @@ def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
         assert key in j
 
 
-def test_null_data_on_a_small_design_give_none(store):
+def test_null_data_on_a_small_design_give_none(store, monkeypatch):
     """No effect hidden, the drive-train loss the only candidate: `none`, the errors unchanged."""
     j = run_loop(data_for(store), BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **LOOP_KW).to_json()
     assert j["effect"] == "none", [(c["effect"], c["not_supported_because"]) for c in j["candidates"]]
@@ -80,6 +80,21 @@ def test_null_data_on_a_small_design_give_none(store):
     d2 = j2["direct_runs"]
     assert j2["effect"] == "none" and d2["base"]["chi2"] == d["base"]["chi2"]
     assert [t["effect"] for t in d2["candidates"]] == [st["added"] for st in d2["steps"]]
+    # --direct-seconds reaches the direct runs (and only them): the design runs are the store's,
+    # the first direct batch asks for the length given (stopped there: its runs are not needed).
+    from planetmill.loop import direct
+
+    class Asked(Exception):
+        pass
+
+    def record(points, targets, seconds, *args, **kwargs):
+        raise Asked(seconds)
+
+    monkeypatch.setattr(direct, "bring_to_precision", record)
+    with pytest.raises(Asked) as asked:
+        run_loop(data_for(store), BASE, candidates=("drive_train",), seconds=SECONDS, store=store,
+                 **{**LOOP_KW, "direct_seconds": 2.5 * SECONDS})
+    assert asked.value.args == (2.5 * SECONDS,)
 
 
 def test_waves_put_runs_at_the_fits(store):

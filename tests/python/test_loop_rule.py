@@ -227,8 +227,11 @@ def test_an_undecided_direct_verdict_is_never_taken_and_says_what_would_decide_i
     undecided = {"confirmed": True, "decided": False, "lr_statistic": 8.8, "lr_p_value": 0.012, "lr_sd": 7.6,
                  "lr_critical": 5.99, "seeds_to_decide": 89}
     verdicts = {"liner": undecided, "charge_damping": {**undecided, "confirmed": False, "lr_statistic": 3.1, "seeds_to_decide": None}}
-    out = first_step([liner, charge], [liner, charge], lambda c: {"added": c.effect, **verdicts[c.effect]})
+    drag = _stand_in("air_drag", 5.0, [0.01], plausible=False)  # a catch-all: never tried while plausible ones are
+    out = first_step([liner, charge, drag], [liner, charge, drag], lambda c: {"added": c.effect, **verdicts[c.effect]})
     assert out.chosen is None and out.refuted == [] and liner.supported and charge.supported
+    # Every candidate the answer may name as the best unsupported one says why it was not taken.
+    assert "catch-all" in drag.why_not[0] and "undecided" in liner.why_not[0]
     assert [p["effect"] for p in out.pending] == ["liner", "charge_damping"]
     assert [p["leaning"] for p in out.pending] == ["accept", "refuse"]
     assert out.pending[0]["seeds_to_decide"] == 89 and "--direct-max-seeds 89" in out.pending[0]["why"]

@@ -263,6 +263,8 @@ def run_loop(
     best_unsupported = None
     if chosen is None and refuted:
         best_unsupported = refuted[0]
+    if chosen is None and pending and best_unsupported is None:
+        best_unsupported = scored[pending[0]["effect"]]
     if chosen is None and scorable and best_unsupported is None:
         best_unsupported = min(scorable, key=lambda c: c.fit.aicc)
     # The candidates the emulators cannot tell from the one accepted (or, where the direct runs

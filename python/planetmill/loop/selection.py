@@ -368,6 +368,10 @@ def first_step(
     steps: list[dict[str, Any]] = []
     pending: list[dict[str, Any]] = []
     to_try = [c for c in ordered if c.plausible] or list(ordered[:1])
+    for c in ordered:
+        if all(c is not t for t in to_try) and not c.why_not:
+            c.why_not = [(f"{c.effect} passes the rules on the emulators, but its fit is a catch-all (outside its physics' range), "
+                          "tried only where no plausible candidate is supported")]
     for cand in to_try:
         rival = _better_loo_rival(cand, [c for c in scorable if all(c is not r for r in refuted)])
         if rival is not None:
