@@ -1,7 +1,8 @@
 //! The energy ledger (SPEC §7): cumulative work and dissipation from the start of milling, the
 //! current kinetic and strain energy, and the balance residual.
 //!
-//! Balance: E_w + W_g = dE_k + dE_s + E_f + E_vn + E_vs + E_l + E_r + E_drag + E_charge + residual.
+//! Balance: E_w + W_g = dE_k + dE_s + E_f + E_vn + E_vs + E_l + E_r + E_drag + E_charge + E_kt
+//! + residual.
 //! Powers are integrated with the mid-step velocity v_n = (v_{n-1/2} + v_{n+1/2}) / 2, for which
 //! the leapfrog's kinetic energy change equals the work of the forces exactly; the residual is
 //! then what the springs and the slip rule leave over, and shrinks with dt.
@@ -32,11 +33,24 @@ pub enum Term {
     AirDrag,
     /// Charge damping dissipation.
     ChargeDamping,
+    /// Shear strain energy released by a change of the tangential stiffness k_t under a held
+    /// shear force (Hertz–Mindlin's k_t = 8 G* sqrt(R* delta) follows the overlap; a constant
+    /// k_s books nothing). Not a dissipation: signed, positive while contacts load (k_t rises),
+    /// negative while they unload.
+    ///
+    /// A contact's stored shear energy is |F|^2 / 2 k_t. A step first carries the stored force
+    /// F_c at the stiffness k_old it was stored at, then changes k_t to k_new (the overlap
+    /// moved), then adds the increment -k_new v_t dt, whose energy the springs' work accounts
+    /// for. The change of k_t alone moves the stored energy from |F_c|^2 / 2 k_old to
+    /// |F_c|^2 / 2 k_new with no force doing work; dE_s sees it, so the balance books
+    /// E_kt += |F_c|^2 / 2 (1/k_old - 1/k_new) per contact and step, with the other sinks
+    /// (residual = inputs - dE_k - dE_s - sinks closes then).
+    ShearStiffness,
 }
 
 impl Term {
     /// Every term, in the order of [`Terms`] (and of a checkpoint's ledger array).
-    pub const ALL: [Term; 9] = [
+    pub const ALL: [Term; 10] = [
         Term::WallWork,
         Term::GravityWork,
         Term::Friction,
@@ -46,6 +60,7 @@ impl Term {
         Term::Rolling,
         Term::AirDrag,
         Term::ChargeDamping,
+        Term::ShearStiffness,
     ];
     /// Number of terms.
     pub const COUNT: usize = Self::ALL.len();
@@ -74,10 +89,12 @@ impl Term {
             Term::Rolling => "rolling",
             Term::AirDrag => "air_drag",
             Term::ChargeDamping => "charge_damping",
+            Term::ShearStiffness => "shear_stiffness",
         }
     }
 
-    /// Whether the term dissipates energy (all but the two inputs).
+    /// Whether the term is booked on the sinks' side of the balance (all but the two inputs;
+    /// [`Term::ShearStiffness`] is signed).
     pub const fn is_sink(self) -> bool {
         self as usize >= Self::INPUTS
     }
@@ -171,6 +188,27 @@ impl EnergyLedger {
         out
     }
 
+    /// The ledger of a saved array: of [`EnergyLedger::LEN`] entries (this layout), or of
+    /// [`EnergyLedger::LEN_BEFORE_SHEAR_STIFFNESS`] (the layout of checkpoints written before
+    /// [`Term::ShearStiffness`], the last term, existed: the terms before it, then the stored
+    /// energies), whose missing term is 0. `None` for any other length.
+    pub fn from_saved(v: &[f64]) -> Option<Self> {
+        if let Ok(v) = <[f64; Self::LEN]>::try_from(v) {
+            return Some(Self::from_values(v));
+        }
+        if v.len() != Self::LEN_BEFORE_SHEAR_STIFFNESS {
+            return None;
+        }
+        let mut all = [0.0; Self::LEN];
+        let old_terms = Term::ShearStiffness as usize;
+        all[..old_terms].copy_from_slice(&v[..old_terms]);
+        all[Term::COUNT..].copy_from_slice(&v[old_terms..]);
+        Some(Self::from_values(all))
+    }
+
+    /// Number of entries of a ledger array saved before [`Term::ShearStiffness`] existed.
+    pub const LEN_BEFORE_SHEAR_STIFFNESS: usize = Self::LEN - 1;
+
     /// The inverse of [`EnergyLedger::values`].
     pub fn from_values(v: [f64; Self::LEN]) -> Self {
         let mut terms = Terms::default();
@@ -234,6 +272,7 @@ mod tests {
             "rolling",
             "air_drag",
             "charge_damping",
+            "shear_stiffness",
             "strain",
             "kinetic",
             "strain_start",
@@ -241,15 +280,32 @@ mod tests {
         ];
         assert_eq!(EnergyLedger::NAMES, written);
         assert_eq!(Term::SINK_NAMES.len(), Term::ALL.iter().filter(|t| t.is_sink()).count());
+        // The term added last is the one a ledger saved before it lacks.
+        assert_eq!(Term::ALL[Term::COUNT - 1], Term::ShearStiffness);
+    }
+
+    #[test]
+    fn a_ledger_saved_before_the_shear_stiffness_term_loads_with_it_zero() {
+        // The 13 entries of the old layout: 9 terms, then strain, kinetic and their starts.
+        let old = [10.0, -1.0, 2.0, 3.0, 0.25, 1.5, 0.125, 0.0625, 0.5, 0.75, 2.5, 0.5, 1.0];
+        let l = EnergyLedger::from_saved(&old).expect("the old layout");
+        assert_eq!(l[Term::WallWork], 10.0);
+        assert_eq!(l[Term::ChargeDamping], 0.5);
+        assert_eq!(l[Term::ShearStiffness], 0.0);
+        assert_eq!((l.strain, l.kinetic, l.strain_start, l.kinetic_start), (0.75, 2.5, 0.5, 1.0));
+        // The new layout round-trips; other lengths are refused.
+        assert_eq!(EnergyLedger::from_saved(&l.values()), Some(l));
+        assert_eq!(EnergyLedger::from_saved(&[0.0; 12]), None);
+        assert_eq!(EnergyLedger::from_saved(&[0.0; 15]), None);
     }
 
     #[test]
     fn step_sums_add_term_by_term() {
-        let mut total = Terms([1.0, -2.0, 3.0, 0.5, 0.25, 0.0, 1e-3, 2e-3, 4e-3]);
+        let mut total = Terms([1.0, -2.0, 3.0, 0.5, 0.25, 0.0, 1e-3, 2e-3, 4e-3, -0.75]);
         total += Terms([0.5; Term::COUNT]);
-        assert_eq!(total.0, [1.5, -1.5, 3.5, 1.0, 0.75, 0.5, 0.501, 0.502, 0.504]);
+        assert_eq!(total.0, [1.5, -1.5, 3.5, 1.0, 0.75, 0.5, 0.501, 0.502, 0.504, -0.25]);
         assert_eq!(total[Term::Friction], 3.5);
-        // Sinks only: 3.5 + 1.0 + 0.75 + 0.5 + 0.501 + 0.502 + 0.504.
-        assert!((total.dissipated() - 7.257).abs() < 1e-12);
+        // Sinks only: 3.5 + 1.0 + 0.75 + 0.5 + 0.501 + 0.502 + 0.504 - 0.25.
+        assert!((total.dissipated() - 7.007).abs() < 1e-12);
     }
 }

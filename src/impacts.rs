@@ -19,6 +19,10 @@ pub struct ContactHistory {
     pub peak_force: f64,
     /// Energy dissipated in the contact so far (viscous normal + shear, friction, rolling) [J].
     pub dissipated: f64,
+    /// The compliance 1/k_t [m/N] at which `shear` was stored (the last step's), for laws whose
+    /// k_t follows the overlap ([`crate::contact::ShearSpring::CONSTANT`] false); 0 otherwise,
+    /// and before the contact's first step.
+    pub shear_compliance: f64,
 }
 
 /// Kind of contact.

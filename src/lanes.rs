@@ -34,7 +34,7 @@
 //! than the plain path (docs/performance.md, issues 15 and 23).
 
 use crate::contact::material::with_laws;
-use crate::contact::{ContactForces, Lane, LaneLaw, LawIn, PairLaws, splat};
+use crate::contact::{ContactForces, Lane, LaneLaw, LawIn, PairLaws, StiffnessChange, splat};
 use crate::energy::Term;
 use crate::error::Result;
 use crate::f64x4::F64x4;
@@ -47,7 +47,7 @@ use crate::mill::{Mill, SETTLE_DRAG_RATE, SETTLE_LOCAL_DAMPING};
 use crate::neighbors::NeighborList;
 use crate::step::{
     BallRun, BallTerms, BodyParams, BodyScratch, MidStep, PairContact, Rolling, Scatter, StepParams, StepSums, WallTouch, add_ball_energy,
-    add_dissipation, end_contact, pair_dissipation, pair_geometry, pair_record, scatter_pair, scatter_wall, start_contact,
+    add_dissipation, add_where, end_contact, pair_dissipation, pair_geometry, pair_record, scatter_pair, scatter_wall, start_contact,
     wall_dissipation, wall_extras, wall_geometry,
 };
 use crate::walls::{WALLS, Wall};
@@ -194,8 +194,8 @@ fn lanes_of(bits: u64) -> impl Iterator<Item = usize> {
 /// `wall_finish` (the rest).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn law_in_lanes<W: Wide>(
-    law: &impl LawIn<W>,
+fn law_in_lanes<W: Wide, L: LawIn<W>>(
+    law: &L,
     hist: &mut [ContactHistory; LANES],
     touch_bits: u64,
     open_bits: u64,
@@ -204,13 +204,15 @@ fn law_in_lanes<W: Wide>(
     normal: &Vector3<W>,
     v_rel: &Vector3<W>,
     dt: W,
-) -> ContactForces<W> {
+) -> (ContactForces<W>, W) {
     let approach = v_rel.dot(normal);
     for l in lanes_of(touch_bits & !open_bits) {
         start_contact(&mut hist[l], t, approach.extract(l));
     }
     let mut shear = gather3(std::array::from_fn(|l| hist[l].shear));
-    let forces = law.apply(&mut shear, overlap, normal, v_rel, dt);
+    let compliance = if L::CONSTANT_SHEAR { splat::<W>(0.0) } else { gather(std::array::from_fn(|l| hist[l].shear_compliance)) };
+    let mut change = StiffnessChange::at(compliance);
+    let forces = law.apply_tracked(&mut shear, &mut change, overlap, normal, v_rel, dt);
     let (shears, peaks, frictions) = (split3(&shear), arr(forces.normal_total), arr(forces.friction));
     for l in lanes_of(touch_bits) {
         let h = &mut hist[l];
@@ -218,11 +220,15 @@ fn law_in_lanes<W: Wide>(
         h.peak_force = h.peak_force.max(peaks[l]);
         h.dissipated += frictions[l];
     }
-    forces
+    if !L::CONSTANT_SHEAR {
+        let compliances = arr(change.compliance);
+        for l in lanes_of(touch_bits) {
+            hist[l].shear_compliance = compliances[l];
+        }
+    }
+    (forces, change.energy)
 }
 
-/// A wall contact of the step, what its dissipation needs: ball, wall, touching lanes,
-/// geometry, dashpot forces.
 #[derive(Clone, Copy)]
 struct WallSlot<W: Wide> {
     ball: usize,
@@ -560,9 +566,12 @@ fn step_group<W: Wide, L: LaneLaw>(
                 return Err(l);
             }
         }
-        let o = law_in_lanes(&s.laws.ball_ball, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
+        let (o, released) = law_in_lanes(&s.laws.ball_ball, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
         let pc = pair_record(&s.rolling, slot, i, j, &touch, &o, w);
         scatter_pair(&pc, touching, &mut to);
+        if !L::CONSTANT_SHEAR {
+            add_where(&mut to.sums.energy[Term::ShearStiffness], touching, released);
+        }
         pair_contacts.push((touching, pc));
     }
 
@@ -599,11 +608,14 @@ fn step_group<W: Wide, L: LaneLaw>(
             }
             let touch = wall_geometry(&cw, r, &x[i], &v[i], &w[i], &frame);
             let wall_law = if wall == Wall::Lid { &s.laws.ball_lid } else { &s.laws.ball_wall };
-            let law = law_in_lanes(wall_law, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
+            let (law, released) = law_in_lanes(wall_law, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
             let extras = wall_extras(&s.rolling, &touch, &law, &w[i], frame.spin);
             // Scattered at once: the walls' additions still come after the pairs', ball by
             // ball, wall by wall, as in the single mill.
             scatter_wall(i, touching, &touch, &law, &extras, &mut to);
+            if !L::CONSTANT_SHEAR {
+                add_where(&mut to.sums.energy[Term::ShearStiffness], touching, released);
+            }
             let (dashpot_normal, dashpot_shear, rolling) = (law.dashpot_normal, law.dashpot_shear, extras.rolling);
             walls.push(WallSlot { ball: i, wall: wi, mask: touching, touch, dashpot_normal, dashpot_shear, rolling });
         }
@@ -886,9 +898,13 @@ mod tests {
                             let overlap = if l == 2 && kind == 1 { 0.0 } else { u(0.0, 1e-5) };
                             args.push((overlap, n, v));
                         }
+                        // Stored compliances about a Hertz contact's 1/k_t (~2e-8 m/N), or 0 (a
+                        // contact's first step).
+                        let compliances: [f64; LANES] = std::array::from_fn(|l| if l == 1 { 0.0 } else { u(0.0, 1e-7) });
                         let (linear, hertz) = (laws.map(|l| l.0), laws.map(|l| l.1));
-                        check_lanes::<W, _>(linear, &shears, &args, &mut seen[0], &format!("linear {mode:?} {coulomb:?} {history:?}"));
-                        check_lanes::<W, _>(hertz, &shears, &args, &mut seen[1], &format!("hertz {mode:?} {coulomb:?} {history:?}"));
+                        let what = format!("{mode:?} {coulomb:?} {history:?}");
+                        check_lanes::<W, _>(linear, &shears, compliances, &args, &mut seen[0], &format!("linear {what}"));
+                        check_lanes::<W, _>(hertz, &shears, compliances, &args, &mut seen[1], &format!("hertz {what}"));
                     }
                 }
             }
@@ -899,12 +915,14 @@ mod tests {
     }
 
     /// Four laws of one kind run as one over lanes `W` on contacts `shears`, `args` (overlap,
-    /// normal, relative velocity), each lane against its own law's f64 step, bit for bit; the
+    /// normal, relative velocity), each lane against its own law's f64 step, bit for bit (with
+    /// the stored compliances `compliances` and what the change of k_t released); the
     /// branches seen counted into `seen` (sliding, stuck, tension limited, lanes that disagree).
     #[inline(always)]
     fn check_lanes<W: Wide, L: LaneLaw>(
         laws: [L; LANES],
         shears: &[Vec3; LANES],
+        compliances: [f64; LANES],
         args: &[(f64, Vec3, Vec3)],
         seen: &mut [usize; 4],
         what: &str,
@@ -912,8 +930,10 @@ mod tests {
         let dt = 2.5e-7;
         let lanes_law = L::gather::<W>(laws);
         let mut shear = gather3(*shears);
-        let o = lanes_law.apply(
+        let mut change = StiffnessChange::at(gather::<W>(compliances));
+        let o = lanes_law.apply_tracked(
             &mut shear,
+            &mut change,
             gather(std::array::from_fn(|l| args[l].0)),
             &gather3(std::array::from_fn(|l| args[l].1)),
             &gather3(std::array::from_fn(|l| args[l].2)),
@@ -921,9 +941,12 @@ mod tests {
         );
         for l in 0..LANES {
             let mut one = shears[l];
+            let mut one_change = StiffnessChange::at(compliances[l]);
             let (overlap, n, v) = args[l];
-            let single = laws[l].apply(&mut one, overlap, &n, &v, dt);
+            let single = crate::contact::Law::apply_tracked(&laws[l], &mut one, &mut one_change, overlap, &n, &v, dt);
             assert_eq!(lane_bits(&o, &shear, l), bits(&single, &one), "{what} lane {l}");
+            let lane_change = [change.compliance.extract(l), change.energy.extract(l)].map(f64::to_bits);
+            assert_eq!(lane_change, [one_change.compliance, one_change.energy].map(f64::to_bits), "{what} lane {l}: k_t change");
             seen[0] += single.sliding as usize;
             seen[1] += (!single.sliding) as usize;
             seen[2] += (single.normal_total == 0.0 && single.normal_spring > 0.0) as usize;

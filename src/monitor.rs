@@ -113,6 +113,7 @@ mod tests {
             "rolling",
             "air_drag",
             "charge_damping",
+            "shear_stiffness",
             "gravity_work",
             "residual",
             "dissipated",
@@ -127,6 +128,6 @@ mod tests {
         for t in Term::ALL {
             assert_eq!(s.column(t.name()), Some(&[l[t]][..]), "{}", t.name());
         }
-        assert_eq!(s.column("dissipated"), Some(&[3.0 + 4.0 + 5.0 + 6.0 + 7.0 + 8.0 + 9.0][..]));
+        assert_eq!(s.column("dissipated"), Some(&[3.0 + 4.0 + 5.0 + 6.0 + 7.0 + 8.0 + 9.0 + 10.0][..]));
     }
 }

@@ -16,4 +16,5 @@ mod integration {
     mod performance;
     mod settle_at_rest;
     mod settled_charge;
+    mod shear_stiffness;
 }

@@ -131,7 +131,8 @@ def power_split(summary: Mapping[str, Any]) -> dict[str, float]:
 
     Returns ``input_w`` (wall power, Eq. 6 over milled time), ``gravity_w`` (work of gravity per
     time, near zero in a steady state), one ``<sink>_w`` per dissipation term (friction,
-    viscous_normal, viscous_shear, local_damping, rolling, air_drag, charge_damping),
+    viscous_normal, viscous_shear, local_damping, rolling, air_drag, charge_damping, and
+    shear_stiffness, the signed release of Hertz–Mindlin's changing k_t),
     ``residual_w`` (energy-balance residual / time) and ``stored_w``, the rest: the change of
     kinetic plus strain energy per time. By construction
     input + gravity = sum(sinks) + stored + residual. ``<sink>_fraction`` divides by the input.

@@ -27,8 +27,12 @@ from .exceptions import PlanetmillError
 KINDS = ("ball_ball", "ball_wall")
 #: Ledger terms that contacts dissipate (their sum is what the events account for).
 CONTACT_SINKS = ("friction", "viscous_normal", "viscous_shear", "rolling")
-#: Columns of a contact history row (``Mill.state()['pair_history']``, ``['wall_history']``).
-HISTORY_COLUMNS = ("shear_x", "shear_y", "shear_z", "active", "t_start", "approach_speed", "peak_force", "dissipated")
+#: Columns of a contact history row (``Mill.state()['pair_history']``, ``['wall_history']``);
+#: ``shear_compliance`` is 1/k_t [m/N] at which the shear force was stored (Hertz–Mindlin; 0 for
+#: the linear law). States saved before it existed have the first 8 columns only.
+HISTORY_COLUMNS = (
+    "shear_x", "shear_y", "shear_z", "active", "t_start", "approach_speed", "peak_force", "dissipated", "shear_compliance",
+)
 
 
 def ball_mass(config: MillConfig) -> float:
@@ -142,7 +146,8 @@ def open_contacts(state: Mapping[str, Any]) -> dict[str, dict[str, float]]:
     so far [J] (split the same way)."""
     out = {}
     for kind, key in zip(KINDS, ("pair_history", "wall_history")):
-        h = np.asarray(state[key], dtype=float).reshape(-1, len(HISTORY_COLUMNS))
+        h = np.asarray(state[key], dtype=float)
+        h = h.reshape(-1, h.shape[-1] if h.ndim == 2 else len(HISTORY_COLUMNS))
         active = h[:, 3] != 0.0
         early = active & (h[:, 4] < 0.0)
         late = active & ~early

@@ -314,8 +314,11 @@ def simulate(
     - where the power goes, each the sink's energy / milled time [W]: ``friction_power_w``,
       ``viscous_power_w`` (both dashpots) = ``viscous_normal_power_w`` +
       ``viscous_shear_power_w``, ``local_damping_power_w``, ``rolling_power_w``,
-      ``air_drag_power_w``, ``charge_damping_power_w``; ``gravity_power_w`` (work of gravity /
-      time, about 0); ``friction_fraction`` (friction_power_w / power_w);
+      ``air_drag_power_w``, ``charge_damping_power_w``; ``shear_stiffness_power_w``, the
+      shear strain energy that Hertz–Mindlin's overlap-dependent k_t releases under a held
+      shear force, |F_s|^2 / 2 (1/k_old - 1/k_new) per contact and step (signed, not a
+      dissipation; 0 for the linear law; docs/model.md §7); ``gravity_power_w`` (work of
+      gravity / time, about 0); ``friction_fraction`` (friction_power_w / power_w);
     - the energy ledger: ``energy_residual_j`` (input - stored - dissipated) [J] and
       ``energy_residual`` (its size / wall work; above 5e-3 the run warns);
     - the machine: ``wall_seconds`` [s], ``steps_per_second`` (settle steps included) [1/s],

@@ -130,10 +130,19 @@ impl<N, D, S> ContactLaw<N, D, S> {
     }
 }
 
-/// What the step needs of a contact law (one mill, f64): the law's [`ContactLaw::apply`].
+/// What the step needs of a contact law (one mill, f64): the law's
+/// [`ContactLaw::apply_tracked`], and whether its k_t is constant.
 pub trait Law: Copy + Send + Sync + std::fmt::Debug {
-    /// Advance one contact by one step (see [`ContactLaw::apply`]).
-    fn apply(&self, shear: &mut Vec3, overlap: f64, n: &Vec3, v_rel: &Vec3, dt: f64) -> ContactForces;
+    /// Whether the law's tangential stiffness is constant ([`ShearSpring::CONSTANT`]): then
+    /// the step carries no compliance and books no [`crate::energy::Term::ShearStiffness`]
+    /// (its code is compiled out).
+    const CONSTANT_SHEAR: bool;
+    /// Advance one contact by one step (see [`ContactLaw::apply_tracked`]).
+    fn apply_tracked(&self, shear: &mut Vec3, change: &mut StiffnessChange, overlap: f64, n: &Vec3, v_rel: &Vec3, dt: f64)
+    -> ContactForces;
+    /// The compliance 1/k_t [m/N] at `overlap` (0 for a constant k_t): what a contact restored
+    /// from a state without it carries ([`crate::impacts::ContactHistory::shear_compliance`]).
+    fn shear_compliance(&self, overlap: f64) -> f64;
 }
 
 impl<N, D, S> Law for ContactLaw<N, D, S>
@@ -142,22 +151,56 @@ where
     D: Damping<f64> + Send + Sync + std::fmt::Debug,
     S: ShearSpring<f64> + Send + Sync + std::fmt::Debug,
 {
+    const CONSTANT_SHEAR: bool = S::CONSTANT;
+
     #[inline(always)]
-    fn apply(&self, shear: &mut Vec3, overlap: f64, n: &Vec3, v_rel: &Vec3, dt: f64) -> ContactForces {
-        ContactLaw::apply(self, shear, overlap, n, v_rel, dt)
+    fn apply_tracked(
+        &self,
+        shear: &mut Vec3,
+        change: &mut StiffnessChange,
+        overlap: f64,
+        n: &Vec3,
+        v_rel: &Vec3,
+        dt: f64,
+    ) -> ContactForces {
+        ContactLaw::apply_tracked(self, shear, change, overlap, n, v_rel, dt)
+    }
+
+    fn shear_compliance(&self, overlap: f64) -> f64 {
+        if S::CONSTANT { 0.0 } else { 1.0 / self.tangential.stiffness(overlap) }
     }
 }
 
 /// A contact law over lanes (`W` one value per lane, or f64): what the lanes' step needs of it.
 pub trait LawIn<W: Lane>: Copy {
-    /// Advance one contact by one step in every lane (see [`ContactLaw::apply`]).
-    fn apply(&self, shear: &mut Vector3<W>, overlap: W, n: &Vector3<W>, v_rel: &Vector3<W>, dt: W) -> ContactForces<W>;
+    /// As [`Law::CONSTANT_SHEAR`].
+    const CONSTANT_SHEAR: bool;
+    /// Advance one contact by one step in every lane (see [`ContactLaw::apply_tracked`]).
+    fn apply_tracked(
+        &self,
+        shear: &mut Vector3<W>,
+        change: &mut StiffnessChange<W>,
+        overlap: W,
+        n: &Vector3<W>,
+        v_rel: &Vector3<W>,
+        dt: W,
+    ) -> ContactForces<W>;
 }
 
 impl<W: Lane, N: NormalSpring<W>, D: Damping<W>, S: ShearSpring<W>> LawIn<W> for ContactLaw<N, D, S, W> {
+    const CONSTANT_SHEAR: bool = S::CONSTANT;
+
     #[inline(always)]
-    fn apply(&self, shear: &mut Vector3<W>, overlap: W, n: &Vector3<W>, v_rel: &Vector3<W>, dt: W) -> ContactForces<W> {
-        ContactLaw::apply(self, shear, overlap, n, v_rel, dt)
+    fn apply_tracked(
+        &self,
+        shear: &mut Vector3<W>,
+        change: &mut StiffnessChange<W>,
+        overlap: W,
+        n: &Vector3<W>,
+        v_rel: &Vector3<W>,
+        dt: W,
+    ) -> ContactForces<W> {
+        ContactLaw::apply_tracked(self, shear, change, overlap, n, v_rel, dt)
     }
 }
 
@@ -222,6 +265,29 @@ pub struct ContactForces<T: Lane = f64> {
     pub friction: T,
 }
 
+/// What a contact whose tangential stiffness follows the overlap carries beside its stored
+/// shear force, and what the change of that stiffness books, over one step (`T` = f64, or one
+/// value per lane). A law of constant k_t ([`ShearSpring::CONSTANT`]) leaves it alone.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StiffnessChange<T = f64> {
+    /// The compliance 1/k_t at which the stored shear force was left [m/N]: the last step's
+    /// on the way in, this step's on the way out (0 for a contact that has none yet: its
+    /// stored force is 0 then).
+    pub compliance: T,
+    /// The stored shear energy the change of k_t released this step [J]:
+    /// |F_c|^2 / 2 (1/k_old - 1/k_new), F_c the stored force carried onto the tangent plane
+    /// ([`crate::energy::Term::ShearStiffness`]); out.
+    pub energy: T,
+}
+
+impl<T: Lane> StiffnessChange<T> {
+    /// A contact's change record before the step: its stored compliance, nothing booked.
+    #[inline(always)]
+    pub fn at(compliance: T) -> Self {
+        Self { compliance, energy: T::zero() }
+    }
+}
+
 impl Default for ContactForces {
     fn default() -> Self {
         Self {
@@ -238,6 +304,13 @@ impl Default for ContactForces {
 }
 
 impl<T: Lane, N: NormalSpring<T>, D: Damping<T>, S: ShearSpring<T>> ContactLaw<N, D, S, T> {
+    /// Advance one contact by one step, without the bookkeeping of a changing k_t (the step
+    /// uses [`ContactLaw::apply_tracked`]; the forces and the stored shear force are the same).
+    #[inline(always)]
+    pub fn apply(&self, shear: &mut Vector3<T>, overlap: T, n: &Vector3<T>, v_rel: &Vector3<T>, dt: T) -> ContactForces<T> {
+        self.apply_tracked(shear, &mut StiffnessChange::at(T::zero()), overlap, n, v_rel, dt)
+    }
+
     /// Advance one contact by one step.
     ///
     /// `shear` is the contact's shear spring force on A (its history); it is first carried onto
@@ -246,10 +319,24 @@ impl<T: Lane, N: NormalSpring<T>, D: Damping<T>, S: ShearSpring<T>> ContactLaw<N
     /// part of the normal force, as PFC does; with [`CoulombNormal::Total`] mu |spring +
     /// dashpot|, as LIGGGHTS). The stiffnesses and dashpots are the parts' at this overlap.
     ///
+    /// Where k_t follows the overlap ([`ShearSpring::CONSTANT`] false), `change` carries the
+    /// compliance 1/k_old the stored force was left at; the step books what moving the carried
+    /// force F_c from k_old to this step's k_new releases, |F_c|^2 / 2 (1/k_old - 1/k_new), in
+    /// `change.energy`, and leaves 1/k_new in `change.compliance`. A constant k_t leaves
+    /// `change` alone.
+    ///
     /// Over lanes, every branch is a select, and a branch's work is done only when some lane
     /// takes it (for f64 these are the plain branches).
     #[inline(always)]
-    pub fn apply(&self, shear: &mut Vector3<T>, overlap: T, n: &Vector3<T>, v_rel: &Vector3<T>, dt: T) -> ContactForces<T> {
+    pub fn apply_tracked(
+        &self,
+        shear: &mut Vector3<T>,
+        change: &mut StiffnessChange<T>,
+        overlap: T,
+        n: &Vector3<T>,
+        v_rel: &Vector3<T>,
+        dt: T,
+    ) -> ContactForces<T> {
         let zero = T::zero();
         let v_n = v_rel.dot(n);
         let v_t = v_rel - n * v_n;
@@ -257,6 +344,13 @@ impl<T: Lane, N: NormalSpring<T>, D: Damping<T>, S: ShearSpring<T>> ContactLaw<N
 
         let kn = self.normal.stiffness(overlap);
         let kt = self.tangential.stiffness(overlap);
+        if !S::CONSTANT {
+            // The carried force held while k_t moves from k_old to k_new: its energy
+            // |F_c|^2 / 2 k changes by |F_c|^2 / 2 (1/k_new - 1/k_old) with no work done.
+            let compliance = T::one() / kt;
+            change.energy = splat::<T>(0.5) * fs_old.norm_squared() * (change.compliance - compliance);
+            change.compliance = compliance;
+        }
         let (cn, cs) = self.damping.coefficients(kn, kt);
         let fn_spring = kn * overlap;
         let mut fn_dashpot = cn * v_n;

@@ -11,6 +11,12 @@ use simba::simd::{SimdBool, SimdValue};
 
 /// A tangential spring: its stiffness at an overlap.
 pub trait ShearSpring<T: Lane>: Copy {
+    /// Whether k_t is the same at every overlap. A spring whose k_t follows the overlap changes
+    /// the stored energy |F_s|^2 / 2 k_t of a held shear force without work: the step carries
+    /// each contact's compliance 1/k_t from step to step ([`crate::impacts::ContactHistory`])
+    /// and books the change ([`crate::energy::Term::ShearStiffness`]). A constant spring
+    /// carries and books nothing (the code for it is compiled out).
+    const CONSTANT: bool;
     /// Tangential stiffness k_t at `overlap` [N/m].
     fn stiffness(&self, overlap: T) -> T;
 }
@@ -32,6 +38,7 @@ pub struct ConstantShear<T = f64> {
 }
 
 impl<T: Lane> ShearSpring<T> for ConstantShear<T> {
+    const CONSTANT: bool = true;
     #[inline(always)]
     fn stiffness(&self, _overlap: T) -> T {
         self.ks
@@ -67,6 +74,7 @@ impl MindlinShear {
 pub const MINDLIN_MIN_OVERLAP: f64 = 1e-15;
 
 impl<T: Lane> ShearSpring<T> for MindlinShear<T> {
+    const CONSTANT: bool = false;
     #[inline(always)]
     fn stiffness(&self, overlap: T) -> T {
         self.factor * overlap.simd_max(splat::<T>(MINDLIN_MIN_OVERLAP)).simd_sqrt()

@@ -1,11 +1,14 @@
 //! The full dynamic state of a mill: taken for checkpoints and transfers, restored bit for bit.
 
 use super::Mill;
+use crate::contact::material::with_laws;
+use crate::contact::{Law, PairLaws};
 use crate::energy::EnergyLedger;
 use crate::error::{Error, Result};
 use crate::impacts::ContactHistory;
 use crate::math::Vec3;
 use crate::neighbors::NeighborList;
+use crate::walls::{WALLS, Wall};
 
 /// Full dynamic state of a mill, enough to resume a run bit for bit.
 #[derive(Clone, Debug, PartialEq)]
@@ -18,7 +21,9 @@ pub struct MillState {
     pub velocities: Vec<Vec3>,
     /// Ball angular velocities at the last half step [rad/s], lab frame.
     pub spins: Vec<Vec3>,
-    /// Ball-ball contact histories that are active: (i, j, history).
+    /// Ball-ball contact histories that are active: (i, j, history). A history's
+    /// `shear_compliance` may be NaN (a state saved before it existed): [`Mill::restore`] takes
+    /// it from the contact's overlap in the restored positions.
     pub pair_contacts: Vec<(u32, u32, ContactHistory)>,
     /// Ball-wall contact histories, three per ball (cylinder, bottom, lid).
     pub wall_contacts: Vec<ContactHistory>,
@@ -75,6 +80,10 @@ impl Mill {
         if state.pair_contacts.iter().any(|(i, j, _)| i >= j || *j as usize >= n) {
             return Err(Error::State(format!("pair contacts need 0 <= i < j < {n}")));
         }
+        let compliances = state.pair_contacts.iter().map(|(_, _, h)| h).chain(&state.wall_contacts).map(|h| h.shear_compliance);
+        if compliances.clone().any(|c| !c.is_nan() && !(c.is_finite() && c >= 0.0)) {
+            return Err(Error::State("shear_compliance must be finite and >= 0 (or NaN: taken from the overlap)".into()));
+        }
         self.step_index = state.step_index;
         self.x = state.positions;
         self.v = state.velocities;
@@ -100,6 +109,31 @@ impl Mill {
                 self.neighbors.set_history(k, h.clone());
             }
         }
+        with_laws!(self.laws, laws => self.fill_missing_compliances(laws));
         Ok(())
+    }
+
+    /// Give every restored contact whose compliance is missing (NaN: a state saved before
+    /// contacts carried it) the compliance 1/k_t at its overlap in the restored positions, the
+    /// overlap the next step's law sees: that step then books no change of k_t for it, as the
+    /// code before the compliance was kept booked none. A law of constant k_t carries 0.
+    fn fill_missing_compliances<L: Law>(&mut self, laws: PairLaws<L>) {
+        let r = self.radius;
+        let bowl = self.motion.at(self.time());
+        let compliance = |h: &ContactHistory, law: &L, overlap: f64| if h.active { law.shear_compliance(overlap.max(0.0)) } else { 0.0 };
+        for (slot, h) in self.neighbors.pairs.iter().zip(self.neighbors.histories.iter_mut()) {
+            if h.shear_compliance.is_nan() {
+                let overlap = 2.0 * r - (self.x[slot.j as usize] - self.x[slot.i as usize]).norm();
+                h.shear_compliance = compliance(h, &laws.ball_ball, overlap);
+            }
+        }
+        for (k, h) in self.wall_history.iter_mut().enumerate() {
+            if h.shear_compliance.is_nan() {
+                let (i, wall) = (k / 3, WALLS[k % 3]);
+                let overlap = self.bowl.contact(wall, &self.x[i], r, &bowl).map_or(0.0, |c| c.overlap);
+                let law = if wall == Wall::Lid { &laws.ball_lid } else { &laws.ball_wall };
+                h.shear_compliance = compliance(h, law, overlap);
+            }
+        }
     }
 }

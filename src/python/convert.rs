@@ -115,27 +115,39 @@ fn floats_from(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<f64>> {
 }
 
 /// Number of floats per contact history row: shear (3), active, t_start, approach speed, peak
-/// force, dissipated.
-const HISTORY_WIDTH: usize = 8;
+/// force, dissipated, shear compliance.
+const HISTORY_WIDTH: usize = 9;
+/// The width of a row saved before the shear compliance existed (its first 8 columns).
+const HISTORY_WIDTH_BEFORE_COMPLIANCE: usize = 8;
 
 fn history_row(h: &ContactHistory) -> [f64; HISTORY_WIDTH] {
-    [h.shear.x, h.shear.y, h.shear.z, h.active as u8 as f64, h.t_start, h.approach_speed, h.peak_force, h.dissipated]
+    [h.shear.x, h.shear.y, h.shear.z, h.active as u8 as f64, h.t_start, h.approach_speed, h.peak_force, h.dissipated, h.shear_compliance]
 }
 
+/// A history from its row; an 8-column row (saved before the compliance existed) leaves an
+/// open contact's compliance NaN, which the restore takes from the contact's overlap.
 fn history_from(row: &[f64]) -> ContactHistory {
+    let active = row[3] != 0.0;
+    let shear_compliance = match row.get(8) {
+        Some(c) => *c,
+        None if active => f64::NAN,
+        None => 0.0,
+    };
     ContactHistory {
         shear: Vec3::new(row[0], row[1], row[2]),
-        active: row[3] != 0.0,
+        active,
         t_start: row[4],
         approach_speed: row[5],
         peak_force: row[6],
         dissipated: row[7],
+        shear_compliance,
     }
 }
 
 /// The state as a dict of arrays: `positions`, `velocities`, `spins` (N, 3); `pair_index`
-/// (P, 2) int64; `pair_history` (P, 8); `wall_history` (3N, 8); `ledger` (13,); `step_index`;
-/// `milling`.
+/// (P, 2) int64; `pair_history` (P, 9); `wall_history` (3N, 9); `ledger` (14,); `step_index`;
+/// `milling`. [`state_from_dict`] also reads the states saved before the shear compliance
+/// (histories of 8 columns) and the shear-stiffness term (a ledger of 13) existed.
 pub fn state_to_dict<'py>(py: Python<'py>, s: &MillState) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("step_index", s.step_index)?;
@@ -168,8 +180,11 @@ pub fn state_from_dict(d: &Bound<'_, PyDict>) -> PyResult<MillState> {
         let item = get(key)?;
         let arr: PyReadonlyArray2<'_, f64> =
             item.extract().map_err(|_| bad(format!("'{key}' must be a float64 array of shape (K, {width})")))?;
-        if arr.shape()[1] != width {
-            return Err(bad(format!("'{key}' must have {width} columns, got {}", arr.shape()[1])));
+        let columns = arr.shape()[1];
+        if columns != width && columns != HISTORY_WIDTH_BEFORE_COMPLIANCE {
+            return Err(bad(format!(
+                "'{key}' must have {width} columns ({HISTORY_WIDTH_BEFORE_COMPLIANCE} in states saved before the shear compliance), got {columns}"
+            )));
         }
         Ok(arr.as_array().rows().into_iter().map(|r| r.to_vec()).collect())
     };
@@ -192,9 +207,14 @@ pub fn state_from_dict(d: &Bound<'_, PyDict>) -> PyResult<MillState> {
     }
     let wall_contacts = rows("wall_history", HISTORY_WIDTH)?.iter().map(|r| history_from(r)).collect();
     let l = floats_from(d, "ledger")?;
-    let ledger = EnergyLedger::from_values(
-        l.as_slice().try_into().map_err(|_| bad(format!("'ledger' must have {} entries, got {}", EnergyLedger::NAMES.len(), l.len())))?,
-    );
+    let ledger = EnergyLedger::from_saved(&l).ok_or_else(|| {
+        bad(format!(
+            "'ledger' must have {} entries ({} in states saved before the shear-stiffness term), got {}",
+            EnergyLedger::LEN,
+            EnergyLedger::LEN_BEFORE_SHEAR_STIFFNESS,
+            l.len()
+        ))
+    })?;
     Ok(MillState {
         step_index,
         positions: vec3_from(d, "positions")?,

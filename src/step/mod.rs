@@ -32,10 +32,10 @@ mod walls;
 
 pub(crate) use balls::{BallRun, BodyParams, BodyScratch, advance_balls};
 pub(crate) use pairs::{PairContact, pair_dissipation, pair_geometry, pair_record, scatter_pair};
-pub(crate) use sums::{BallTerms, Scatter, StepSums, add_ball_energy, add_dissipation};
+pub(crate) use sums::{BallTerms, Scatter, StepSums, add_ball_energy, add_dissipation, add_where};
 pub(crate) use walls::{WallExtras, WallTouch, scatter_wall, wall_dissipation, wall_extras, wall_geometry};
 
-use crate::contact::{ContactForces, Lane, Law, LinearContactLaw, PairLaws, rolling_torque, splat};
+use crate::contact::{ContactForces, Lane, Law, LinearContactLaw, PairLaws, StiffnessChange, rolling_torque, splat};
 use crate::energy::Term;
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
 use crate::kinematics::BowlState;
@@ -139,6 +139,9 @@ impl<T: Lane> Rolling<T> {
 #[repr(align(128))]
 struct Chunk<C> {
     contacts: Vec<C>,
+    /// Beside `contacts`, what the change of each one's k_t released (laws whose k_t follows
+    /// the overlap only; empty otherwise).
+    stiffness: Vec<f64>,
     events: Vec<ImpactEvent>,
     /// First failure in the chunk: (ball, what).
     error: Option<(usize, String)>,
@@ -147,14 +150,15 @@ struct Chunk<C> {
 impl<C> Chunk<C> {
     fn clear(&mut self) {
         self.contacts.clear();
+        self.stiffness.clear();
         self.events.clear();
         self.error = None;
     }
 
     /// Run `find` on the chunk's contact and event lists, keeping its failure (the first of
     /// the chunk: `find` stops there).
-    fn fill(&mut self, find: impl FnOnce(&mut Vec<C>, &mut Vec<ImpactEvent>) -> Result<(), (usize, String)>) {
-        if let Err(e) = find(&mut self.contacts, &mut self.events) {
+    fn fill(&mut self, find: impl FnOnce(&mut Vec<C>, &mut Vec<f64>, &mut Vec<ImpactEvent>) -> Result<(), (usize, String)>) {
+        if let Err(e) = find(&mut self.contacts, &mut self.stiffness, &mut self.events) {
             self.error = Some(e);
         }
     }
@@ -179,6 +183,9 @@ pub(crate) struct Workspace {
     /// their contact-law results and the extras of [`wall_finish`].
     touches: Vec<((u32, u32), WallTouch)>,
     shears: Vec<Vec3>,
+    /// Serial path, laws whose k_t follows the overlap only: the wall contacts' compliance in,
+    /// and what the change of their k_t released out.
+    changes: Vec<StiffnessChange>,
     laws: Vec<ContactForces>,
     extras: Vec<WallExtras>,
     /// Mid-step velocities and spins.
@@ -190,10 +197,14 @@ impl Workspace {
     /// Heap bytes in use now.
     pub fn heap_bytes(&self) -> usize {
         let chunk_bytes = |c: &Chunk<PairContact>| {
-            c.contacts.capacity() * std::mem::size_of::<PairContact>() + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
+            c.contacts.capacity() * std::mem::size_of::<PairContact>()
+                + c.stiffness.capacity() * std::mem::size_of::<f64>()
+                + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
         };
         let wall_bytes = |c: &Chunk<WallContactOut>| {
-            c.contacts.capacity() * std::mem::size_of::<WallContactOut>() + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
+            c.contacts.capacity() * std::mem::size_of::<WallContactOut>()
+                + c.stiffness.capacity() * std::mem::size_of::<f64>()
+                + c.events.capacity() * std::mem::size_of::<ImpactEvent>()
         };
         self.pair_chunks.iter().map(chunk_bytes).sum::<usize>()
             + self.wall_chunks.iter().map(wall_bytes).sum::<usize>()
@@ -206,6 +217,7 @@ impl Workspace {
             + self.body_chunks.iter().map(BodyScratch::heap_bytes).sum::<usize>()
             + self.touches.capacity() * std::mem::size_of::<((u32, u32), WallTouch)>()
             + self.shears.capacity() * std::mem::size_of::<Vec3>()
+            + self.changes.capacity() * std::mem::size_of::<StiffnessChange>()
             + self.laws.capacity() * std::mem::size_of::<ContactForces>()
             + self.extras.capacity() * std::mem::size_of::<WallExtras>()
     }
@@ -314,14 +326,43 @@ pub fn uses_avx2() -> bool {
     }
 }
 
-/// The plain loop, dispatched to the AVX2 copy when the CPU has it.
+/// The plain loop, dispatched to the AVX2 copy when the CPU has it; then, for a k_t that
+/// follows the overlap, the wall contacts' changes of k_t ([`keep_wall_changes`]).
 fn step_fused<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+    let Balls { x, v, w, neighbors, wall_history, wall_open, impacts } = s;
+    let s = Balls { x, v, w, neighbors, wall_history: &mut *wall_history, wall_open, impacts };
     #[cfg(target_arch = "x86_64")]
-    if uses_avx2() {
+    let mut sums = if uses_avx2() {
         // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { step_fused_avx2(p, s, ws) };
+        unsafe { step_fused_avx2(p, s, ws) }?
+    } else {
+        fused_loop(p, s, ws)?
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let mut sums = fused_loop(p, s, ws)?;
+    if !L::CONSTANT_SHEAR {
+        keep_wall_changes(&ws.touches, &ws.changes, wall_history, &mut sums.energy[Term::ShearStiffness]);
     }
-    fused_loop(p, s, ws)
+    Ok(sums)
+}
+
+/// Serial path, a k_t that follows the overlap: the step's wall contacts' new compliances
+/// (`changes`, beside `touches`) into their histories, and what the changes of their k_t
+/// released into `released`, in contact order (walls ball by ball, after the pairs, as the
+/// threaded and lane steps book them; the increments are a sum of their own, so booking them
+/// after the rest of the step changes no bit). Outside the fused loop: written inside it, this
+/// loop (never run for a constant k_t) cost the linear law's step 3 % more instructions
+/// (callgrind).
+fn keep_wall_changes(
+    touches: &[((u32, u32), WallTouch)],
+    changes: &[StiffnessChange],
+    wall_history: &mut [ContactHistory],
+    released: &mut f64,
+) {
+    for (((i, wi), _), change) in touches.iter().zip(changes) {
+        wall_history[3 * *i as usize + *wi as usize].shear_compliance = change.compliance;
+        *released += change.energy;
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -334,9 +375,12 @@ fn step_fused_avx2<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) 
 #[inline(always)]
 fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     let n = s.x.len();
-    let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, laws, extras, terms, .. } = ws;
+    let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, changes, laws, extras, terms, .. } = ws;
     touches.clear();
     shears.clear();
+    if !L::CONSTANT_SHEAR {
+        changes.clear();
+    }
     serial.clear();
     wall_events.clear();
     let weight = Vec3::new(0.0, 0.0, -p.mass * p.gravity);
@@ -354,7 +398,8 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
         let mut to = Scatter { force, torque, rolling: mu_r > 0.0, sums: &mut sums };
         let list = &mut *s.neighbors;
         for (k, (slot, hist)) in list.pairs.iter_mut().zip(list.histories.iter_mut()).enumerate() {
-            let Some(pc) = pair_contact(&inputs, slot, hist, k, &mut serial.events)? else { continue };
+            let released = &mut to.sums.energy[Term::ShearStiffness];
+            let Some(pc) = pair_contact(&inputs, slot, hist, k, &mut serial.events, released)? else { continue };
             scatter_pair(&pc, true, &mut to);
             serial.contacts.push(pc);
         }
@@ -367,17 +412,22 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
                 let Some(t) = wall_touch(&inputs, i, wi, hist, open, wall_events)? else { continue };
                 touches.push(((i as u32, wi as u32), t));
                 shears.push(hist.shear);
+                if !L::CONSTANT_SHEAR {
+                    changes.push(StiffnessChange::at(hist.shear_compliance));
+                }
             }
         }
         // The contact law over all wall contacts of the step in one loop without branches
         // between contacts, which keeps several in flight at once; then the contacts in order.
         laws.clear();
-        laws.extend(
-            touches
-                .iter()
-                .zip(shears.iter_mut())
-                .map(|(((_, wi), t), shear)| p.wall_law(*wi as usize).apply(shear, t.overlap, &t.normal, &t.v_rel, p.dt)),
-        );
+        laws.extend(touches.iter().zip(shears.iter_mut()).enumerate().map(|(k, (((_, wi), t), shear))| {
+            // A k_t that follows the overlap takes the contact's compliance along (its new one
+            // and what its change released go to the history and the sums after the loop,
+            // `keep_wall_changes`).
+            let mut unused = StiffnessChange::default();
+            let change = if L::CONSTANT_SHEAR { &mut unused } else { &mut changes[k] };
+            p.wall_law(*wi as usize).apply_tracked(shear, change, t.overlap, &t.normal, &t.v_rel, p.dt)
+        }));
         extras.clear();
         for ((((i, wi), t), shear), o) in touches.iter().zip(shears.iter()).zip(laws.iter()) {
             let (i, wi) = (*i as usize, *wi as usize);

@@ -5,7 +5,7 @@
 
 use super::sums::{Scatter, add_where, add3_where, sub3_where};
 use super::{Inputs, MidStep, Rolling, cross, end_contact, start_contact};
-use crate::contact::{ContactForces, Lane, Law, splat};
+use crate::contact::{ContactForces, Lane, Law, StiffnessChange, splat};
 use crate::energy::Term;
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent};
 use crate::neighbors::PairSlot;
@@ -145,7 +145,9 @@ pub(crate) fn pair_record<T: Lane>(
     }
 }
 
-/// One listed pair in one step: its contact, or `None` when the balls do not touch.
+/// One listed pair in one step: its contact, or `None` when the balls do not touch. What the
+/// change of its k_t released ([`Term::ShearStiffness`]) is added to `released`, which a law of
+/// constant k_t leaves alone (and computes nothing for).
 #[inline(always)]
 pub(super) fn pair_contact<L: Law>(
     c: &Inputs<'_, L>,
@@ -153,10 +155,18 @@ pub(super) fn pair_contact<L: Law>(
     hist: &mut ContactHistory,
     k: usize,
     events: &mut Vec<ImpactEvent>,
+    released: &mut f64,
 ) -> Result<Option<PairContact>, (usize, String)> {
     let p = c.p;
     let Some(t) = pair_touch(c, slot, hist, events)? else { return Ok(None) };
-    let o = p.laws.ball_ball.apply(&mut hist.shear, t.overlap, &t.normal, &t.v_rel, p.dt);
+    if L::CONSTANT_SHEAR {
+        let o = p.laws.ball_ball.apply_tracked(&mut hist.shear, &mut StiffnessChange::default(), t.overlap, &t.normal, &t.v_rel, p.dt);
+        return Ok(Some(pair_finish(c, slot, k, &t, &o, hist)));
+    }
+    let mut change = StiffnessChange::at(hist.shear_compliance);
+    let o = p.laws.ball_ball.apply_tracked(&mut hist.shear, &mut change, t.overlap, &t.normal, &t.v_rel, p.dt);
+    hist.shear_compliance = change.compliance;
+    *released += change.energy;
     Ok(Some(pair_finish(c, slot, k, &t, &o, hist)))
 }
 

@@ -60,9 +60,15 @@ pub(super) fn step_phased<L: Law>(
     type PairView<'v> = ((&'v mut [PairSlot], &'v mut [ContactHistory]), &'v mut Chunk<PairContact>);
     drive(pool, views, |c, ((slots, hists), out): PairView<'_>| {
         let base = c * pair_len;
-        out.fill(|contacts, events| {
+        out.fill(|contacts, stiffness, events| {
             for (k, (slot, hist)) in slots.iter_mut().zip(hists.iter_mut()).enumerate() {
-                contacts.extend(pair_contact(&inputs, slot, hist, base + k, events)?);
+                let mut released = 0.0;
+                if let Some(pc) = pair_contact(&inputs, slot, hist, base + k, events, &mut released)? {
+                    contacts.push(pc);
+                    if !L::CONSTANT_SHEAR {
+                        stiffness.push(released);
+                    }
+                }
             }
             Ok(())
         });
@@ -74,13 +80,18 @@ pub(super) fn step_phased<L: Law>(
     type WallView<'v> = ((&'v mut [ContactHistory], &'v mut [u8]), &'v mut Chunk<WallContactOut>);
     drive(pool, views, |c, ((hists, open), out): WallView<'_>| {
         let base = c * ball_len;
-        out.fill(|contacts, events| {
+        out.fill(|contacts, stiffness, events| {
             for (k, (hists, open)) in hists.as_chunks_mut::<3>().0.iter_mut().zip(open.iter_mut()).enumerate() {
                 if !needs_wall_tests(p, &x[base + k], *open) {
                     continue;
                 }
                 for (wi, hist) in hists.iter_mut().enumerate() {
-                    contacts.extend(wall_contact(&inputs, base + k, wi, hist, open, events)?);
+                    if let Some((wc, released)) = wall_contact(&inputs, base + k, wi, hist, open, events)? {
+                        contacts.push(wc);
+                        if !L::CONSTANT_SHEAR {
+                            stiffness.push(released);
+                        }
+                    }
                 }
             }
             Ok(())
@@ -101,6 +112,14 @@ pub(super) fn step_phased<L: Law>(
     }
     for wc in wall_chunks.iter().flat_map(|c| &c.contacts) {
         scatter_wall(wc.ball as usize, true, &wc.touch, &wc.law, &wc.extras, &mut to);
+    }
+    // What the changes of k_t released, in the same order (pairs in list order, then walls
+    // ball by ball), a sum of its own.
+    if !L::CONSTANT_SHEAR {
+        let pairs = pair_chunks.iter().flat_map(|c| &c.stiffness);
+        for released in pairs.chain(wall_chunks.iter().flat_map(|c| &c.stiffness)) {
+            to.sums.energy[Term::ShearStiffness] += released;
+        }
     }
 
     // 4. The ball update over chunks of balls.

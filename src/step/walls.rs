@@ -5,7 +5,7 @@
 
 use super::sums::{Scatter, add_where, add3_where};
 use super::{Inputs, MidStep, Rolling, StepParams, cross, end_contact, start_contact};
-use crate::contact::{ContactForces, Lane, Law, splat};
+use crate::contact::{ContactForces, Lane, Law, StiffnessChange, splat};
 use crate::energy::Term;
 use crate::impacts::{ContactHistory, ContactKind, ImpactEvent};
 use crate::kinematics::BowlFrame;
@@ -126,7 +126,9 @@ pub(crate) fn wall_extras<T: Lane>(rolling: &Rolling<T>, t: &WallTouch<T>, o: &C
     WallExtras { work: [wall_work(t, o, rolling.dt), rolling_work], rolling: torque }
 }
 
-/// One ball-wall contact of one step, or `None` when the ball does not touch the wall.
+/// One ball-wall contact of one step (phased path) and the energy the change of its k_t
+/// released ([`Term::ShearStiffness`]; 0, and not computed, for a law of constant k_t), or
+/// `None` when the ball does not touch the wall.
 #[inline(always)]
 pub(super) fn wall_contact<L: Law>(
     c: &Inputs<'_, L>,
@@ -135,12 +137,16 @@ pub(super) fn wall_contact<L: Law>(
     hist: &mut ContactHistory,
     open: &mut u8,
     events: &mut Vec<ImpactEvent>,
-) -> Result<Option<WallContactOut>, (usize, String)> {
+) -> Result<Option<(WallContactOut, f64)>, (usize, String)> {
     let p = c.p;
     let Some(touch) = wall_touch(c, i, wi, hist, open, events)? else { return Ok(None) };
-    let law = p.wall_law(wi).apply(&mut hist.shear, touch.overlap, &touch.normal, &touch.v_rel, p.dt);
+    let mut change = StiffnessChange::at(if L::CONSTANT_SHEAR { 0.0 } else { hist.shear_compliance });
+    let law = p.wall_law(wi).apply_tracked(&mut hist.shear, &mut change, touch.overlap, &touch.normal, &touch.v_rel, p.dt);
+    if !L::CONSTANT_SHEAR {
+        hist.shear_compliance = change.compliance;
+    }
     let extras = wall_finish(c, i, &touch, &law, hist);
-    Ok(Some(WallContactOut { ball: i as u32, wall: wi as u32, touch, law, extras, dissipation: [0.0; 3] }))
+    Ok(Some((WallContactOut { ball: i as u32, wall: wi as u32, touch, law, extras, dissipation: [0.0; 3] }, change.energy)))
 }
 
 /// Add a ball-wall contact's force and torque to its ball's sums, and its slip and strain

@@ -268,6 +268,8 @@ fn hertz_mindlin_mills_settle_and_mill_in_lanes_as_their_single_runs_bit_for_bit
         assert_eq!(out.lane_steps(), (0.02 / dt).round() as u64, "run {k}: settle and milling in lanes");
         let ledger = out.ledger();
         assert!(ledger.residual().abs() < 0.01 * ledger[Term::WallWork].abs(), "run {k}: {ledger:?}");
+        // The changing k_t was booked, in the lanes as alone (the ledgers' bits above).
+        assert!(ledger[Term::ShearStiffness] != 0.0, "run {k}");
         assert!(out.impacts().kinds[0].count > 0 && out.impacts().kinds[1].count > 0, "run {k}: the balls hit each other and the walls");
     }
 }
@@ -304,6 +306,12 @@ fn linear_and_hertz_mills_of_one_batch_step_in_groups_of_their_own_law() {
         let mut out = out.expect("stable");
         assert_eq!(out.lane_steps(), ((cfg.settle_seconds + seconds) / cfg.dt()).round() as u64, "run {k} in lanes");
         assert_eq!(bits(&mut out), bits(&mut alone(cfg, seconds, interval, false)), "run {k}");
+        // A linear mill books no change of k_t and carries no compliance.
+        let linear = cfg.contact_law == ContactLawKind::Linear;
+        assert_eq!(out.ledger()[Term::ShearStiffness] == 0.0, linear, "run {k}");
+        let state = out.state();
+        let carried = state.pair_contacts.iter().map(|c| &c.2).chain(&state.wall_contacts).any(|h| h.shear_compliance != 0.0);
+        assert_eq!(carried, !linear, "run {k}");
     }
     // The lane shapes of the two laws differ even where everything else is alike.
     let linear = Mill::new(MillConfig { dt: Some(1e-7), ..paper() }).expect("valid");

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from planetmill import MillConfig, simulate
-from planetmill.analysis import block_powers, linear_fit, power_law_fit, power_split, running_power
+from planetmill.analysis import SPLIT_TERMS, block_powers, linear_fit, power_law_fit, power_split, running_power
 
 
 def test_power_law_recovers_a_known_exponent_exactly():
@@ -84,3 +84,14 @@ def test_power_split_closes_and_matches_the_stored_energy_of_the_series():
     assert s["stored_w"] == pytest.approx(stored, rel=1e-3, abs=1e-3 * s["input_w"])
     assert s["friction_fraction"] == pytest.approx(r.summary["friction_fraction"])
     assert s["viscous_normal_w"] > 0 and s["local_damping_w"] > 0
+
+
+def test_power_split_carries_the_hertz_shear_stiffness_term():
+    # Under Hertz–Mindlin the signed shear-stiffness term is one of the split's terms: the
+    # split closes with it, and it is the summary's power (ledger term / milled time).
+    r = simulate(MillConfig(contact_law="hertz_mindlin", speed_rpm=300, settle_seconds=0.1), seconds=0.02)
+    s = power_split(r.summary)
+    assert s["shear_stiffness_w"] == r.summary["shear_stiffness_power_w"] != 0.0
+    assert s["shear_stiffness_fraction"] == pytest.approx(s["shear_stiffness_w"] / s["input_w"], rel=1e-12)
+    sinks = sum(s[f"{k}_w"] for k, _ in SPLIT_TERMS)
+    assert s["input_w"] + s["gravity_w"] == pytest.approx(sinks + s["stored_w"] + s["residual_w"], rel=1e-12)

@@ -187,3 +187,69 @@ def test_ctrl_c_on_the_command_line_names_the_saved_checkpoint(tmp_path, monkeyp
     err = capsys.readouterr().err
     assert err.startswith("planetmill simulate: interrupted; the run so far (") and f"is saved in {path}" in err
     assert path.exists()
+
+
+@pytest.fixture
+def hertz_cfg():
+    return MillConfig(contact_law="hertz_mindlin", settle_seconds=0.1, speed_rpm=300).resolved()
+
+
+def test_a_hertz_run_resumes_bit_identically_with_its_compliances(hertz_cfg, tmp_path):
+    # Issue 22: each contact's compliance 1/k_t is part of the saved state (a 9th history
+    # column) and the shear-stiffness term part of the ledger (14 entries).
+    straight = simulate(hertz_cfg, seconds=0.01)
+    path = tmp_path / "hertz.ckpt"
+    run_with_checkpoints(hertz_cfg, 0.005, path, every_wall_seconds=1e-9)
+    _, arrays = read(path)
+    assert arrays["pair_history"].shape[1] == 9 and arrays["wall_history"].shape[1] == 9 and arrays["ledger"].shape == (14,)
+    open_rows = arrays["wall_history"][arrays["wall_history"][:, 3] != 0]
+    assert len(open_rows) and np.all(open_rows[:, 8] > 0)
+    _, series, resumed = run_with_checkpoints(hertz_cfg, 0.01, path)
+    assert resumed
+    for k in straight.series:
+        np.testing.assert_array_equal(series[k], straight.series[k], err_msg=k)
+    assert series["shear_stiffness"][-1] != 0.0
+
+
+def test_a_checkpoint_saved_before_the_shear_compliance_loads(hertz_cfg, tmp_path):
+    # A checkpoint in the layout written before issue 22's term: 8 history columns, a ledger of
+    # 13 entries. It loads; the ledger's new entry is 0, each open contact's compliance is
+    # 1/k_t = 1 / (8 G* sqrt(R* delta)) at its overlap in the saved positions (R* = r/2 between
+    # like balls, 1/G* = 2 * 2 (2 - nu)(1 + nu) / E), and the motion continues as from the
+    # full state (the compliance only enters the ledger).
+    from planetmill import _core
+
+    mill = _core.Mill(hertz_cfg.core_dict())
+    mill.run(0.005, 1e-3)
+    full = mill.state()
+    old = dict(full, pair_history=full["pair_history"][:, :8], wall_history=full["wall_history"][:, :8],
+               ledger=np.delete(full["ledger"], 9))
+
+    class OldMill:
+        def state(self):
+            return old
+
+    path = tmp_path / "old.ckpt"
+    save(path, OldMill(), hertz_cfg, 1e-3, dict(mill.series()))
+    loaded, _, _, _ = load(path, hertz_cfg)
+    before, after = mill.ledger(), loaded.ledger()
+    assert after["shear_stiffness"] == 0.0 and before["shear_stiffness"] != 0.0
+    assert {k: v for k, v in after.items() if k not in ("shear_stiffness", "residual", "dissipated")} == {
+        k: v for k, v in before.items() if k not in ("shear_stiffness", "residual", "dissipated")}
+    restored = loaded.state()
+    e, nu, r = hertz_cfg.ball_young, hertz_cfg.ball_poisson, hertz_cfg.ball_radius
+    g = 1.0 / (2.0 * 2.0 * (2.0 - nu) * (1.0 + nu) / e)
+    x = restored["positions"]
+    assert len(restored["pair_index"]) > 0
+    for (i, j), row in zip(restored["pair_index"], restored["pair_history"]):
+        delta = 2 * r - np.linalg.norm(x[j] - x[i])
+        assert row[8] == pytest.approx(1.0 / (8.0 * g * np.sqrt(0.5 * r * delta)), rel=1e-9)
+    mill.run_steps(2000)
+    loaded.run_steps(2000)
+    np.testing.assert_array_equal(loaded.positions(), mill.positions())
+    np.testing.assert_array_equal(loaded.velocities(), mill.velocities())
+    # A state of another width is refused, naming both layouts.
+    with pytest.raises(StateError, match="9 columns"):
+        loaded.restore(dict(full, wall_history=full["wall_history"][:, :7]))
+    with pytest.raises(StateError, match="14 entries"):
+        loaded.restore(dict(full, ledger=full["ledger"][:12]))

@@ -9,7 +9,7 @@ from planetmill.simulate import RESIDUAL_WARNING, EnergyResidualWarning, block_p
 CONTRACT_KEYS = {
     "speed_rpm", "seconds", "dt", "steps", "power_w", "power_steady_w", "kinetic_per_ball_j",
     "kinetic_rel_per_ball_j", "friction_power_w", "viscous_power_w", "local_damping_power_w",
-    "energy_residual", "wall_seconds", "steps_per_second",
+    "energy_residual", "wall_seconds", "steps_per_second", "shear_stiffness_power_w",
 }
 
 
@@ -33,6 +33,22 @@ def test_summary_follows_its_definitions(tiny):
     m = 2650 * 4 / 3 * np.pi * 0.01**3
     v_bowl = 0.0625 * 400 * 2 * np.pi / 60
     assert s["kinetic_per_ball_j"] > 0.5 * 0.5 * m * v_bowl**2
+
+
+def test_the_shear_stiffness_power_is_the_ledgers_term_over_the_milled_time(tiny):
+    # Issue 22: Hertz–Mindlin's k_t follows the overlap; the ledger books what its change
+    # releases under a held shear force (signed), the linear law's constant k_s nothing.
+    linear = simulate(tiny, seconds=0.02)
+    assert linear.summary["shear_stiffness_power_w"] == 0.0
+    assert np.all(linear.series["shear_stiffness"] == 0.0)
+    hertz = simulate(MillConfig(contact_law="hertz_mindlin", settle_seconds=0.1, speed_rpm=300), seconds=0.02)
+    s, series = hertz.summary, hertz.series
+    assert s["shear_stiffness_power_w"] == series["shear_stiffness"][-1] / s["seconds"]
+    assert s["shear_stiffness_power_w"] != 0.0
+    # With the term booked the Hertz ledger closes as the linear law's does (the term itself
+    # is ~5e-4 of the wall work, tests/integration/hertz_mill.rs).
+    assert s["energy_residual"] < 1e-4
+    assert abs(series["shear_stiffness"][-1]) > 10 * abs(s["energy_residual_j"])
 
 
 def test_local_damping_off_means_no_local_dissipation(tiny):
