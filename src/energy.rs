@@ -1,8 +1,8 @@
 //! The energy ledger (SPEC §7): cumulative work and dissipation from the start of milling, the
 //! current kinetic and strain energy, and the balance residual.
 //!
-//! Balance: E_w + W_g = dE_k + dE_s + E_f + E_vn + E_vs + E_l + E_r + E_drag + E_charge + E_kt
-//! + residual.
+//! Balance: E_w + W_g = dE_k + dE_s + E_f + E_vn + E_vs + E_l + E_r + E_drag + E_charge +
+//! E_kt + residual.
 //! Powers are integrated with the mid-step velocity v_n = (v_{n-1/2} + v_{n+1/2}) / 2, for which
 //! the leapfrog's kinetic energy change equals the work of the forces exactly; the residual is
 //! then what the springs and the slip rule leave over, and shrinks with dt.

@@ -80,8 +80,8 @@ impl Mill {
         if state.pair_contacts.iter().any(|(i, j, _)| i >= j || *j as usize >= n) {
             return Err(Error::State(format!("pair contacts need 0 <= i < j < {n}")));
         }
-        let compliances = state.pair_contacts.iter().map(|(_, _, h)| h).chain(&state.wall_contacts).map(|h| h.shear_compliance);
-        if compliances.clone().any(|c| !c.is_nan() && !(c.is_finite() && c >= 0.0)) {
+        let mut compliances = state.pair_contacts.iter().map(|(_, _, h)| h).chain(&state.wall_contacts).map(|h| h.shear_compliance);
+        if !compliances.all(|c| c.is_nan() || (c.is_finite() && c >= 0.0)) {
             return Err(Error::State("shear_compliance must be finite and >= 0 (or NaN: taken from the overlap)".into()));
         }
         self.step_index = state.step_index;

@@ -157,7 +157,7 @@ fn a_restored_hertz_state_continues_bit_for_bit() {
     let mut straight = milling_hertz_mill();
     let state = straight.state();
     let open = state.pair_contacts.iter().map(|c| &c.2).chain(&state.wall_contacts).filter(|h| h.active);
-    let bad: Vec<_> = open.clone().filter(|h| !(h.shear_compliance > 0.0)).collect();
+    let bad: Vec<_> = open.clone().filter(|h| h.shear_compliance.is_nan() || h.shear_compliance <= 0.0).collect();
     assert!(open.clone().count() > 5 && bad.is_empty(), "{} open, {bad:?}", open.clone().count());
     let mut resumed = Mill::new(straight.config().clone()).unwrap();
     resumed.restore(state).unwrap();
