@@ -5,12 +5,17 @@
 //! restitutions, rolling resistance, air drag, charge damping and seeds may differ) steps
 //! together. Walls and ball pairs are the same slots in every lane, so nothing is padded: the
 //! pairs of a union of the lanes' Verlet lists are tested in the single mill's (i, j) order, all
-//! three walls of every ball near a wall in some lane, and a contact that touches in some lanes only is applied through masks (a select,
-//! not an added 0.0, which would turn a -0.0 into +0.0). The contact law, the contact geometry,
-//! the ball update and the ledger are the single mill's code ([`crate::step`],
-//! [`crate::contact`]), generic over the lane type, so that each lane does its own mill's IEEE
-//! operations in the same order: every lane is bit-identical to its own single run (tested).
-//! Contact starts and ends, impact events, histories and failures stay per lane, in f64.
+//! three walls of every ball near a wall in some lane, and a contact that touches in some lanes
+//! only is applied through masks (a select, not an added 0.0, which would turn a -0.0 into +0.0).
+//! The group step ([`step_group`]) is the single mill's pipeline: the same stage functions of
+//! [`crate::step`] (a pair's or wall's contact from its start or end through the law to its
+//! record, the wall pre-test, the scatter, the ball update, the dissipation booked into the sums
+//! and the histories, the ledger), generic over the lane type, so that each lane does its own
+//! mill's IEEE operations in the same order: every lane is bit-identical to its own single run
+//! (tested). What is the lanes' own is how they iterate: the union pair list, one history per
+//! lane ([`crate::step::History`] for `[ContactHistory; LANES]`: starts and ends, impact events
+//! and histories per lane, in f64), the lane flags of each slot, the per-lane bowl motion, the
+//! failing lane, and each lane's sums split out into its own mill's ledger.
 //!
 //! Rolling resistance, air drag and charge damping run in lanes too, through the same code
 //! ([`crate::step::Rolling`], [`crate::step::advance_balls`]): each lane has its own mu_r, drag
@@ -34,8 +39,8 @@
 //! than the plain path (docs/performance.md, issues 15 and 23).
 
 use crate::contact::material::with_laws;
-use crate::contact::{ContactForces, Lane, LaneLaw, LawIn, PairLaws, StiffnessChange, splat};
-use crate::energy::Term;
+use crate::contact::{ContactForces, Lane, LaneLaw, PairLaws, splat};
+use crate::energy::{Term, Terms};
 use crate::error::Result;
 use crate::f64x4::F64x4;
 #[cfg(target_arch = "x86_64")]
@@ -46,11 +51,10 @@ use crate::math::Vec3;
 use crate::mill::{Mill, SETTLE_DRAG_RATE, SETTLE_LOCAL_DAMPING};
 use crate::neighbors::NeighborList;
 use crate::step::{
-    BallRun, BallTerms, BodyParams, BodyScratch, MidStep, PairContact, Rolling, Scatter, StepParams, StepSums, WallTouch, add_ball_energy,
-    add_dissipation, add_where, end_contact, pair_dissipation, pair_geometry, pair_record, scatter_pair, scatter_wall, start_contact,
-    wall_dissipation, wall_extras, wall_geometry,
+    BallRun, BallTerms, BodyParams, BodyScratch, Contacts, History, MidStep, PairContact, Rolling, Scatter, Start, StepParams, StepSums,
+    WallTouch, add_ball_energy, add_where, book_dissipation, book_step, end_contact, needs_wall_tests, pair_contact, pair_dissipation,
+    scatter_pair, scatter_wall, start_contact, wall_dissipation, wall_law, wall_touch,
 };
-use crate::walls::{WALLS, Wall};
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdValue};
 
@@ -187,46 +191,56 @@ fn lanes_of(bits: u64) -> impl Iterator<Item = usize> {
     (0..LANES).filter(move |l| bits & (1 << l) != 0)
 }
 
-/// One contact slot's law over its lanes (a ball pair or a ball and a wall): the lanes where the
-/// contact starts open its history, the law runs on the lanes' stored shear, and every touching
-/// lane's history takes its new shear, peak force and friction. The single mill does the same
-/// per contact in `step::pair_touch` / `wall_touch` (the start) and `pair_finish` /
-/// `wall_finish` (the rest).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn law_in_lanes<W: Wide, L: LawIn<W>>(
-    law: &L,
-    hist: &mut [ContactHistory; LANES],
-    touch_bits: u64,
-    open_bits: u64,
-    t: f64,
-    overlap: W,
-    normal: &Vector3<W>,
-    v_rel: &Vector3<W>,
-    dt: W,
-) -> (ContactForces<W>, W) {
-    let approach = v_rel.dot(normal);
-    for l in lanes_of(touch_bits & !open_bits) {
-        start_contact(&mut hist[l], t, approach.extract(l));
-    }
-    let mut shear = gather3(std::array::from_fn(|l| hist[l].shear));
-    let compliance = if L::CONSTANT_SHEAR { splat::<W>(0.0) } else { gather(std::array::from_fn(|l| hist[l].shear_compliance)) };
-    let mut change = StiffnessChange::at(compliance);
-    let forces = law.apply_tracked(&mut shear, &mut change, overlap, normal, v_rel, dt);
-    let (shears, peaks, frictions) = (split3(&shear), arr(forces.normal_total), arr(forces.friction));
-    for l in lanes_of(touch_bits) {
-        let h = &mut hist[l];
-        h.shear = shears[l];
-        h.peak_force = h.peak_force.max(peaks[l]);
-        h.dissipated += frictions[l];
-    }
-    if !L::CONSTANT_SHEAR {
-        let compliances = arr(change.compliance);
-        for l in lanes_of(touch_bits) {
-            hist[l].shear_compliance = compliances[l];
+/// A contact slot's histories, one per lane: what the step's contact stages
+/// ([`crate::step::History`]) do to the single mill's history, done lane by lane in the lanes
+/// of `bits`, each lane's value split out of the lanes once per contact.
+impl<W: Wide> History<W> for [ContactHistory; LANES] {
+    type Events = [Vec<ImpactEvent>; LANES];
+    #[inline(always)]
+    fn end(&mut self, bits: u64, events: &mut Self::Events, kind: ContactKind, t: f64, reduced_mass: f64) {
+        for l in lanes_of(bits) {
+            end_contact(&mut events[l], &mut self[l], kind, t, reduced_mass);
         }
     }
-    (forces, change.energy)
+    #[inline(always)]
+    fn start(&mut self, bits: u64, t: f64, approach: W) {
+        let approach = arr(approach);
+        for l in lanes_of(bits) {
+            start_contact(&mut self[l], t, approach[l]);
+        }
+    }
+    #[inline(always)]
+    fn shear(&self) -> Vector3<W> {
+        gather3(std::array::from_fn(|l| self[l].shear))
+    }
+    #[inline(always)]
+    fn compliance(&self) -> W {
+        gather(std::array::from_fn(|l| self[l].shear_compliance))
+    }
+    #[inline(always)]
+    fn keep(&mut self, bits: u64, shear: &Vector3<W>, o: &ContactForces<W>) {
+        let (shears, peaks, frictions) = (split3(shear), arr(o.normal_total), arr(o.friction));
+        for l in lanes_of(bits) {
+            let h = &mut self[l];
+            h.shear = shears[l];
+            h.peak_force = h.peak_force.max(peaks[l]);
+            h.dissipated += frictions[l];
+        }
+    }
+    #[inline(always)]
+    fn keep_compliance(&mut self, bits: u64, compliance: W) {
+        let compliances = arr(compliance);
+        for l in lanes_of(bits) {
+            self[l].shear_compliance = compliances[l];
+        }
+    }
+    #[inline(always)]
+    fn add_dissipated(&mut self, bits: u64, [e_n, e_s, e_r]: [W; 3]) {
+        let (e_n, e_s, e_r) = (arr(e_n), arr(e_s), arr(e_r));
+        for l in lanes_of(bits) {
+            self[l].dissipated += e_n[l] + e_s[l] + e_r[l];
+        }
+    }
 }
 
 #[derive(Clone, Copy)]
@@ -497,12 +511,8 @@ fn step_group<W: Wide, L: LaneLaw>(
     let body = s.body;
     let dt = body.dt;
     let zero = W::splat(0.0);
-    let (radius, mass, max_overlap) = (p0.radius, p0.mass, p0.max_overlap);
-    let r = splat::<W>(radius);
-    let contact_distance = 2.0 * radius;
-    let cd2 = splat::<W>(contact_distance * contact_distance);
     let n = g.n;
-    g.update_list(radius);
+    g.update_list(p0.radius);
     let Group {
         x,
         v,
@@ -536,88 +546,44 @@ fn step_group<W: Wide, L: LaneLaw>(
     torque.clear();
     torque.resize(n, Vector3::zeros());
     let mut sums = StepSums::<W>::default();
-    let mut to = Scatter { force, torque, rolling: s.rolling.on, sums: &mut sums };
+    {
+        let (x, v, w): (&[Vector3<W>], &[Vector3<W>], &[Vector3<W>]) = (x, v, w);
+        let c = Contacts::new(&s.laws, s.rolling, frame, p0.geometry, (p0.radius, p0.mass, p0.max_overlap, t), dt);
+        let at = Start { x, v, w };
+        let mut to = Scatter { force, torque, rolling: s.rolling.on, sums: &mut sums };
 
-    // Ball-ball contacts, all pairs in the pair list's order.
-    for &slot in listed.iter() {
-        let slot = slot as usize;
-        let (i, j) = (pairs[slot].0 as usize, pairs[slot].1 as usize);
-        let open = &mut pair_open[slot];
-        let d = x[j] - x[i];
-        let dist2 = d.norm_squared();
-        // Negated as in the single mill's test, so that a NaN distance counts as touching.
-        let touching = !dist2.simd_ge(cd2);
-        let touch_bits = touching.bitmask();
-        let open_bits = *open as u64;
-        if touch_bits | open_bits == 0 {
-            continue;
-        }
-        *open = touch_bits as u8;
-        let hist = &mut pair_history[slot];
-        for l in lanes_of(open_bits & !touch_bits) {
-            end_contact(&mut pair_events[l], &mut hist[l], ContactKind::BallBall, t, 0.5 * mass);
-        }
-        if touch_bits == 0 {
-            continue;
-        }
-        let touch = pair_geometry(r, d, dist2, &v[i], &w[i], &v[j], &w[j]);
-        for l in lanes_of(touch_bits) {
-            if touch.overlap.extract(l) > max_overlap || touch.dist.extract(l) == 0.0 {
-                return Err(l);
-            }
-        }
-        let (o, released) = law_in_lanes(&s.laws.ball_ball, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
-        let pc = pair_record(&s.rolling, slot, i, j, &touch, &o, w);
-        scatter_pair(&pc, touching, &mut to);
-        if !L::CONSTANT_SHEAR {
-            add_where(&mut to.sums.energy[Term::ShearStiffness], touching, released);
-        }
-        pair_contacts.push((touching, pc));
-    }
-
-    // Ball-wall contacts, ball by ball, wall by wall.
-    let geometry = p0.geometry;
-    let (reach2, height) = (splat::<W>((geometry.radius - radius) * (geometry.radius - radius)), splat::<W>(geometry.height));
-    for i in 0..n {
-        // The bowl's pre-test (Bowl::may_touch) in lanes: a ball that may touch no wall in any
-        // lane and has no open wall contact is skipped.
-        let (px, py, rel_z) = (x[i].x - frame.centre.x, x[i].y - frame.centre.y, x[i].z - frame.centre.z);
-        let may_touch = !(px * px + py * py).simd_le(reach2) | !rel_z.simd_ge(r) | !(height - rel_z).simd_ge(r);
-        if !may_touch.any() && wall_open[3 * i..3 * i + 3].iter().all(|&o| o == 0) {
-            continue;
-        }
-        for (wi, &wall) in WALLS.iter().enumerate() {
-            let (touching, cw) = geometry.contact_lanes(wall, &x[i], r, &frame);
-            let touch_bits = touching.bitmask();
-            let open_bits = wall_open[3 * i + wi] as u64;
-            if touch_bits | open_bits == 0 {
-                continue;
-            }
-            wall_open[3 * i + wi] = touch_bits as u8;
-            let hist = &mut wall_history[3 * i + wi];
-            for l in lanes_of(open_bits & !touch_bits) {
-                end_contact(&mut wall_events[l], &mut hist[l], ContactKind::BallWall, t, mass);
-            }
-            if touch_bits == 0 {
-                continue;
-            }
-            for l in lanes_of(touch_bits) {
-                if cw.overlap.extract(l) > max_overlap {
-                    return Err(l);
-                }
-            }
-            let touch = wall_geometry(&cw, r, &x[i], &v[i], &w[i], &frame);
-            let wall_law = if wall == Wall::Lid { &s.laws.ball_lid } else { &s.laws.ball_wall };
-            let (law, released) = law_in_lanes(wall_law, hist, touch_bits, open_bits, t, touch.overlap, &touch.normal, &touch.v_rel, dt);
-            let extras = wall_extras(&s.rolling, &touch, &law, &w[i], frame.spin);
-            // Scattered at once: the walls' additions still come after the pairs', ball by
-            // ball, wall by wall, as in the single mill.
-            scatter_wall(i, touching, &touch, &law, &extras, &mut to);
+        // Ball-ball contacts: the union list's pairs in the pair list's order.
+        for &k in listed.iter() {
+            let k = k as usize;
+            let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
+            let found = pair_contact(&c, &at, k, i, j, &mut pair_open[k], &mut pair_history[k], pair_events).map_err(|f| f.lane)?;
+            let Some((touching, pc, released)) = found else { continue };
+            scatter_pair(&pc, touching, &mut to);
             if !L::CONSTANT_SHEAR {
                 add_where(&mut to.sums.energy[Term::ShearStiffness], touching, released);
             }
-            let (dashpot_normal, dashpot_shear, rolling) = (law.dashpot_normal, law.dashpot_shear, extras.rolling);
-            walls.push(WallSlot { ball: i, wall: wi, mask: touching, touch, dashpot_normal, dashpot_shear, rolling });
+            pair_contacts.push((touching, pc));
+        }
+
+        // Ball-wall contacts, ball by ball, wall by wall, each scattered at once: the walls'
+        // additions still come after the pairs', in the single mill's order.
+        for i in 0..n {
+            let open = &mut wall_open[3 * i..3 * i + 3];
+            if !needs_wall_tests(&c, &x[i], open.iter().any(|&o| o != 0)) {
+                continue;
+            }
+            let ball = at.ball(i);
+            for (wi, open) in open.iter_mut().enumerate() {
+                let hist = &mut wall_history[3 * i + wi];
+                let Some((touching, touch)) = wall_touch(&c, &ball, wi, open, hist, wall_events).map_err(|f| f.lane)? else { continue };
+                let (law, extras, released) = wall_law(&c, &ball, wi, touching, &touch, hist);
+                scatter_wall(i, touching, &touch, &law, &extras, &mut to);
+                if !L::CONSTANT_SHEAR {
+                    add_where(&mut to.sums.energy[Term::ShearStiffness], touching, released);
+                }
+                let (dashpot_normal, dashpot_shear, rolling) = (law.dashpot_normal, law.dashpot_shear, extras.rolling);
+                walls.push(WallSlot { ball: i, wall: wi, mask: touching, touch, dashpot_normal, dashpot_shear, rolling });
+            }
         }
     }
 
@@ -634,34 +600,27 @@ fn step_group<W: Wide, L: LaneLaw>(
     let mid = MidStep { v: v_mid, w: w_mid, omega_bowl: Vector3::new(zero, zero, frame.spin), dt };
     for (mask, pc) in pair_contacts.iter() {
         let e = pair_dissipation(pc, &mid);
-        add_dissipation(&mut sums, *mask, e);
-        let e = e.map(arr);
-        let hist = &mut pair_history[pc.slot as usize];
-        for l in lanes_of(mask.bitmask()) {
-            hist[l].dissipated += e[0][l] + e[1][l] + e[2][l];
-        }
+        book_dissipation(&mut sums, *mask, &mut pair_history[pc.slot as usize], e);
     }
     for c in walls.iter() {
         let e = wall_dissipation(c.ball, &c.touch, &c.dashpot_normal, &c.dashpot_shear, &c.rolling, &mid);
-        add_dissipation(&mut sums, c.mask, e);
-        let e = e.map(arr);
-        let hist = &mut wall_history[3 * c.ball + c.wall];
-        for l in lanes_of(c.mask.bitmask()) {
-            hist[l].dissipated += e[0][l] + e[1][l] + e[2][l];
-        }
+        book_dissipation(&mut sums, c.mask, &mut wall_history[3 * c.ball + c.wall], e);
     }
 
     // Each lane's sums into its mill's ledger, its events into its statistics.
-    let (energy, strain) = (sums.energy.0.map(arr), arr(sums.strain));
+    let lane_sums = split_sums(&sums);
     for (l, mill) in mills.iter_mut().enumerate() {
-        let ledger = &mut mill.ledger;
-        for term in Term::ALL {
-            ledger.terms[term] += energy[term as usize][l];
-        }
-        ledger.strain = strain[l];
+        book_step(&mut mill.ledger, &lane_sums[l]);
         pair_events[l].iter().chain(wall_events[l].iter()).for_each(|e| mill.impacts.record(*e));
     }
     Ok(())
+}
+
+/// A group's step sums as each lane's own.
+#[inline(always)]
+fn split_sums<W: Wide>(sums: &StepSums<W>) -> [StepSums; LANES] {
+    let (energy, strain) = (sums.energy.0.map(arr), arr(sums.strain));
+    std::array::from_fn(|l| StepSums { energy: Terms(std::array::from_fn(|k| energy[k][l])), strain: strain[l], max_speed: 0.0 })
 }
 
 /// The group of `mills` in lane type `W`: made, stepped `n_steps` times (sampling every
@@ -792,6 +751,7 @@ mod tests {
     use super::*;
     use crate::config::{CoulombNormal, DashpotMode, ShearHistory};
     use crate::contact::{ContactForces, HertzMindlinLaw, HertzSpring, LinearContactLaw, MindlinShear, StiffnessDashpots};
+    use crate::contact::{LawIn, StiffnessChange};
     use crate::math::SplitMix64;
 
     /// The bits of every output of a law's step.
@@ -943,7 +903,7 @@ mod tests {
             let mut one = shears[l];
             let mut one_change = StiffnessChange::at(compliances[l]);
             let (overlap, n, v) = args[l];
-            let single = crate::contact::Law::apply_tracked(&laws[l], &mut one, &mut one_change, overlap, &n, &v, dt);
+            let single = crate::contact::LawIn::<f64>::apply_tracked(&laws[l], &mut one, &mut one_change, overlap, &n, &v, dt);
             assert_eq!(lane_bits(&o, &shear, l), bits(&single, &one), "{what} lane {l}");
             let lane_change = [change.compliance.extract(l), change.energy.extract(l)].map(f64::to_bits);
             assert_eq!(lane_change, [one_change.compliance, one_change.energy].map(f64::to_bits), "{what} lane {l}: k_t change");

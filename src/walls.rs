@@ -94,14 +94,20 @@ impl Bowl {
     /// tests with the same expressions, without the normals. The step skips balls far from all
     /// walls with it (most of the charge at any instant).
     #[inline(always)]
-    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub fn may_touch(&self, x: &Vec3, r: f64, bowl: &BowlState) -> bool {
-        let px = x.x - bowl.centre.x;
-        let py = x.y - bowl.centre.y;
-        let reach = self.radius - r;
-        let rel_z = x.z - bowl.centre.z;
+        self.may_touch_lanes(x, r, &bowl.centre)
+    }
+
+    /// [`Bowl::may_touch`] lane by lane (the bowl centre `centre` per lane): the lanes where the
+    /// ball may touch a wall. Every step driver's pre-test.
+    #[inline(always)]
+    pub fn may_touch_lanes<T: Lane>(&self, x: &Vector3<T>, r: T, centre: &Vector3<T>) -> T::SimdBool {
+        let px = x.x - centre.x;
+        let py = x.y - centre.y;
+        let reach = T::splat(self.radius) - r;
+        let rel_z = x.z - centre.z;
         // Negated forms, so that a NaN position counts as touching, as in `contact`.
-        !(px * px + py * py <= reach * reach) | !(rel_z >= r) | !(self.height - rel_z >= r)
+        !(px * px + py * py).simd_le(reach * reach) | !rel_z.simd_ge(r) | !(T::splat(self.height) - rel_z).simd_ge(r)
     }
 }
 

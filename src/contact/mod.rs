@@ -130,16 +130,10 @@ impl<N, D, S> ContactLaw<N, D, S> {
     }
 }
 
-/// What the step needs of a contact law (one mill, f64): the law's
-/// [`ContactLaw::apply_tracked`], and whether its k_t is constant.
-pub trait Law: Copy + Send + Sync + std::fmt::Debug {
-    /// Whether the law's tangential stiffness is constant ([`ShearSpring::CONSTANT`]): then
-    /// the step carries no compliance and books no [`crate::energy::Term::ShearStiffness`]
-    /// (its code is compiled out).
-    const CONSTANT_SHEAR: bool;
-    /// Advance one contact by one step (see [`ContactLaw::apply_tracked`]).
-    fn apply_tracked(&self, shear: &mut Vec3, change: &mut StiffnessChange, overlap: f64, n: &Vec3, v_rel: &Vec3, dt: f64)
-    -> ContactForces;
+/// What the step needs of a contact law of one mill: the law over f64 ([`LawIn`]`<f64>`, which
+/// every step driver calls: serial, threaded and, gathered over lanes, the lanes'), and what a
+/// contact restored from a state without a compliance carries.
+pub trait Law: LawIn<f64> + Send + Sync + std::fmt::Debug {
     /// The compliance 1/k_t [m/N] at `overlap` (0 for a constant k_t): what a contact restored
     /// from a state without it carries ([`crate::impacts::ContactHistory::shear_compliance`]).
     fn shear_compliance(&self, overlap: f64) -> f64;
@@ -151,29 +145,17 @@ where
     D: Damping<f64> + Send + Sync + std::fmt::Debug,
     S: ShearSpring<f64> + Send + Sync + std::fmt::Debug,
 {
-    const CONSTANT_SHEAR: bool = S::CONSTANT;
-
-    #[inline(always)]
-    fn apply_tracked(
-        &self,
-        shear: &mut Vec3,
-        change: &mut StiffnessChange,
-        overlap: f64,
-        n: &Vec3,
-        v_rel: &Vec3,
-        dt: f64,
-    ) -> ContactForces {
-        ContactLaw::apply_tracked(self, shear, change, overlap, n, v_rel, dt)
-    }
-
     fn shear_compliance(&self, overlap: f64) -> f64 {
         if S::CONSTANT { 0.0 } else { 1.0 / self.tangential.stiffness(overlap) }
     }
 }
 
-/// A contact law over lanes (`W` one value per lane, or f64): what the lanes' step needs of it.
+/// A contact law over the step's number type (`W` = f64 for one mill, or one value per lane):
+/// what every step driver needs of it.
 pub trait LawIn<W: Lane>: Copy {
-    /// As [`Law::CONSTANT_SHEAR`].
+    /// Whether the law's tangential stiffness is constant ([`ShearSpring::CONSTANT`]): then
+    /// the step carries no compliance and books no [`crate::energy::Term::ShearStiffness`]
+    /// (its code is compiled out).
     const CONSTANT_SHEAR: bool;
     /// Advance one contact by one step in every lane (see [`ContactLaw::apply_tracked`]).
     fn apply_tracked(

@@ -153,9 +153,7 @@ impl Mill {
         };
         let sums = crate::step::step(params, balls, &mut self.workspace, self.pool.as_deref(), chunks)
             .map_err(|(ball, what)| self.unstable(ball, what))?;
-        let l = &mut self.ledger;
-        l.terms += sums.energy;
-        l.strain = sums.strain;
+        crate::step::book_step(&mut self.ledger, &sums);
         self.neighbors.drifted(sums.max_speed, dt);
         self.step_index += 1;
         Ok(())

@@ -23,6 +23,7 @@
 //! energy booking.
 
 mod balls;
+mod contacts;
 mod pairs;
 mod phased;
 mod sums;
@@ -31,23 +32,24 @@ mod tests;
 mod walls;
 
 pub(crate) use balls::{BallRun, BodyParams, BodyScratch, advance_balls};
-pub(crate) use pairs::{PairContact, pair_dissipation, pair_geometry, pair_record, scatter_pair};
-pub(crate) use sums::{BallTerms, Scatter, StepSums, add_ball_energy, add_dissipation, add_where};
-pub(crate) use walls::{WallExtras, WallTouch, scatter_wall, wall_dissipation, wall_extras, wall_geometry};
+pub(crate) use contacts::{Contacts, Failure, History, Start, book_dissipation, end_contact, start_contact};
+pub(crate) use pairs::{PairContact, pair_contact, pair_dissipation, scatter_pair};
+pub(crate) use sums::{BallTerms, Scatter, StepSums, add_ball_energy, add_where, book_step};
+pub(crate) use walls::{WallTouch, needs_wall_tests, scatter_wall, wall_dissipation, wall_law, wall_touch};
 
 use crate::contact::{ContactForces, Lane, Law, LinearContactLaw, PairLaws, StiffnessChange, rolling_torque, splat};
 use crate::energy::Term;
-use crate::impacts::{ContactHistory, ContactKind, ImpactEvent, ImpactStats};
+use crate::impacts::{ContactHistory, ImpactEvent, ImpactStats};
 use crate::kinematics::BowlState;
 use crate::math::Vec3;
 use crate::neighbors::NeighborList;
-use crate::walls::{Bowl, Wall};
+use crate::walls::Bowl;
+use contacts::{Ball, WallBit};
 use nalgebra::Vector3;
-use pairs::pair_contact;
 use phased::step_phased;
 use simba::simd::SimdBool;
 use sums::add_ball_terms;
-use walls::{WallContactOut, needs_wall_tests, wall_finish, wall_touch};
+use walls::{WallContactOut, WallExtras, wall_extras};
 
 /// The settings of one step.
 #[derive(Clone, Copy, Debug)]
@@ -71,12 +73,6 @@ pub(crate) struct StepParams<L = LinearContactLaw> {
 }
 
 impl<L> StepParams<L> {
-    /// The law of a ball's contact with wall `wi` (an index into [`WALLS`]).
-    #[inline(always)]
-    pub fn wall_law(&self, wi: usize) -> &L {
-        if wi == Wall::Lid as usize { &self.laws.ball_lid } else { &self.laws.ball_wall }
-    }
-
     /// Whether air drag or charge damping act on the balls (the one place this is decided).
     #[inline(always)]
     pub fn has_body_forces(&self) -> bool {
@@ -180,7 +176,7 @@ pub(crate) struct Workspace {
     body: BodyScratch,
     body_chunks: Vec<BodyScratch>,
     /// Serial path: the wall contacts of the step ((ball, wall), geometry), their shear springs,
-    /// their contact-law results and the extras of [`wall_finish`].
+    /// their contact-law results and the extras of [`wall_extras`].
     touches: Vec<((u32, u32), WallTouch)>,
     shears: Vec<Vec3>,
     /// Serial path, laws whose k_t follows the overlap only: the wall contacts' compliance in,
@@ -223,16 +219,6 @@ impl Workspace {
     }
 }
 
-/// What every contact of a step reads: the step's settings and the balls' positions,
-/// velocities and spins at its start.
-#[derive(Clone, Copy)]
-pub(super) struct Inputs<'a, L> {
-    pub p: &'a StepParams<L>,
-    pub x: &'a [Vec3],
-    pub v: &'a [Vec3],
-    pub w: &'a [Vec3],
-}
-
 /// What a contact's dissipation is taken at (`T` = f64, or one mill per lane): the balls'
 /// mid-step velocities and spins, the bowl's spin vector (about z) and the step dt.
 #[derive(Clone, Copy)]
@@ -254,27 +240,6 @@ pub(crate) struct Balls<'a> {
     /// so that balls away from the walls cost one byte here instead of three histories).
     pub wall_open: &'a mut [u8],
     pub impacts: &'a mut ImpactStats,
-}
-
-pub(crate) fn start_contact(hist: &mut ContactHistory, t: f64, approach_speed: f64) {
-    *hist = ContactHistory { active: true, t_start: t, approach_speed, ..ContactHistory::default() };
-}
-
-/// End a contact: its impact event (if it began and ended while milling), history cleared.
-pub(crate) fn end_contact(events: &mut Vec<ImpactEvent>, hist: &mut ContactHistory, kind: ContactKind, t: f64, reduced_mass: f64) {
-    if t >= 0.0 && hist.t_start >= 0.0 {
-        let v = hist.approach_speed.max(0.0);
-        events.push(ImpactEvent {
-            kind,
-            t_start: hist.t_start,
-            duration: t - hist.t_start,
-            approach_speed: v,
-            impact_energy: 0.5 * reduced_mass * v * v,
-            peak_force: hist.peak_force,
-            dissipated: hist.dissipated,
-        });
-    }
-    *hist = ContactHistory::default();
 }
 
 /// a × b, the operations of nalgebra's `cross` in its order (so the bits are its own), forced
@@ -331,15 +296,16 @@ pub fn uses_avx2() -> bool {
 fn step_fused<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     let Balls { x, v, w, neighbors, wall_history, wall_open, impacts } = s;
     let s = Balls { x, v, w, neighbors, wall_history: &mut *wall_history, wall_open, impacts };
+    let c = Contacts::of(p);
     #[cfg(target_arch = "x86_64")]
     let mut sums = if uses_avx2() {
         // SAFETY: the CPU supports AVX2, checked just above.
-        unsafe { step_fused_avx2(p, s, ws) }?
+        unsafe { step_fused_avx2(p, &c, s, ws) }?
     } else {
-        fused_loop(p, s, ws)?
+        fused_loop(p, &c, s, ws)?
     };
     #[cfg(not(target_arch = "x86_64"))]
-    let mut sums = fused_loop(p, s, ws)?;
+    let mut sums = fused_loop(p, &c, s, ws)?;
     if !L::CONSTANT_SHEAR {
         keep_wall_changes(&ws.touches, &ws.changes, wall_history, &mut sums.energy[Term::ShearStiffness]);
     }
@@ -360,20 +326,25 @@ fn keep_wall_changes(
     released: &mut f64,
 ) {
     for (((i, wi), _), change) in touches.iter().zip(changes) {
-        wall_history[3 * *i as usize + *wi as usize].shear_compliance = change.compliance;
+        wall_history[3 * *i as usize + *wi as usize].keep_compliance(1, change.compliance);
         *released += change.energy;
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn step_fused_avx2<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
-    fused_loop(p, s, ws)
+fn step_fused_avx2<L: Law>(
+    p: &StepParams<L>,
+    c: &Contacts<'_, f64, L>,
+    s: Balls<'_>,
+    ws: &mut Workspace,
+) -> Result<StepSums, (usize, String)> {
+    fused_loop(p, c, s, ws)
 }
 
 /// The plain loop: contacts scatter into per-ball force and torque sums as they are found.
 #[inline(always)]
-fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+fn fused_loop<L: Law>(p: &StepParams<L>, c: &Contacts<'_, f64, L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
     let n = s.x.len();
     let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, changes, laws, extras, terms, .. } = ws;
     touches.clear();
@@ -390,35 +361,44 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
     torque.resize(n, Vec3::zeros());
     v_mid.resize(n, Vec3::zeros());
     w_mid.resize(n, Vec3::zeros());
-    let mu_r = p.rolling_friction;
     let mut sums = StepSums::default();
     {
         let (x, v, w): (&[Vec3], &[Vec3], &[Vec3]) = (s.x, s.v, s.w);
-        let inputs = Inputs { p, x, v, w };
-        let mut to = Scatter { force, torque, rolling: mu_r > 0.0, sums: &mut sums };
+        let at = Start { x, v, w };
+        let mut to = Scatter { force, torque, rolling: c.rolling.on, sums: &mut sums };
         let list = &mut *s.neighbors;
         for (k, (slot, hist)) in list.pairs.iter_mut().zip(list.histories.iter_mut()).enumerate() {
-            let released = &mut to.sums.energy[Term::ShearStiffness];
-            let Some(pc) = pair_contact(&inputs, slot, hist, k, &mut serial.events, released)? else { continue };
+            let (i, j) = (slot.i as usize, slot.j as usize);
+            let found = pair_contact(c, &at, k, i, j, &mut slot.active, hist, &mut serial.events).map_err(Failure::of_mill)?;
+            // One mill: a contact found touches (its mask is true).
+            let Some((_, pc, released)) = found else { continue };
             scatter_pair(&pc, true, &mut to);
+            if !L::CONSTANT_SHEAR {
+                to.sums.energy[Term::ShearStiffness] += released;
+            }
             serial.contacts.push(pc);
         }
-        let balls = s.wall_history[..3 * n].as_chunks_mut::<3>().0.iter_mut().zip(&mut s.wall_open[..n]).zip(x);
-        for (i, ((hists, open), xi)) in balls.enumerate() {
-            if !needs_wall_tests(p, xi, *open) {
+        // The wall contacts in three passes over the same parts as the other drivers'
+        // [`wall_law`]: all of the step's touches, then the contact law over them in one loop
+        // without branches between contacts (which keeps several in flight at once), then
+        // each contact's history, extras and scatter in order.
+        let balls = s.wall_history[..3 * n].as_chunks_mut::<3>().0.iter_mut().zip(&mut s.wall_open[..n]).zip(x.iter().zip(v).zip(w));
+        for (i, ((hists, open), ((x, v), w))) in balls.enumerate() {
+            if !needs_wall_tests(c, x, *open != 0) {
                 continue;
             }
+            let ball = Ball { i, x, v, w };
             for (wi, hist) in hists.iter_mut().enumerate() {
-                let Some(t) = wall_touch(&inputs, i, wi, hist, open, wall_events)? else { continue };
+                let found =
+                    wall_touch(c, &ball, wi, &mut WallBit { flags: open, wall: wi }, hist, wall_events).map_err(Failure::of_mill)?;
+                let Some((_, t)) = found else { continue };
                 touches.push(((i as u32, wi as u32), t));
-                shears.push(hist.shear);
+                shears.push(History::<f64>::shear(hist));
                 if !L::CONSTANT_SHEAR {
-                    changes.push(StiffnessChange::at(hist.shear_compliance));
+                    changes.push(StiffnessChange::at(hist.compliance()));
                 }
             }
         }
-        // The contact law over all wall contacts of the step in one loop without branches
-        // between contacts, which keeps several in flight at once; then the contacts in order.
         laws.clear();
         laws.extend(touches.iter().zip(shears.iter_mut()).enumerate().map(|(k, (((_, wi), t), shear))| {
             // A k_t that follows the overlap takes the contact's compliance along (its new one
@@ -426,14 +406,13 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
             // `keep_wall_changes`).
             let mut unused = StiffnessChange::default();
             let change = if L::CONSTANT_SHEAR { &mut unused } else { &mut changes[k] };
-            p.wall_law(*wi as usize).apply_tracked(shear, change, t.overlap, &t.normal, &t.v_rel, p.dt)
+            c.wall_law(*wi as usize).apply_tracked(shear, change, t.overlap, &t.normal, &t.v_rel, c.dt)
         }));
         extras.clear();
         for ((((i, wi), t), shear), o) in touches.iter().zip(shears.iter()).zip(laws.iter()) {
             let (i, wi) = (*i as usize, *wi as usize);
-            let hist = &mut s.wall_history[3 * i + wi];
-            hist.shear = *shear;
-            let e = wall_finish(&inputs, i, t, o, hist);
+            s.wall_history[3 * i + wi].keep(1, shear, o);
+            let e = wall_extras(c, &w[i], t, o);
             scatter_wall(i, true, t, o, &e, &mut to);
             extras.push(e);
         }
@@ -444,19 +423,13 @@ fn fused_loop<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
     add_ball_terms(p, terms, &mut sums);
     let mid = MidStep { v: v_mid, w: w_mid, omega_bowl: Vec3::new(0.0, 0.0, p.bowl.spin), dt: p.dt };
     for pc in &serial.contacts {
-        let [e_n, e_s, e_r] = pair_dissipation(pc, &mid);
-        sums.energy[Term::ViscousNormal] += e_n;
-        sums.energy[Term::ViscousShear] += e_s;
-        sums.energy[Term::Rolling] += e_r;
-        s.neighbors.histories[pc.slot as usize].dissipated += e_n + e_s + e_r;
+        let e = pair_dissipation(pc, &mid);
+        book_dissipation(&mut sums, true, &mut s.neighbors.histories[pc.slot as usize], e);
     }
     for ((((i, wi), t), o), e) in touches.iter().zip(laws.iter()).zip(extras.iter()) {
         let (i, wi) = (*i as usize, *wi as usize);
-        let [e_n, e_s, e_r] = wall_dissipation(i, t, &o.dashpot_normal, &o.dashpot_shear, &e.rolling, &mid);
-        sums.energy[Term::ViscousNormal] += e_n;
-        sums.energy[Term::ViscousShear] += e_s;
-        sums.energy[Term::Rolling] += e_r;
-        s.wall_history[3 * i + wi].dissipated += e_n + e_s + e_r;
+        let e = wall_dissipation(i, t, &o.dashpot_normal, &o.dashpot_shear, &e.rolling, &mid);
+        book_dissipation(&mut sums, true, &mut s.wall_history[3 * i + wi], e);
     }
     serial.events.iter().chain(wall_events.iter()).for_each(|e| s.impacts.record(*e));
     Ok(sums)

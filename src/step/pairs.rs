@@ -3,12 +3,12 @@
 //! sums and its dissipation at the mid-step velocities (over f64, and over lanes for
 //! `crate::lanes`).
 
+use super::contacts::{Contacts, Failure, History, Open, Start, contact_law, end_untouched, first_lane, start_touching};
 use super::sums::{Scatter, add_where, add3_where, sub3_where};
-use super::{Inputs, MidStep, Rolling, cross, end_contact, start_contact};
-use crate::contact::{ContactForces, Lane, Law, StiffnessChange, splat};
+use super::{MidStep, Rolling, cross};
+use crate::contact::{ContactForces, Lane, LawIn, splat};
 use crate::energy::Term;
-use crate::impacts::{ContactHistory, ContactKind, ImpactEvent};
-use crate::neighbors::PairSlot;
+use crate::impacts::ContactKind;
 use nalgebra::Vector3;
 use simba::simd::SimdBool;
 
@@ -64,56 +64,36 @@ pub(crate) fn pair_geometry<T: Lane>(
     PairTouch { normal: nrm, overlap, dist, lever_a, lever_b, v_rel }
 }
 
-/// A listed pair up to the contact law: ends a finished contact (its event), starts a new one,
-/// and returns the geometry, or `None` when the balls do not touch.
+/// A listed pair (balls i < j) up to the contact law: the contacts of the lanes where its balls
+/// no longer touch end, those where they touch now start (after the overlap check); the lanes
+/// that touch and the geometry, or `None` when none does.
 #[inline(always)]
-fn pair_touch<L: Law>(
-    c: &Inputs<'_, L>,
-    slot: &mut PairSlot,
-    hist: &mut ContactHistory,
-    events: &mut Vec<ImpactEvent>,
-) -> Result<Option<PairTouch>, (usize, String)> {
-    let Inputs { p, x, v, w } = *c;
-    let r = p.radius;
-    let contact_distance = 2.0 * r;
-    let (i, j) = (slot.i as usize, slot.j as usize);
-    let d = x[j] - x[i];
+fn pair_touch<T: Lane, L, H: History<T>>(
+    c: &Contacts<'_, T, L>,
+    at: &Start<'_, T>,
+    i: usize,
+    j: usize,
+    open: &mut impl Open,
+    hist: &mut H,
+    events: &mut H::Events,
+) -> Result<Option<(T::SimdBool, PairTouch<T>)>, Failure> {
+    let d = at.x[j] - at.x[i];
     let dist2 = d.norm_squared();
-    if dist2 >= contact_distance * contact_distance {
-        // The history is read only here and for touching pairs: far pairs cost 12 bytes.
-        if slot.active {
-            end_contact(events, hist, ContactKind::BallBall, p.t, 0.5 * p.mass);
-            slot.active = false;
-        }
+    // Negated, so that a NaN distance counts as touching. The history is read only here and
+    // for touching pairs: far pairs cost their slot.
+    let touching = !dist2.simd_ge(c.contact2);
+    let Some(open_bits) = end_untouched(touching, open, hist, events, ContactKind::BallBall, c.t, 0.5 * c.mass) else {
         return Ok(None);
+    };
+    let touch = pair_geometry(c.r, d, dist2, &at.v[i], &at.w[i], &at.v[j], &at.w[j]);
+    let bad = (touch.overlap.simd_gt(c.max_overlap) | touch.dist.simd_eq(T::zero())) & touching;
+    if bad.any() {
+        let lane = first_lane(bad.bitmask());
+        let overlap = touch.overlap.extract(lane);
+        return Err(Failure { lane, ball: i, what: format!("ball-ball overlap {overlap:.3e} m with ball {j}") });
     }
-    let touch = pair_geometry(r, d, dist2, &v[i], &w[i], &v[j], &w[j]);
-    let overlap = touch.overlap;
-    if overlap > p.max_overlap || touch.dist == 0.0 {
-        return Err((i, format!("ball-ball overlap {overlap:.3e} m with ball {j}")));
-    }
-    if !hist.active {
-        start_contact(hist, p.t, touch.v_rel.dot(&touch.normal));
-        slot.active = true;
-    }
-    Ok(Some(touch))
-}
-
-/// A ball-ball contact after the contact law `o`: its history, the rolling torque, and the
-/// record of the step.
-#[inline(always)]
-fn pair_finish<L: Law>(
-    c: &Inputs<'_, L>,
-    slot: &PairSlot,
-    k: usize,
-    t: &PairTouch,
-    o: &ContactForces,
-    hist: &mut ContactHistory,
-) -> PairContact {
-    let (i, j) = (slot.i as usize, slot.j as usize);
-    hist.peak_force = hist.peak_force.max(o.normal_total);
-    hist.dissipated += o.friction;
-    pair_record(&c.p.rolling(), k, i, j, t, o, c.w)
+    start_touching(touching, open_bits, open, hist, c.t, touch.v_rel.dot(&touch.normal));
+    Ok(Some((touching, touch)))
 }
 
 /// The record of ball-ball contact `slot` (balls `a` < `b`, spins `w` of all balls) after the
@@ -145,29 +125,24 @@ pub(crate) fn pair_record<T: Lane>(
     }
 }
 
-/// One listed pair in one step: its contact, or `None` when the balls do not touch. What the
-/// change of its k_t released ([`Term::ShearStiffness`]) is added to `released`, which a law of
-/// constant k_t leaves alone (and computes nothing for).
+/// One listed pair (pair slot `k`, balls i < j) in one step, in every driver: the lanes where
+/// its balls touch, its contact and what the change of its k_t released
+/// ([`Term::ShearStiffness`]; 0, and not computed, for a law of constant k_t), or `None` when
+/// they touch in no lane.
 #[inline(always)]
-pub(super) fn pair_contact<L: Law>(
-    c: &Inputs<'_, L>,
-    slot: &mut PairSlot,
-    hist: &mut ContactHistory,
+pub(crate) fn pair_contact<T: Lane, L: LawIn<T>, H: History<T>>(
+    c: &Contacts<'_, T, L>,
+    at: &Start<'_, T>,
     k: usize,
-    events: &mut Vec<ImpactEvent>,
-    released: &mut f64,
-) -> Result<Option<PairContact>, (usize, String)> {
-    let p = c.p;
-    let Some(t) = pair_touch(c, slot, hist, events)? else { return Ok(None) };
-    if L::CONSTANT_SHEAR {
-        let o = p.laws.ball_ball.apply_tracked(&mut hist.shear, &mut StiffnessChange::default(), t.overlap, &t.normal, &t.v_rel, p.dt);
-        return Ok(Some(pair_finish(c, slot, k, &t, &o, hist)));
-    }
-    let mut change = StiffnessChange::at(hist.shear_compliance);
-    let o = p.laws.ball_ball.apply_tracked(&mut hist.shear, &mut change, t.overlap, &t.normal, &t.v_rel, p.dt);
-    hist.shear_compliance = change.compliance;
-    *released += change.energy;
-    Ok(Some(pair_finish(c, slot, k, &t, &o, hist)))
+    i: usize,
+    j: usize,
+    open: &mut impl Open,
+    hist: &mut H,
+    events: &mut H::Events,
+) -> Result<Option<(T::SimdBool, PairContact<T>, T)>, Failure> {
+    let Some((touching, t)) = pair_touch(c, at, i, j, open, hist, events)? else { return Ok(None) };
+    let (o, released) = contact_law(&c.laws.ball_ball, touching.bitmask(), hist, t.overlap, &t.normal, &t.v_rel, c.dt);
+    Ok(Some((touching, pair_record(&c.rolling, k, i, j, &t, &o, at.w), released)))
 }
 
 /// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain

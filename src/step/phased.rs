@@ -2,9 +2,10 @@
 //! balls, the sums taken serially in the plain loop's order, so that its result is the fused
 //! loop's bit for bit.
 
-use super::sums::{BallTerms, Scatter, StepSums, add_ball_terms};
-use super::walls::{WallContactOut, needs_wall_tests, wall_contact, wall_dissipation};
-use super::{BallRun, Balls, BodyParams, Chunk, Inputs, MidStep, NOT_FINITE, PairContact, StepParams, Workspace, advance_balls};
+use super::contacts::{Contacts, Failure, History, Start, WallBit};
+use super::sums::{BallTerms, Scatter, StepSums, add_ball_terms, add_dissipation};
+use super::walls::{WallContactOut, needs_wall_tests, wall_dissipation, wall_law, wall_touch};
+use super::{BallRun, Balls, BodyParams, Chunk, MidStep, NOT_FINITE, PairContact, StepParams, Workspace, advance_balls};
 use super::{pair_contact, pair_dissipation, scatter_pair, scatter_wall};
 use crate::contact::Law;
 use crate::energy::Term;
@@ -51,8 +52,8 @@ pub(super) fn step_phased<L: Law>(
     v_mid.resize(n, Vec3::zeros());
     w_mid.resize(n, Vec3::zeros());
     let (x, v, w): (&[Vec3], &[Vec3], &[Vec3]) = (s.x, s.v, s.w);
-    let inputs = Inputs { p, x, v, w };
-    let mu_r = p.rolling_friction;
+    let cx = Contacts::of(p);
+    let at = Start { x, v, w };
 
     // 1. Ball-ball contacts.
     let list = &mut *s.neighbors;
@@ -62,8 +63,9 @@ pub(super) fn step_phased<L: Law>(
         let base = c * pair_len;
         out.fill(|contacts, stiffness, events| {
             for (k, (slot, hist)) in slots.iter_mut().zip(hists.iter_mut()).enumerate() {
-                let mut released = 0.0;
-                if let Some(pc) = pair_contact(&inputs, slot, hist, base + k, events, &mut released)? {
+                let (i, j) = (slot.i as usize, slot.j as usize);
+                let found = pair_contact(&cx, &at, base + k, i, j, &mut slot.active, hist, events).map_err(Failure::of_mill)?;
+                if let Some((_, pc, released)) = found {
                     contacts.push(pc);
                     if !L::CONSTANT_SHEAR {
                         stiffness.push(released);
@@ -82,12 +84,17 @@ pub(super) fn step_phased<L: Law>(
         let base = c * ball_len;
         out.fill(|contacts, stiffness, events| {
             for (k, (hists, open)) in hists.as_chunks_mut::<3>().0.iter_mut().zip(open.iter_mut()).enumerate() {
-                if !needs_wall_tests(p, &x[base + k], *open) {
+                let i = base + k;
+                if !needs_wall_tests(&cx, &x[i], *open != 0) {
                     continue;
                 }
+                let ball = at.ball(i);
                 for (wi, hist) in hists.iter_mut().enumerate() {
-                    if let Some((wc, released)) = wall_contact(&inputs, base + k, wi, hist, open, events)? {
-                        contacts.push(wc);
+                    let found =
+                        wall_touch(&cx, &ball, wi, &mut WallBit { flags: open, wall: wi }, hist, events).map_err(Failure::of_mill)?;
+                    if let Some((touching, touch)) = found {
+                        let (law, extras, released) = wall_law(&cx, &ball, wi, touching, &touch, hist);
+                        contacts.push(WallContactOut { ball: i as u32, wall: wi as u32, touch, law, extras, dissipation: [0.0; 3] });
                         if !L::CONSTANT_SHEAR {
                             stiffness.push(released);
                         }
@@ -106,7 +113,7 @@ pub(super) fn step_phased<L: Law>(
     force.resize(n, Vec3::new(0.0, 0.0, -p.mass * p.gravity));
     torque.clear();
     torque.resize(n, Vec3::zeros());
-    let mut to = Scatter { force, torque, rolling: mu_r > 0.0, sums: &mut sums };
+    let mut to = Scatter { force, torque, rolling: cx.rolling.on, sums: &mut sums };
     for pc in pair_chunks.iter().flat_map(|c| &c.contacts) {
         scatter_pair(pc, true, &mut to);
     }
@@ -158,8 +165,7 @@ pub(super) fn step_phased<L: Law>(
         let base = c * pair_len;
         for pc in out.contacts.iter_mut() {
             pc.dissipation = pair_dissipation(pc, &mid);
-            let [e_n, e_s, e_r] = pc.dissipation;
-            hists[pc.slot as usize - base].dissipated += e_n + e_s + e_r;
+            hists[pc.slot as usize - base].add_dissipated(1, pc.dissipation);
         }
     });
     let views = s.wall_history.chunks_mut(3 * ball_len).zip(wall_chunks.iter_mut());
@@ -168,23 +174,17 @@ pub(super) fn step_phased<L: Law>(
         for wc in out.contacts.iter_mut() {
             wc.dissipation =
                 wall_dissipation(wc.ball as usize, &wc.touch, &wc.law.dashpot_normal, &wc.law.dashpot_shear, &wc.extras.rolling, &mid);
-            let [e_n, e_s, e_r] = wc.dissipation;
-            hists[3 * wc.ball as usize + wc.wall as usize - base].dissipated += e_n + e_s + e_r;
+            hists[3 * wc.ball as usize + wc.wall as usize - base].add_dissipated(1, wc.dissipation);
         }
     });
 
     // 6. The remaining sums, in the plain loop's order: balls, then pairs and walls; events likewise.
     add_ball_terms(p, terms, &mut sums);
-    let mut add_dissipation = |[e_n, e_s, e_r]: [f64; 3]| {
-        sums.energy[Term::ViscousNormal] += e_n;
-        sums.energy[Term::ViscousShear] += e_s;
-        sums.energy[Term::Rolling] += e_r;
-    };
     for chunk in pair_chunks.iter() {
-        chunk.contacts.iter().for_each(|pc| add_dissipation(pc.dissipation));
+        chunk.contacts.iter().for_each(|pc| add_dissipation(&mut sums, true, pc.dissipation));
     }
     for chunk in wall_chunks.iter() {
-        chunk.contacts.iter().for_each(|wc| add_dissipation(wc.dissipation));
+        chunk.contacts.iter().for_each(|wc| add_dissipation(&mut sums, true, wc.dissipation));
     }
     for chunk in pair_chunks.iter() {
         chunk.events.iter().for_each(|e| s.impacts.record(*e));

@@ -5,7 +5,7 @@
 
 use super::StepParams;
 use crate::contact::{Lane, Law};
-use crate::energy::{Term, Terms};
+use crate::energy::{EnergyLedger, Term, Terms};
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdValue};
 
@@ -97,4 +97,12 @@ pub(crate) fn add_dissipation<T: Lane>(sums: &mut StepSums<T>, mask: T::SimdBool
     add_where(&mut sums.energy[Term::ViscousNormal], mask, e_n);
     add_where(&mut sums.energy[Term::ViscousShear], mask, e_s);
     add_where(&mut sums.energy[Term::Rolling], mask, e_r);
+}
+
+/// A mill's step sums into its ledger: the step's inputs and sinks added, the strain energy
+/// now (every driver's last booking; a group in lanes books each lane's own sums).
+#[inline(always)]
+pub(crate) fn book_step(ledger: &mut EnergyLedger, sums: &StepSums) {
+    ledger.terms += sums.energy;
+    ledger.strain = sums.strain;
 }

@@ -3,19 +3,19 @@
 //! the scatter into the ball's sums and the dissipation at the mid-step velocities (over f64,
 //! and over lanes for `crate::lanes`). The bowl's shape itself is `crate::walls`.
 
+use super::contacts::{Ball, Contacts, Failure, History, Open, contact_law, end_untouched, first_lane, start_touching};
 use super::sums::{Scatter, add_where, add3_where};
-use super::{Inputs, MidStep, Rolling, StepParams, cross, end_contact, start_contact};
-use crate::contact::{ContactForces, Lane, Law, StiffnessChange, splat};
+use super::{MidStep, cross};
+use crate::contact::{ContactForces, Lane, LawIn, splat};
 use crate::energy::Term;
-use crate::impacts::{ContactHistory, ContactKind, ImpactEvent};
+use crate::impacts::ContactKind;
 use crate::kinematics::BowlFrame;
-use crate::math::Vec3;
 use crate::walls::{WALLS, WallContact};
 use nalgebra::Vector3;
 use simba::simd::SimdBool;
 
 /// A ball-wall contact active in this step (phased path): its geometry, the contact law's
-/// result, the extras of [`wall_finish`] and its dissipation.
+/// result, the extras of [`wall_extras`] and its dissipation.
 #[derive(Clone, Copy, Debug, Default)]
 pub(super) struct WallContactOut {
     pub(super) ball: u32,
@@ -34,11 +34,12 @@ pub(crate) struct WallExtras<T: Lane = f64> {
     pub rolling: Vector3<T>,
 }
 
-/// Whether ball `x` needs its wall tests this step: a wall contact of it is open (and must be
-/// seen to end), or it is close enough to touch a wall.
+/// Whether a ball at `x` needs its wall tests this step: a wall contact of it is open in some
+/// lane (`any_open`; it must be seen to end), or it is close enough to touch a wall in some lane
+/// ([`Bowl::may_touch_lanes`](crate::walls::Bowl::may_touch_lanes)).
 #[inline(always)]
-pub(super) fn needs_wall_tests<L: Law>(p: &StepParams<L>, x: &Vec3, open: u8) -> bool {
-    open != 0 || p.geometry.may_touch(x, p.radius, &p.bowl)
+pub(crate) fn needs_wall_tests<T: Lane, L>(c: &Contacts<'_, T, L>, x: &Vector3<T>, any_open: bool) -> bool {
+    any_open || c.geometry.may_touch_lanes(x, c.r, &c.frame.centre).any()
 }
 
 /// The geometry of a ball-wall contact before the contact law: where it acts and how fast the
@@ -74,79 +75,55 @@ pub(crate) fn wall_work<T: Lane>(t: &WallTouch<T>, o: &ContactForces<T>, dt: T) 
     o.force.dot(&t.wall_velocity) * dt
 }
 
-/// A ball-wall contact up to the contact law: ends a finished contact (its event), starts a
-/// new one, and returns the geometry, or `None` when the ball does not touch the wall.
+/// Ball `b` and wall `wi` up to the contact law: the contacts of the lanes where they no
+/// longer touch end, those where they touch now start (after the overlap check); the lanes that
+/// touch and the geometry, or `None` when none does.
 #[inline(always)]
-pub(super) fn wall_touch<L: Law>(
-    c: &Inputs<'_, L>,
-    i: usize,
+pub(crate) fn wall_touch<T: Lane, L, H: History<T>>(
+    c: &Contacts<'_, T, L>,
+    b: &Ball<'_, T>,
     wi: usize,
-    hist: &mut ContactHistory,
-    open: &mut u8,
-    events: &mut Vec<ImpactEvent>,
-) -> Result<Option<WallTouch>, (usize, String)> {
-    let Inputs { p, x, v, w } = *c;
-    let r = p.radius;
-    let bowl = &p.bowl;
+    open: &mut impl Open,
+    hist: &mut H,
+    events: &mut H::Events,
+) -> Result<Option<(T::SimdBool, WallTouch<T>)>, Failure> {
     let wall = WALLS[wi];
-    let Some(cw) = p.geometry.contact(wall, &x[i], r, bowl) else {
-        if *open & (1 << wi) != 0 {
-            end_contact(events, hist, ContactKind::BallWall, p.t, p.mass);
-            *open &= !(1 << wi);
-        }
-        return Ok(None);
-    };
-    if cw.overlap > p.max_overlap {
-        let overlap = cw.overlap;
-        return Err((i, format!("overlap {overlap:.3e} m with the {wall:?} wall")));
+    let (touching, cw) = c.geometry.contact_lanes(wall, b.x, c.r, &c.frame);
+    let Some(open_bits) = end_untouched(touching, open, hist, events, ContactKind::BallWall, c.t, c.mass) else { return Ok(None) };
+    let bad = cw.overlap.simd_gt(c.max_overlap) & touching;
+    if bad.any() {
+        let lane = first_lane(bad.bitmask());
+        let overlap = cw.overlap.extract(lane);
+        return Err(Failure { lane, ball: b.i, what: format!("overlap {overlap:.3e} m with the {wall:?} wall") });
     }
-    let touch = wall_geometry(&cw, r, &x[i], &v[i], &w[i], &bowl.frame());
-    if !hist.active {
-        start_contact(hist, p.t, touch.v_rel.dot(&cw.normal));
-        *open |= 1 << wi;
-    }
-    Ok(Some(touch))
+    let touch = wall_geometry(&cw, c.r, b.x, b.v, b.w, &c.frame);
+    start_touching(touching, open_bits, open, hist, c.t, touch.v_rel.dot(&cw.normal));
+    Ok(Some((touching, touch)))
 }
 
-/// A ball-wall contact after the contact law `o`: its history, the wall's work and the
-/// rolling torque.
+/// What a ball-wall contact adds to the contact law's result `o`: the wall's work, and the
+/// rolling torque on a ball of spin `w`.
 #[inline(always)]
-pub(super) fn wall_finish<L: Law>(c: &Inputs<'_, L>, i: usize, t: &WallTouch, o: &ContactForces, hist: &mut ContactHistory) -> WallExtras {
-    let Inputs { p, w, .. } = *c;
-    hist.peak_force = hist.peak_force.max(o.normal_total);
-    hist.dissipated += o.friction;
-    wall_extras(&p.rolling(), t, o, &w[i], p.bowl.spin)
+pub(crate) fn wall_extras<T: Lane, L>(c: &Contacts<'_, T, L>, w: &Vector3<T>, t: &WallTouch<T>, o: &ContactForces<T>) -> WallExtras<T> {
+    let (torque, rolling_work) = c.rolling.wall(o.normal_spring, w, c.frame.spin);
+    WallExtras { work: [wall_work(t, o, c.rolling.dt), rolling_work], rolling: torque }
 }
 
-/// What a ball-wall contact adds to the contact law's result `o` (over f64 or lanes): the
-/// wall's work, and the rolling torque on a ball of spin `w` in a bowl turning at `spin`.
+/// A ball-wall contact of one step after its geometry, in one go (the threaded and lanes
+/// drivers; the serial one runs the same parts over all of a step's wall contacts at once):
+/// the contact law on its history, the extras; and what the change of its k_t released
+/// ([`Term::ShearStiffness`]; 0, and not computed, for a law of constant k_t).
 #[inline(always)]
-pub(crate) fn wall_extras<T: Lane>(rolling: &Rolling<T>, t: &WallTouch<T>, o: &ContactForces<T>, w: &Vector3<T>, spin: T) -> WallExtras<T> {
-    let (torque, rolling_work) = rolling.wall(o.normal_spring, w, spin);
-    WallExtras { work: [wall_work(t, o, rolling.dt), rolling_work], rolling: torque }
-}
-
-/// One ball-wall contact of one step (phased path) and the energy the change of its k_t
-/// released ([`Term::ShearStiffness`]; 0, and not computed, for a law of constant k_t), or
-/// `None` when the ball does not touch the wall.
-#[inline(always)]
-pub(super) fn wall_contact<L: Law>(
-    c: &Inputs<'_, L>,
-    i: usize,
+pub(crate) fn wall_law<T: Lane, L: LawIn<T>, H: History<T>>(
+    c: &Contacts<'_, T, L>,
+    b: &Ball<'_, T>,
     wi: usize,
-    hist: &mut ContactHistory,
-    open: &mut u8,
-    events: &mut Vec<ImpactEvent>,
-) -> Result<Option<(WallContactOut, f64)>, (usize, String)> {
-    let p = c.p;
-    let Some(touch) = wall_touch(c, i, wi, hist, open, events)? else { return Ok(None) };
-    let mut change = StiffnessChange::at(if L::CONSTANT_SHEAR { 0.0 } else { hist.shear_compliance });
-    let law = p.wall_law(wi).apply_tracked(&mut hist.shear, &mut change, touch.overlap, &touch.normal, &touch.v_rel, p.dt);
-    if !L::CONSTANT_SHEAR {
-        hist.shear_compliance = change.compliance;
-    }
-    let extras = wall_finish(c, i, &touch, &law, hist);
-    Ok(Some((WallContactOut { ball: i as u32, wall: wi as u32, touch, law, extras, dissipation: [0.0; 3] }, change.energy)))
+    touching: T::SimdBool,
+    t: &WallTouch<T>,
+    hist: &mut H,
+) -> (ContactForces<T>, WallExtras<T>, T) {
+    let (o, released) = contact_law(c.wall_law(wi), touching.bitmask(), hist, t.overlap, &t.normal, &t.v_rel, c.dt);
+    (o, wall_extras(c, b.w, t, &o), released)
 }
 
 /// Add a ball-wall contact's force and torque to its ball's sums, and its slip and strain
