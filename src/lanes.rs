@@ -547,7 +547,7 @@ fn step_group<W: Wide, L: LaneLaw>(
     torque.resize(n, Vector3::zeros());
     let mut sums = StepSums::<W>::default();
     {
-        let (x, v, w): (&[Vector3<W>], &[Vector3<W>], &[Vector3<W>]) = (x, v, w);
+        let (x, v, w) = (&x[..], &v[..], &w[..]);
         let c = Contacts::new(&s.laws, s.rolling, frame, p0.geometry, (p0.radius, p0.mass, p0.max_overlap, t), dt);
         let at = Start { x, v, w };
         let mut to = Scatter { force, torque, rolling: s.rolling.on, sums: &mut sums };
@@ -557,7 +557,7 @@ fn step_group<W: Wide, L: LaneLaw>(
             let k = k as usize;
             let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
             let found = pair_contact(&c, &at, k, i, j, &mut pair_open[k], &mut pair_history[k], pair_events).map_err(|f| f.lane)?;
-            let Some((touching, pc, released)) = found else { continue };
+            let Some((touching, (pc, released))) = found else { continue };
             scatter_pair(&pc, touching, &mut to);
             if !L::CONSTANT_SHEAR {
                 add_where(&mut to.sums.energy[Term::ShearStiffness], touching, released);

@@ -127,6 +127,10 @@ impl Failure {
     }
 }
 
+/// What a contact stage returns: the lanes that touch and what it found, `None` when no lane
+/// touches, or why it failed.
+pub(crate) type Found<T, C> = Result<Option<(<T as simba::simd::SimdValue>::SimdBool, C)>, Failure>;
+
 /// The first lane set in `bits`.
 #[inline(always)]
 pub(crate) fn first_lane(bits: u64) -> usize {

@@ -371,7 +371,7 @@ fn fused_loop<L: Law>(p: &StepParams<L>, c: &Contacts<'_, f64, L>, s: Balls<'_>,
             let (i, j) = (slot.i as usize, slot.j as usize);
             let found = pair_contact(c, &at, k, i, j, &mut slot.active, hist, &mut serial.events).map_err(Failure::of_mill)?;
             // One mill: a contact found touches (its mask is true).
-            let Some((_, pc, released)) = found else { continue };
+            let Some((_, (pc, released))) = found else { continue };
             scatter_pair(&pc, true, &mut to);
             if !L::CONSTANT_SHEAR {
                 to.sums.energy[Term::ShearStiffness] += released;

@@ -3,7 +3,7 @@
 //! sums and its dissipation at the mid-step velocities (over f64, and over lanes for
 //! `crate::lanes`).
 
-use super::contacts::{Contacts, Failure, History, Open, Start, contact_law, end_untouched, first_lane, start_touching};
+use super::contacts::{Contacts, Failure, Found, History, Open, Start, contact_law, end_untouched, first_lane, start_touching};
 use super::sums::{Scatter, add_where, add3_where, sub3_where};
 use super::{MidStep, Rolling, cross};
 use crate::contact::{ContactForces, Lane, LawIn, splat};
@@ -76,7 +76,7 @@ fn pair_touch<T: Lane, L, H: History<T>>(
     open: &mut impl Open,
     hist: &mut H,
     events: &mut H::Events,
-) -> Result<Option<(T::SimdBool, PairTouch<T>)>, Failure> {
+) -> Found<T, PairTouch<T>> {
     let d = at.x[j] - at.x[i];
     let dist2 = d.norm_squared();
     // Negated, so that a NaN distance counts as touching. The history is read only here and
@@ -130,6 +130,7 @@ pub(crate) fn pair_record<T: Lane>(
 /// ([`Term::ShearStiffness`]; 0, and not computed, for a law of constant k_t), or `None` when
 /// they touch in no lane.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)] // the slot's parts: its index, balls, flags, history, events
 pub(crate) fn pair_contact<T: Lane, L: LawIn<T>, H: History<T>>(
     c: &Contacts<'_, T, L>,
     at: &Start<'_, T>,
@@ -139,10 +140,10 @@ pub(crate) fn pair_contact<T: Lane, L: LawIn<T>, H: History<T>>(
     open: &mut impl Open,
     hist: &mut H,
     events: &mut H::Events,
-) -> Result<Option<(T::SimdBool, PairContact<T>, T)>, Failure> {
+) -> Found<T, (PairContact<T>, T)> {
     let Some((touching, t)) = pair_touch(c, at, i, j, open, hist, events)? else { return Ok(None) };
     let (o, released) = contact_law(&c.laws.ball_ball, touching.bitmask(), hist, t.overlap, &t.normal, &t.v_rel, c.dt);
-    Ok(Some((touching, pair_record(&c.rolling, k, i, j, &t, &o, at.w), released)))
+    Ok(Some((touching, (pair_record(&c.rolling, k, i, j, &t, &o, at.w), released))))
 }
 
 /// Add a ball-ball contact's force and torques to its balls' sums, and its slip and strain

@@ -65,7 +65,7 @@ pub(super) fn step_phased<L: Law>(
             for (k, (slot, hist)) in slots.iter_mut().zip(hists.iter_mut()).enumerate() {
                 let (i, j) = (slot.i as usize, slot.j as usize);
                 let found = pair_contact(&cx, &at, base + k, i, j, &mut slot.active, hist, events).map_err(Failure::of_mill)?;
-                if let Some((_, pc, released)) = found {
+                if let Some((_, (pc, released))) = found {
                     contacts.push(pc);
                     if !L::CONSTANT_SHEAR {
                         stiffness.push(released);

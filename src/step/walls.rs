@@ -3,7 +3,7 @@
 //! the scatter into the ball's sums and the dissipation at the mid-step velocities (over f64,
 //! and over lanes for `crate::lanes`). The bowl's shape itself is `crate::walls`.
 
-use super::contacts::{Ball, Contacts, Failure, History, Open, contact_law, end_untouched, first_lane, start_touching};
+use super::contacts::{Ball, Contacts, Failure, Found, History, Open, contact_law, end_untouched, first_lane, start_touching};
 use super::sums::{Scatter, add_where, add3_where};
 use super::{MidStep, cross};
 use crate::contact::{ContactForces, Lane, LawIn, splat};
@@ -86,7 +86,7 @@ pub(crate) fn wall_touch<T: Lane, L, H: History<T>>(
     open: &mut impl Open,
     hist: &mut H,
     events: &mut H::Events,
-) -> Result<Option<(T::SimdBool, WallTouch<T>)>, Failure> {
+) -> Found<T, WallTouch<T>> {
     let wall = WALLS[wi];
     let (touching, cw) = c.geometry.contact_lanes(wall, b.x, c.r, &c.frame);
     let Some(open_bits) = end_untouched(touching, open, hist, events, ContactKind::BallWall, c.t, c.mass) else { return Ok(None) };
