@@ -10,8 +10,6 @@ fixture), so the model's design runs are made once.
 """
 
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -185,9 +183,26 @@ def test_chi_bar_square_reference_on_a_boundary():
                                            ("--max-effects", "0"), ("--model-error-pct", "nan"), ("--emulator", "kriging"),
                                            ("--direct-replicas", "0"), ("--direct-max-seeds", "0"), ("--waves", "-1"),
                                            ("--direct-seconds", "0"), ("--direct-seconds", "inf")])
-def test_loop_cli_refuses_bad_settings_before_running(option, value):
-    r = subprocess.run([sys.executable, "-m", "planetmill.cli", "loop", option, value], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and option in r.stderr and "Traceback" not in r.stderr, r.stderr
+def test_loop_cli_refuses_bad_settings_before_running(option, value, monkeypatch, capsys):
+    code, err = loop_cli_without_runs(["loop", option, value], monkeypatch, capsys)
+    assert code == 2 and option in err and "Traceback" not in err, err
+
+
+def loop_cli_without_runs(argv, monkeypatch, capsys):
+    """``planetmill`` ``argv`` in this process (a new interpreter a case costs seconds of imports),
+    with every run refused: (exit code, stderr). An exception the command does not turn into
+    its exit code fails the test, as a traceback would in a shell."""
+    from planetmill import cli, sweep
+
+    def no_run(*args, **kwargs):
+        raise AssertionError(f"{' '.join(argv)}: a run was started before the settings were refused")
+
+    monkeypatch.setattr(sweep, "run_sweep", no_run)
+    try:
+        code = cli.main(argv)
+    except SystemExit as e:  # argparse's own refusals
+        code = e.code
+    return code, capsys.readouterr().err
 
 
 @pytest.mark.slow

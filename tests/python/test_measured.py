@@ -1,7 +1,5 @@
 """Measured-data CSVs: the paper's default, every column, and one clear error per bad file."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -62,13 +60,15 @@ def test_missing_and_binary_files(tmp_path):
         load_measured(p)
 
 
-def test_loop_cli_exits_2_on_bad_data(tmp_path):
+def test_loop_cli_exits_2_on_bad_data(tmp_path, monkeypatch, capsys):
+    from test_loop import loop_cli_without_runs
+
     p = tmp_path / "bad.csv"
     p.write_text("speed_rpm,power_w\n200,80\n200,81\n")
-    r = subprocess.run([sys.executable, "-m", "planetmill.cli", "loop", "--measured", str(p)], capture_output=True, text=True)
-    assert r.returncode == 2 and "appears twice" in r.stderr and "Traceback" not in r.stderr
-    r = subprocess.run([sys.executable, "-m", "planetmill.cli", "loop", "--free", "nothing"], capture_output=True, text=True)
-    assert r.returncode == 2 and "--free" in r.stderr
+    code, err = loop_cli_without_runs(["loop", "--measured", str(p)], monkeypatch, capsys)
+    assert code == 2 and "appears twice" in err and "Traceback" not in err
+    code, err = loop_cli_without_runs(["loop", "--free", "nothing"], monkeypatch, capsys)
+    assert code == 2 and "--free" in err
 
 
 from hypothesis import given, settings

@@ -19,8 +19,9 @@ from ..simulate import MAY_DIFFER_FROM_MILLED, MilledStart
 from ..steady import samples, steady_observables
 from .defaults import BLOCK_LEVELS, EMULATOR, MAX_REPLICAS, SURFACE_FLOOR
 from .effects import BASE_PARAMS, EFFECTS, KERNEL_EFFECTS, LOSS_EFFECTS, Param
-from .emulators import Emulator, EmulatorStack
+from .emulators import Emulator, EmulatorStack, fitted
 from .error_model import _sigma
+from .memo import Memo, freeze
 from .observables import DIAGNOSTICS, SINK_SERIES, STEADY_OF, SUMMARY_OF
 from .surfaces import Surface, SurfaceStack
 
@@ -28,9 +29,20 @@ if TYPE_CHECKING:
     from .selection import Candidate
 
 
+#: ``run_observables`` by the run's series and ball count: a run read from the store again (every
+#: loop and every ``reproduce`` on a store reads its runs afresh) has the same series, and the
+#: start detection is the costly part (~100 statistical inefficiencies a series).
+OBSERVED = Memo(16384)
+
+
 def run_observables(rec: Any) -> dict[str, Any]:
     """Steady outputs of one stored run: {output: (mean, sem)} plus the start [s] and the
     effective sample size of its power."""
+    key = (freeze(dict(rec.series)), int(rec.config.n_balls))
+    return dict(OBSERVED.get(key, lambda: _run_observables(rec)))
+
+
+def _run_observables(rec: Any) -> dict[str, Any]:
     est = steady_observables(rec.series, rec.config.n_balls)
     out: dict[str, Any] = {name: (est[k].mean, est[k].sem) for name, k in STEADY_OF.items()}
     p = est["power"]
@@ -205,7 +217,7 @@ class Family:
                 if self.emulator == "polynomial":
                     self.surfaces[(s, out)] = Surface(x, y, sd, degrees)
                 else:
-                    self.surfaces[(s, out)] = Emulator(x, y, sd)
+                    self.surfaces[(s, out)] = fitted(x, y, sd)
 
 
 def _targets(data: Measured, assumed_sd: float, precision: float) -> dict[float, dict[str, float]]:

@@ -21,6 +21,8 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.linalg import solve_triangular
 
+from .memo import Memo, freeze
+
 #: Bounds of a length scale on the [0, 1] axis of a parameter: from a fifth of the design span
 #: (a response cannot wiggle faster than the levels resolve) to far beyond it (a straight line).
 LENGTH_SCALE_BOUNDS = (0.2, 100.0)
@@ -104,6 +106,19 @@ class Emulator:
         """Mean response and its sd at the scaled parameters ``x`` (one point)."""
         y, sd = EmulatorStack([self])(x)
         return float(y[0]), float(sd[0])
+
+
+#: Emulators by their training data (``fitted``).
+FITTED = Memo(4096)
+
+
+def fitted(x: np.ndarray, y: np.ndarray, sem: np.ndarray) -> Emulator:
+    """``Emulator(x, y, sem)``, or the one already fitted to the same points in this process
+    (the same object: the same numbers, and ``Family.stack`` keeps its stacks). A family's
+    surfaces are fitted again after every wave and extension, most of them on points that did
+    not change, and a store's rerun fits every one of them on the same points again."""
+    x, y, sem = (np.asarray(a, dtype=float) for a in (x, y, sem))
+    return FITTED.get((freeze(x), freeze(y), freeze(sem)), lambda: Emulator(x, y, sem))
 
 
 class EmulatorStack:

@@ -4,6 +4,7 @@ fitted and leave-one-speed-out errors."""
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ from .defaults import UNRESOLVED_FRACTION
 from .design import Family
 from .effects import DRIVE_BOUND_W, DRIVE_TERMS, DRIVE_TRAIN, DRIVE_UNITS, KERNEL_EFFECTS
 from .error_model import DEFAULT_ERRORS, Errors, _sigma
+from .memo import Memo, freeze
 from .observables import DIAGNOSTICS, SUMMARY_OF
 
 
@@ -262,10 +264,29 @@ def refit_chi2(model: Model, data: Measured, err: Errors, start: np.ndarray) -> 
     return float(2 * _least_squares(residuals, lo, hi, [start, np.clip(middle, lo, hi)]).cost)
 
 
+#: Fits by everything they are computed from (``model_key``, the data, the errors, the start).
+FITS = Memo(4096)
+
+
+def model_key(model: Model) -> Any:
+    """What a fit of ``model`` depends on: its family's parameters (levels, bounds, axes) and
+    fitted surfaces (by identity: ``emulators.fitted`` gives the same object for the same design
+    points), and the model's loss terms, pinned and tied parameters and effect order."""
+    fam = model.family
+    return (freeze(list(fam.params)), tuple((k, fam.surfaces[k]) for k in sorted(fam.surfaces)), model.drive_terms,
+            freeze(model.pinned), freeze(model.tied_names), model.effects, freeze(model.n_ref))
+
+
 def fit_model(model: Model, data: Measured, err: Errors = DEFAULT_ERRORS, start: np.ndarray | None = None, profile: bool = True) -> Fit:
     """Weighted least squares of ``model`` on ``data`` (all observables present), from several
     starting points; sd from the Jacobian and 95 % intervals from the profile likelihood, both
-    inflated by the reduced chi^2 when the fit is worse than its errors say."""
+    inflated by the reduced chi^2 when the fit is worse than its errors say. A fit already made
+    in this process from the same inputs is not made again (``FITS``; a copy of it is returned)."""
+    key = (model_key(model), freeze(data), freeze(err), freeze(start), bool(profile))
+    return copy.deepcopy(FITS.get(key, lambda: _fit_model(model, data, err, start, profile)))
+
+
+def _fit_model(model: Model, data: Measured, err: Errors, start: np.ndarray | None, profile: bool) -> Fit:
     k = len(model.names)
     n = len(data.speeds) * len(data.observables)
     residuals = _residuals(model, data, err)
