@@ -29,30 +29,58 @@ if TYPE_CHECKING:
     from .selection import Candidate
 
 
-#: ``run_observables`` by the run's series and ball count: a run read from the store again (every
-#: loop and every ``reproduce`` on a store reads its runs afresh) has the same series, and the
-#: start detection is the costly part (~100 statistical inefficiencies a series).
-OBSERVED = Memo(16384)
+#: The steady estimates a run's summary carries (``steady.summary_fields``), by output.
+SUMMARY_STEADY = {
+    "power_w": ("power_steady_w", "power_steady_sem_w"),
+    "friction_power_w": ("friction_power_steady_w", "friction_power_steady_sem_w"),
+    "kinetic_per_ball_j": ("kinetic_per_ball_steady_j", "kinetic_per_ball_steady_sem_j"),
+    "kinetic_rel_per_ball_j": ("kinetic_rel_per_ball_steady_j", "kinetic_rel_per_ball_steady_sem_j"),
+}
+#: ``run_observables`` of runs whose summary lacks them, by the run's series and ball count.
+OBSERVED = Memo(4096)
 
 
 def run_observables(rec: Any) -> dict[str, Any]:
     """Steady outputs of one stored run: {output: (mean, sem)} plus the start [s] and the
-    effective sample size of its power."""
-    key = (freeze(dict(rec.series)), int(rec.config.n_balls))
-    return dict(OBSERVED.get(key, lambda: _run_observables(rec)))
+    effective sample size of its power.
+
+    A run's summary already holds its steady estimates, made by ``steady.steady_observables``
+    from the same series when the run was made (a stored series is the run's, bit for bit, and
+    the store's key names the code that summarised it): they are read from there, and only the
+    sink rates are read from the series; detecting the start again (~400 statistical
+    inefficiencies a run) gave the same numbers. A record without them is computed afresh."""
+    summary = getattr(rec, "summary", None) or {}
+    keys = [k for pair in SUMMARY_STEADY.values() for k in pair] + ["steady_start_s", "power_steady_ess"]
+    if set(STEADY_OF) != set(SUMMARY_STEADY) or not all(k in summary for k in keys) or "time" not in rec.series:
+        return dict(OBSERVED.get((freeze(dict(rec.series)), int(rec.config.n_balls)), lambda: _run_observables(rec)))
+    out: dict[str, Any] = {name: (float(summary[m]), float(summary[e])) for name, (m, e) in SUMMARY_STEADY.items()}
+    mean, sem = out["power_w"]
+    start_s = float(summary["steady_start_s"])
+    t = np.asarray(rec.series["time"], dtype=float)
+    # The start's index, as steady_mean set start_s = index x the median sample interval.
+    start = round(start_s / float(np.median(np.diff(t)))) if math.isfinite(start_s) and len(t) >= 3 else 0
+    _sink_rates(rec, out, start, mean, sem)
+    out["start_s"] = start_s
+    out["ess"] = float(summary["power_steady_ess"])
+    return out
+
+
+def _sink_rates(rec: Any, out: dict[str, Any], start: int, mean: float, sem: float) -> None:
+    """The diagnostic sinks' steady rates from the power's start, their error the power's relative one."""
+    for name, keys in SINK_SERIES.items():
+        rates = sum(samples(rec.series, key, "rate", 1)[0] for key in keys)
+        if isinstance(rates, np.ndarray) and len(rates) > start and math.isfinite(mean):
+            value = float(np.mean(rates[start:]))
+            out[name] = (value, abs(value) * sem / mean if mean else math.nan)
+        else:
+            out[name] = (math.nan, math.nan)
 
 
 def _run_observables(rec: Any) -> dict[str, Any]:
     est = steady_observables(rec.series, rec.config.n_balls)
     out: dict[str, Any] = {name: (est[k].mean, est[k].sem) for name, k in STEADY_OF.items()}
     p = est["power"]
-    for name, keys in SINK_SERIES.items():
-        rates = sum(samples(rec.series, key, "rate", 1)[0] for key in keys)
-        if isinstance(rates, np.ndarray) and len(rates) > p.start and math.isfinite(p.mean):
-            value = float(np.mean(rates[p.start :]))
-            out[name] = (value, abs(value) * p.sem / p.mean if p.mean else math.nan)
-        else:
-            out[name] = (math.nan, math.nan)
+    _sink_rates(rec, out, p.start, p.mean, p.sem)
     out["start_s"] = p.start_s
     out["ess"] = p.ess
     return out
