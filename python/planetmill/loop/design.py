@@ -19,8 +19,9 @@ from ..simulate import MAY_DIFFER_FROM_MILLED, MilledStart
 from ..steady import samples, steady_observables
 from .defaults import BLOCK_LEVELS, EMULATOR, MAX_REPLICAS, SURFACE_FLOOR
 from .effects import BASE_PARAMS, EFFECTS, KERNEL_EFFECTS, LOSS_EFFECTS, Param
-from .emulators import Emulator, EmulatorStack
+from .emulators import Emulator, EmulatorStack, fitted
 from .error_model import _sigma
+from .memo import Memo, freeze
 from .observables import DIAGNOSTICS, SINK_SERIES, STEADY_OF, SUMMARY_OF
 from .surfaces import Surface, SurfaceStack
 
@@ -28,19 +29,58 @@ if TYPE_CHECKING:
     from .selection import Candidate
 
 
+#: The steady estimates a run's summary carries (``steady.summary_fields``), by output.
+SUMMARY_STEADY = {
+    "power_w": ("power_steady_w", "power_steady_sem_w"),
+    "friction_power_w": ("friction_power_steady_w", "friction_power_steady_sem_w"),
+    "kinetic_per_ball_j": ("kinetic_per_ball_steady_j", "kinetic_per_ball_steady_sem_j"),
+    "kinetic_rel_per_ball_j": ("kinetic_rel_per_ball_steady_j", "kinetic_rel_per_ball_steady_sem_j"),
+}
+#: ``run_observables`` of runs whose summary lacks them, by the run's series and ball count.
+OBSERVED = Memo(4096)
+
+
 def run_observables(rec: Any) -> dict[str, Any]:
     """Steady outputs of one stored run: {output: (mean, sem)} plus the start [s] and the
-    effective sample size of its power."""
+    effective sample size of its power.
+
+    A run's summary already holds its steady estimates, made by ``steady.steady_observables``
+    from the same series when the run was made (a stored series is the run's, bit for bit, and
+    the store's key names the code that summarised it): they are read from there, and only the
+    sink rates are read from the series; detecting the start again (~400 statistical
+    inefficiencies a run) gave the same numbers. A record without them is computed afresh."""
+    summary = getattr(rec, "summary", None) or {}
+    keys = [k for pair in SUMMARY_STEADY.values() for k in pair] + ["steady_start_s", "power_steady_ess"]
+    if set(STEADY_OF) != set(SUMMARY_STEADY) or not all(k in summary for k in keys) or "time" not in rec.series:
+        return dict(OBSERVED.get((freeze(dict(rec.series)), int(rec.config.n_balls)), lambda: _run_observables(rec)))
+    out: dict[str, Any] = {name: (float(summary[m]), float(summary[e])) for name, (m, e) in SUMMARY_STEADY.items()}
+    mean, sem = out["power_w"]
+    start_s = float(summary["steady_start_s"])
+    t = np.asarray(rec.series["time"], dtype=float)
+    # The start's index, as steady_mean set start_s = index x the median sample interval.
+    start = round(start_s / float(np.median(np.diff(t)))) if math.isfinite(start_s) and len(t) >= 3 else 0
+    _sink_rates(rec, out, start, mean, sem)
+    out["start_s"] = start_s
+    out["ess"] = float(summary["power_steady_ess"])
+    return out
+
+
+def _sink_rates(rec: Any, out: dict[str, Any], start: int, mean: float, sem: float) -> None:
+    """The diagnostic sinks' steady rates from the power's start, their error the power's relative one."""
+    for name, keys in SINK_SERIES.items():
+        rates = sum(samples(rec.series, key, "rate", 1)[0] for key in keys)
+        if isinstance(rates, np.ndarray) and len(rates) > start and math.isfinite(mean):
+            value = float(np.mean(rates[start:]))
+            out[name] = (value, abs(value) * sem / mean if mean else math.nan)
+        else:
+            out[name] = (math.nan, math.nan)
+
+
+def _run_observables(rec: Any) -> dict[str, Any]:
     est = steady_observables(rec.series, rec.config.n_balls)
     out: dict[str, Any] = {name: (est[k].mean, est[k].sem) for name, k in STEADY_OF.items()}
     p = est["power"]
-    for name, keys in SINK_SERIES.items():
-        rates = sum(samples(rec.series, key, "rate", 1)[0] for key in keys)
-        if isinstance(rates, np.ndarray) and len(rates) > p.start and math.isfinite(p.mean):
-            value = float(np.mean(rates[p.start :]))
-            out[name] = (value, abs(value) * p.sem / p.mean if p.mean else math.nan)
-        else:
-            out[name] = (math.nan, math.nan)
+    _sink_rates(rec, out, p.start, p.mean, p.sem)
     out["start_s"] = p.start_s
     out["ess"] = p.ess
     return out
@@ -205,7 +245,7 @@ class Family:
                 if self.emulator == "polynomial":
                     self.surfaces[(s, out)] = Surface(x, y, sd, degrees)
                 else:
-                    self.surfaces[(s, out)] = Emulator(x, y, sd)
+                    self.surfaces[(s, out)] = fitted(x, y, sd)
 
 
 def _targets(data: Measured, assumed_sd: float, precision: float) -> dict[float, dict[str, float]]:
