@@ -10,6 +10,7 @@ import pytest
 from planetmill import MillConfig
 from planetmill.loop import Errors, Model, design, emulators, fit_model, fits
 from planetmill.loop.memo import freeze
+from planetmill.loop.observables import SUMMARY_STEADY
 from planetmill.loop.rates import analytic_family, draw
 from planetmill.simulate import simulate
 from planetmill.store import RunRecord, run_key
@@ -30,6 +31,8 @@ def test_a_runs_steady_observables_read_from_its_summary_are_those_of_its_series
     res = simulate(cfg, seconds=0.08, sample_interval=5e-4)
     rec = RunRecord(key=run_key(res.config, 0.08, 5e-4), config=res.config, seconds=0.08, sample_interval=5e-4,
                     summary=res.summary, series=res.series)
+    # Every key the shortcut reads is in the summary (else it would fall back to the series unseen).
+    assert all(k in rec.summary for pair in SUMMARY_STEADY.values() for k in pair), sorted(rec.summary)
     fresh = design._run_observables(rec)
     read = design.run_observables(rec)
     assert list(read) == list(fresh)

@@ -22,20 +22,13 @@ from .effects import BASE_PARAMS, EFFECTS, KERNEL_EFFECTS, LOSS_EFFECTS, Param
 from .emulators import Emulator, EmulatorStack, fitted
 from .error_model import _sigma
 from .memo import Memo, freeze
-from .observables import DIAGNOSTICS, SINK_SERIES, STEADY_OF, SUMMARY_OF
+from .observables import DIAGNOSTICS, SINK_SERIES, STEADY_OF, SUMMARY_OF, SUMMARY_STEADY
 from .surfaces import Surface, SurfaceStack
 
 if TYPE_CHECKING:
     from .selection import Candidate
 
 
-#: The steady estimates a run's summary carries (``steady.summary_fields``), by output.
-SUMMARY_STEADY = {
-    "power_w": ("power_steady_w", "power_steady_sem_w"),
-    "friction_power_w": ("friction_power_steady_w", "friction_power_steady_sem_w"),
-    "kinetic_per_ball_j": ("kinetic_per_ball_steady_j", "kinetic_per_ball_steady_sem_j"),
-    "kinetic_rel_per_ball_j": ("kinetic_rel_per_ball_steady_j", "kinetic_rel_per_ball_steady_sem_j"),
-}
 #: ``run_observables`` of runs whose summary lacks them, by the run's series and ball count.
 OBSERVED = Memo(4096)
 
@@ -51,7 +44,7 @@ def run_observables(rec: Any) -> dict[str, Any]:
     inefficiencies a run) gave the same numbers. A record without them is computed afresh."""
     summary = getattr(rec, "summary", None) or {}
     keys = [k for pair in SUMMARY_STEADY.values() for k in pair] + ["steady_start_s", "power_steady_ess"]
-    if set(STEADY_OF) != set(SUMMARY_STEADY) or not all(k in summary for k in keys) or "time" not in rec.series:
+    if not all(k in summary for k in keys) or "time" not in rec.series:
         return dict(OBSERVED.get((freeze(dict(rec.series)), int(rec.config.n_balls)), lambda: _run_observables(rec)))
     out: dict[str, Any] = {name: (float(summary[m]), float(summary[e])) for name, (m, e) in SUMMARY_STEADY.items()}
     mean, sem = out["power_w"]

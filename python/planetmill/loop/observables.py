@@ -47,6 +47,10 @@ SUMMARY_OF = {o.column: o.name for o in OBSERVABLES.values() if o.column}
 DIAGNOSTICS = tuple(OBSERVABLES)
 #: Steady estimate (planetmill.steady name) of each output that has one.
 STEADY_OF = {o.name: o.steady for o in OBSERVABLES.values() if o.steady}
+#: The (mean, sem) keys of each steady estimate in a run's summary (``steady.summary_fields``:
+#: the steady name, ``_steady_`` and the output's unit, e.g. ``power_steady_w``, ``power_steady_sem_w``).
+SUMMARY_STEADY = {o.name: (f"{o.steady}_steady_{o.name.rsplit('_', 1)[1]}", f"{o.steady}_steady_sem_{o.name.rsplit('_', 1)[1]}")
+                  for o in OBSERVABLES.values() if o.steady}
 #: Diagnostic sinks read as steady rates from the same start, with their cumulative series.
 SINK_SERIES = {o.name: o.series for o in OBSERVABLES.values() if o.series}
 #: What a lab measures for each proposed quantity.
