@@ -302,10 +302,10 @@ fn step_fused<L: Law>(p: &StepParams<L>, s: Balls<'_>, ws: &mut Workspace) -> Re
         // SAFETY: the CPU supports AVX2, checked just above.
         unsafe { step_fused_avx2(p, &c, s, ws) }?
     } else {
-        fused_loop(p, &c, s, ws)?
+        fused_loop::<L, false>(p, &c, s, ws)?
     };
     #[cfg(not(target_arch = "x86_64"))]
-    let mut sums = fused_loop(p, &c, s, ws)?;
+    let mut sums = fused_loop::<L, false>(p, &c, s, ws)?;
     if !L::CONSTANT_SHEAR {
         keep_wall_changes(&ws.touches, &ws.changes, wall_history, &mut sums.energy[Term::ShearStiffness]);
     }
@@ -339,12 +339,36 @@ fn step_fused_avx2<L: Law>(
     s: Balls<'_>,
     ws: &mut Workspace,
 ) -> Result<StepSums, (usize, String)> {
-    fused_loop(p, c, s, ws)
+    fused_loop::<L, true>(p, c, s, ws)
+}
+
+/// The serial step's ball update ([`advance_balls`]), out of line: inlined into the fused
+/// loop, its per-ball loop reloaded six spilled constants a ball (the contact stages before it
+/// hold more registers than the old per-driver code did); on its own it keeps them in
+/// registers, and the step costs fewer instructions than with it inlined (callgrind,
+/// docs/performance.md, "One step pipeline").
+#[inline(never)]
+fn serial_balls(p: &BodyParams, run: BallRun<'_>, scratch: &mut BodyScratch) -> Result<(), usize> {
+    advance_balls(p, run, scratch)
+}
+
+/// [`serial_balls`] in the AVX2 copy of the step.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+fn serial_balls_avx2(p: &BodyParams, run: BallRun<'_>, scratch: &mut BodyScratch) -> Result<(), usize> {
+    advance_balls(p, run, scratch)
 }
 
 /// The plain loop: contacts scatter into per-ball force and torque sums as they are found.
+/// `AVX`: this is the AVX2 copy ([`step_fused_avx2`]), whose ball update is the AVX2 one.
 #[inline(always)]
-fn fused_loop<L: Law>(p: &StepParams<L>, c: &Contacts<'_, f64, L>, s: Balls<'_>, ws: &mut Workspace) -> Result<StepSums, (usize, String)> {
+fn fused_loop<L: Law, const AVX: bool>(
+    p: &StepParams<L>,
+    c: &Contacts<'_, f64, L>,
+    s: Balls<'_>,
+    ws: &mut Workspace,
+) -> Result<StepSums, (usize, String)> {
     let n = s.x.len();
     let Workspace { force, torque, serial, wall_events, v_mid, w_mid, body, touches, shears, changes, laws, extras, terms, .. } = ws;
     touches.clear();
@@ -363,7 +387,9 @@ fn fused_loop<L: Law>(p: &StepParams<L>, c: &Contacts<'_, f64, L>, s: Balls<'_>,
     w_mid.resize(n, Vec3::zeros());
     let mut sums = StepSums::default();
     {
-        let (x, v, w): (&[Vec3], &[Vec3], &[Vec3]) = (s.x, s.v, s.w);
+        // Cut to n, so that the compiler knows the three have one length (one bounds check
+        // for x[i], v[i], w[i]).
+        let (x, v, w): (&[Vec3], &[Vec3], &[Vec3]) = (&s.x[..n], &s.v[..n], &s.w[..n]);
         let at = Start { x, v, w };
         let mut to = Scatter { force, torque, rolling: c.rolling.on, sums: &mut sums };
         let list = &mut *s.neighbors;
@@ -419,7 +445,13 @@ fn fused_loop<L: Law>(p: &StepParams<L>, c: &Contacts<'_, f64, L>, s: Balls<'_>,
     }
     terms.resize(n, BallTerms::default());
     let run = BallRun { force, torque, x: &mut s.x[..n], v: &mut s.v[..n], w: &mut s.w[..n], v_mid, w_mid, terms };
-    advance_balls(&BodyParams::of(p), run, body).map_err(|i| (i, NOT_FINITE.to_string()))?;
+    let bp = BodyParams::of(p);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX is true only in the AVX2 copy, run where the CPU has AVX2.
+    let moved = if AVX { unsafe { serial_balls_avx2(&bp, run, body) } } else { serial_balls(&bp, run, body) };
+    #[cfg(not(target_arch = "x86_64"))]
+    let moved = serial_balls(&bp, run, body);
+    moved.map_err(|i| (i, NOT_FINITE.to_string()))?;
     add_ball_terms(p, terms, &mut sums);
     let mid = MidStep { v: v_mid, w: w_mid, omega_bowl: Vec3::new(0.0, 0.0, p.bowl.spin), dt: p.dt };
     for pc in &serial.contacts {
