@@ -8,34 +8,9 @@ use crate::error::{Error, Result};
 
 pub use crate::contact::material::{dashpot_coefficient, series_stiffness};
 
-/// Which contact law the mill runs (docs/model.md).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ContactLawKind {
-    /// PFC's linear spring-dashpot law with slip (the paper's; the default).
-    Linear,
-    /// Hertz–Mindlin from the entities' materials (EDEM's default, LIGGGHTS'
-    /// `model hertz tangential history`).
-    HertzMindlin,
-}
-
-impl ContactLawKind {
-    /// Parse `"linear"` or `"hertz_mindlin"`.
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "linear" => Ok(Self::Linear),
-            "hertz_mindlin" => Ok(Self::HertzMindlin),
-            _ => Err(Error::config("contact_law", name, "one of 'linear', 'hertz_mindlin'")),
-        }
-    }
-
-    /// The name used in config files.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Linear => "linear",
-            Self::HertzMindlin => "hertz_mindlin",
-        }
-    }
-}
+/// Which contact law the mill runs: generated with the others from the one list of laws,
+/// `contact_laws!` in src/contact/material.rs.
+pub use crate::contact::material::ContactLawKind;
 
 /// How the manufacturer's speed ratio 1 : -1.82 is read (SPEC §2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -289,7 +264,7 @@ impl Setting for u64 {
 
 /// A setting named by a word (`name()` / `parse()`), written as a TOML or Python string.
 macro_rules! named_setting {
-    ($($ty:ty => $expected:literal),* $(,)?) => {$(
+    ($($ty:ty => $expected:expr),* $(,)?) => {$(
         impl Setting for $ty {
             const TYPE: &'static str = "str";
             const EXPECTED: &'static str = $expected;
@@ -313,7 +288,7 @@ named_setting! {
     KinematicsReading => "'paper' or 'disc-relative'",
     CoulombNormal => "'spring' or 'total'",
     ShearHistory => "'rotate' or 'project'",
-    ContactLawKind => "'linear' or 'hertz_mindlin'",
+    ContactLawKind => ContactLawKind::EXPECTED,
     HertzDamping => "'exact' or 'liggghts'",
 }
 
@@ -669,10 +644,7 @@ impl MillConfig {
     /// Largest stable time step of the leapfrog for the stiffest single contact mode [s]
     /// (the linear law's, or Hertz–Mindlin's at its largest overlap: see below).
     pub fn critical_dt(&self) -> f64 {
-        match self.contact_law {
-            ContactLawKind::Linear => self.linear_critical_dt(),
-            ContactLawKind::HertzMindlin => self.hertz_critical_dt(),
-        }
+        self.contact_law.critical_dt(self)
     }
 
     /// The linear law's limit.
@@ -681,7 +653,7 @@ impl MillConfig {
     /// mass is m/7 (two solid spheres, each m * 2/7 in series): w_max = sqrt(7 k / m). With a
     /// dashpot of damping ratio zeta the explicit limit is 2 / w_max (sqrt(1 + zeta^2) - zeta).
     /// Several simultaneous contacts lower it further, so this is a necessary bound only.
-    fn linear_critical_dt(&self) -> f64 {
+    pub(crate) fn linear_critical_dt(&self) -> f64 {
         let m = self.ball_mass();
         let k_bb = series_stiffness(self.ball_kn, self.ball_kn).max(series_stiffness(self.ball_ks, self.ball_ks));
         let k_bw = series_stiffness(self.ball_kn, self.wall_kn).max(series_stiffness(self.ball_ks, self.wall_ks));
@@ -701,7 +673,7 @@ impl MillConfig {
     /// (15 m* v^2 / (16 Y* sqrt(R*)))^(2/5), in every kind of contact: the normal mode (tangent
     /// stiffness dF/d delta = 2 Y* sqrt(R* delta) on m*) and the stuck shear mode (k_t on m/7
     /// between balls, 2m/7 against a wall), each with its dashpot's damping ratio.
-    fn hertz_critical_dt(&self) -> f64 {
+    pub(crate) fn hertz_critical_dt(&self) -> f64 {
         let m = self.ball_mass();
         let pairs = HertzPair::of(self);
         let no_tension = self.dashpot_mode.limits_tension();
@@ -736,17 +708,23 @@ impl MillConfig {
     /// For Hertz–Mindlin the accuracy bound is [`HERTZ_STEPS_PER_CONTACT`] steps in the shortest
     /// contact, that of an impact at `hertz_impact_speed` (the study in docs/validation.md).
     pub fn recommended_dt(&self) -> f64 {
-        match self.contact_law {
-            ContactLawKind::Linear => (0.3 * self.critical_dt()).min(ACCURATE_DT),
-            ContactLawKind::HertzMindlin => {
-                let pairs = HertzPair::of(self);
-                let shortest = [pairs.ball_ball, pairs.ball_wall, pairs.ball_lid]
-                    .iter()
-                    .map(|p| p.contact_time(self.hertz_impact_speed))
-                    .fold(f64::INFINITY, f64::min);
-                (0.3 * self.critical_dt()).min(shortest / HERTZ_STEPS_PER_CONTACT)
-            }
-        }
+        (0.3 * self.critical_dt()).min(self.contact_law.accurate_dt(self))
+    }
+
+    /// The linear law's accuracy bound on the step: [`ACCURATE_DT`].
+    pub(crate) fn linear_accurate_dt(&self) -> f64 {
+        ACCURATE_DT
+    }
+
+    /// Hertz–Mindlin's accuracy bound on the step: [`HERTZ_STEPS_PER_CONTACT`] steps in the
+    /// shortest contact, that of an impact at `hertz_impact_speed`.
+    pub(crate) fn hertz_accurate_dt(&self) -> f64 {
+        let pairs = HertzPair::of(self);
+        let shortest = [pairs.ball_ball, pairs.ball_wall, pairs.ball_lid]
+            .iter()
+            .map(|p| p.contact_time(self.hertz_impact_speed))
+            .fold(f64::INFINITY, f64::min);
+        shortest / HERTZ_STEPS_PER_CONTACT
     }
 
     /// Refuse every setting outside its allowed range, naming the field.
@@ -787,10 +765,9 @@ impl MillConfig {
                 ),
             ));
         }
-        if self.contact_law == ContactLawKind::HertzMindlin {
-            // The dashpots of the requested restitutions (an unreachable one is named).
-            crate::contact::material::hertz_mindlin_laws(self)?;
-        }
+        // The run's laws can be built (Hertz–Mindlin: the dashpots of the requested
+        // restitutions; an unreachable one is named).
+        crate::contact::ContactLaws::of(self)?;
         let (dt, dt_max) = (self.dt(), self.critical_dt());
         if !(dt > 0.0 && dt <= dt_max) {
             return Err(Error::config(

@@ -7,7 +7,7 @@
 
 use super::damping::HertzDamping;
 use super::{ContactLaw, HertzMindlinLaw, HertzSpring, LinearContactLaw, MindlinShear, StiffnessDashpots};
-use crate::config::{ContactLawKind, MillConfig};
+use crate::config::MillConfig;
 use crate::error::{Error, Result};
 
 /// PFC combines the stiffnesses of two entities in series: k = kA kB / (kA + kB) (SPEC §4).
@@ -52,25 +52,118 @@ pub struct PairLaws<L> {
     pub ball_lid: L,
 }
 
-/// The contact law a mill runs, picked once per run from `contact_law`: the step is compiled
-/// for each (a match, not a test per contact).
-#[derive(Clone, Copy, Debug)]
-pub enum ContactLaws {
-    /// PFC's linear law (the default, the paper's).
-    Linear(PairLaws<LinearContactLaw>),
-    /// Hertz–Mindlin from the materials.
-    HertzMindlin(PairLaws<HertzMindlinLaw>),
-}
+/// The contact laws a mill may run, each on one line: its `ContactLawKind` variant (with its
+/// doc), its `contact_law` name in config files, its law type (a composition of the parts, the
+/// step is compiled once for each), the builder of its three laws from a validated config, its
+/// stability limit ([`MillConfig::critical_dt`]) and its accuracy bound on the step (the default
+/// step is the smaller of 0.3 of the limit and the bound, [`MillConfig::recommended_dt`]).
+/// Everything that names the laws is generated from this list: [`ContactLawKind`] (its names,
+/// parsing and the allowed values of config errors and docs/config.md), [`ContactLaws`],
+/// [`ContactLaws::of`], the step rules and `with_laws!`, the one match that compiles a step per
+/// law. A new law is a new file (its type, builder and step rules) and one line here
+/// (docs/model.md, "Adding a contact law").
+macro_rules! contact_laws {
+    ($d:tt; $( #[doc = $doc:literal] $variant:ident = $name:literal: $law:ty, $build:path, $critical:path, $accurate:path; )+) => {
+        /// Which contact law the mill runs (docs/model.md), by its `contact_law` name.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        pub enum ContactLawKind {
+            $( #[doc = $doc] $variant, )+
+        }
 
-/// `$body` with `$name` bound to the run's laws, compiled once per law: the one match over the
-/// laws (a new law is a new arm here).
-macro_rules! with_laws {
-    ($laws:expr, $name:ident => $body:expr) => {
-        match $laws {
-            $crate::contact::ContactLaws::Linear($name) => $body,
-            $crate::contact::ContactLaws::HertzMindlin($name) => $body,
+        impl ContactLawKind {
+            /// Every law, in registry order.
+            pub const ALL: &'static [ContactLawKind] = &[$( ContactLawKind::$variant, )+];
+
+            /// The allowed names, in words (config errors, docs/config.md).
+            pub const EXPECTED: &'static str = quoted_names!($( $name ),+);
+
+            /// Parse a law's name (`"linear"`, `"hertz_mindlin"`, ...).
+            pub fn parse(name: &str) -> Result<Self> {
+                match name {
+                    $( $name => Ok(Self::$variant), )+
+                    _ => Err(Error::config("contact_law", name, concat!("one of ", listed_names!($( $name ),+)))),
+                }
+            }
+
+            /// The name used in config files.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $( Self::$variant => $name, )+
+                }
+            }
+
+            /// The law's stability limit on the step for `cfg` [s].
+            pub(crate) fn critical_dt(self, cfg: &MillConfig) -> f64 {
+                match self {
+                    $( Self::$variant => $critical(cfg), )+
+                }
+            }
+
+            /// The law's accuracy bound on the step for `cfg` [s].
+            pub(crate) fn accurate_dt(self, cfg: &MillConfig) -> f64 {
+                match self {
+                    $( Self::$variant => $accurate(cfg), )+
+                }
+            }
+        }
+
+        /// The contact law a mill runs, picked once per run from `contact_law`: the step is
+        /// compiled for each (a match, not a test per contact).
+        #[derive(Clone, Copy, Debug)]
+        pub enum ContactLaws {
+            $( #[doc = $doc] $variant(PairLaws<$law>), )+
+        }
+
+        impl ContactLaws {
+            /// Which law these are.
+            pub fn kind(&self) -> ContactLawKind {
+                match self {
+                    $( Self::$variant(_) => ContactLawKind::$variant, )+
+                }
+            }
+
+            /// The laws of a validated `cfg` (the error names the setting that cannot give a law).
+            pub fn of(cfg: &MillConfig) -> Result<Self> {
+                Ok(match cfg.contact_law {
+                    $( ContactLawKind::$variant => Self::$variant($build(cfg)?), )+
+                })
+            }
+        }
+
+        contact_laws!(@match $d; $( $variant )+);
+    };
+    // `with_laws!` written out for the listed variants (`$d` is a `$`, for its own arguments).
+    (@match $d:tt; $( $variant:ident )+) => {
+        /// `$body` with `$name` bound to the run's laws, compiled once per law: the one match
+        /// over the laws, generated from [`contact_laws!`]'s list.
+        macro_rules! with_laws {
+            ($d laws:expr, $d name:ident => $d body:expr) => {
+                match $d laws {
+                    $( $crate::contact::ContactLaws::$variant($d name) => $d body, )+
+                }
+            };
         }
     };
+}
+
+/// The names `'a', 'b', 'c'` as one literal.
+macro_rules! listed_names {
+    ($first:literal $(, $rest:literal )*) => { concat!("'", $first, "'", $( ", '", $rest, "'", )*) };
+}
+
+/// The names `'a'`, `'a' or 'b'`, `'a', 'b' or 'c'`, ... as one literal.
+macro_rules! quoted_names {
+    ($only:literal) => { concat!("'", $only, "'") };
+    ($a:literal, $b:literal) => { concat!("'", $a, "' or '", $b, "'") };
+    ($first:literal, $( $rest:literal ),+) => { concat!("'", $first, "', ", quoted_names!($( $rest ),+)) };
+}
+
+// The `$` first is for `with_laws!`'s own arguments (a macro cannot write one itself).
+contact_laws! { $;
+    /// PFC's linear spring-dashpot law with slip (the paper's; the default).
+    Linear = "linear": LinearContactLaw, linear_laws, MillConfig::linear_critical_dt, MillConfig::linear_accurate_dt;
+    /// Hertz–Mindlin from the entities' materials (EDEM's default, LIGGGHTS' `model hertz tangential history`).
+    HertzMindlin = "hertz_mindlin": HertzMindlinLaw, hertz_mindlin_laws, MillConfig::hertz_critical_dt, MillConfig::hertz_accurate_dt;
 }
 pub(crate) use with_laws;
 
@@ -80,19 +173,11 @@ impl ContactLaws {
     pub fn as_law<L: Copy + 'static>(&self) -> Option<PairLaws<L>> {
         with_laws!(*self, laws => (&laws as &dyn std::any::Any).downcast_ref::<PairLaws<L>>().copied())
     }
-
-    /// The laws of a validated `cfg`.
-    pub fn of(cfg: &MillConfig) -> Result<Self> {
-        Ok(match cfg.contact_law {
-            ContactLawKind::Linear => Self::Linear(linear_laws(cfg)),
-            ContactLawKind::HertzMindlin => Self::HertzMindlin(hertz_mindlin_laws(cfg)?),
-        })
-    }
 }
 
 /// PFC's linear laws of `cfg` (SPEC §4-5): per-entity stiffnesses in series, critical-ratio
 /// dashpots on the reduced mass (m/2 between balls, m against a wall); the lid is a wall.
-pub fn linear_laws(cfg: &MillConfig) -> PairLaws<LinearContactLaw> {
+pub fn linear_laws(cfg: &MillConfig) -> Result<PairLaws<LinearContactLaw>> {
     let mass = cfg.ball_mass();
     let (beta_wn, beta_ws) = match cfg.liner_viscous {
         Some(b) => (b, b),
@@ -105,7 +190,7 @@ pub fn linear_laws(cfg: &MillConfig) -> PairLaws<LinearContactLaw> {
     let ball_wall =
         LinearContactLaw::new(kn, cfg.wall_kn, ks, cfg.wall_ks, cfg.ball_wall_friction(), beta_wn, beta_ws, mass, cfg.dashpot_mode)
             .with_variants(cfg.coulomb_normal, cfg.shear_history);
-    PairLaws { ball_ball, ball_wall, ball_lid: ball_wall }
+    Ok(PairLaws { ball_ball, ball_wall, ball_lid: ball_wall })
 }
 
 /// The parameters of one kind of Hertz–Mindlin contact before the law is built.
@@ -206,6 +291,34 @@ pub fn hertz_mindlin_laws(cfg: &MillConfig) -> Result<PairLaws<HertzMindlinLaw>>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_registry_names_every_law_once_and_parses_its_names_back() {
+        assert_eq!(quoted_names!("a"), "'a'");
+        assert_eq!(quoted_names!("a", "b", "c"), "'a', 'b' or 'c'");
+        assert_eq!(listed_names!("a", "b", "c"), "'a', 'b', 'c'");
+        // The allowed values as config errors and docs/config.md give them: every law's name
+        // once, in registry order.
+        let names: Vec<&str> = ContactLawKind::ALL.iter().map(|k| k.name()).collect();
+        let (last, rest) = names.split_last().expect("at least one law");
+        let quoted = |n: &[&str]| n.iter().map(|n| format!("'{n}'")).collect::<Vec<_>>().join(", ");
+        let expected = if rest.is_empty() { quoted(&[last]) } else { format!("{} or '{last}'", quoted(rest)) };
+        assert_eq!(ContactLawKind::EXPECTED, expected);
+        assert!(names.contains(&"linear") && names.contains(&"hertz_mindlin"), "{names:?}");
+        for &kind in ContactLawKind::ALL {
+            assert_eq!(ContactLawKind::parse(kind.name()).expect("a listed name"), kind);
+            assert_eq!(names.iter().filter(|&&n| n == kind.name()).count(), 1, "{} twice", kind.name());
+            // The laws built for a kind are of its variant, and the step rules are finite steps.
+            let cfg = MillConfig { contact_law: kind, ..MillConfig::default() };
+            assert_eq!(ContactLaws::of(&cfg).expect("the default materials give laws").kind(), kind);
+            let (critical, accurate) = (kind.critical_dt(&cfg), kind.accurate_dt(&cfg));
+            assert!(critical > 0.0 && critical.is_finite() && accurate > 0.0, "{}: {critical} s, {accurate} s", kind.name());
+            assert_eq!(cfg.recommended_dt(), (0.3 * critical).min(accurate));
+        }
+        let listed = names.iter().map(|n| format!("'{n}'")).collect::<Vec<_>>().join(", ");
+        let err = ContactLawKind::parse("no_such_law").expect_err("not a law").to_string();
+        assert_eq!(err, format!("invalid config: contact_law = no_such_law: one of {listed}"));
+    }
 
     #[test]
     fn effective_moduli_of_equal_materials() {
