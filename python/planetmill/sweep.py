@@ -177,10 +177,13 @@ def _worker_init(main_pid: int) -> None:
 
 def _mp_context() -> multiprocessing.context.BaseContext:
     """forkserver where available: workers fork from a clean server that has planetmill
-    imported (fast start, no threads or locks inherited from the caller); spawn elsewhere."""
+    imported (fast start, no threads or locks inherited from the caller); spawn elsewhere.
+    The server imports the summaries' pymbar (and its scipy.stats) too: ~2 s of CPU that every
+    worker of every sweep paid again at its first summary, once a sweep, is then paid once a
+    process (a loop starts a pool for each batch of runs)."""
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["planetmill.sweep"])
+        ctx.set_forkserver_preload(["planetmill.sweep", "pymbar.timeseries"])
         return ctx
     return multiprocessing.get_context("spawn")  # pragma: no cover - not Linux/macOS
 

@@ -52,9 +52,10 @@ def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
         assert t["lr_statistic"] == pytest.approx(max(0.0, d["base"]["chi2"] - t["chi2"]))
         assert t["beats_base"] == (t["lr_p_value"] < 0.05)
     assert table["drive_train"]["beats_base"] and table["drive_train"]["supported_on_emulators"]
-    # Each kernel family's region not ruled out is read, waves or not (a loss has no region of its own).
+    # Each candidate's region not ruled out is read, waves or not (a loss's on the base family's box).
     regions = {r["effect"]: r for r in j["settings"]["history_matching"]}
-    assert set(regions) == {"none", "air_drag"}
+    assert set(regions) == {"none", "air_drag", "drive_train"}
+    assert set(regions["drive_train"]["ranges"]) <= {"viscous"}  # the loss is profiled, not sampled
     for r in regions.values():
         assert 0.0 <= r["not_ruled_out_fraction"] <= 1.0 and r["ruled_out_everywhere"] == (r["not_ruled_out_fraction"] == 0.0)
     assert_intervals_physical(j)

@@ -280,6 +280,33 @@ def test_history_matching_rules_out_what_the_closed_form_rules_out():
     assert lo < 0.3 < hi < 1.0 and region.resolved
 
 
+def test_a_loss_region_is_the_base_box_some_loss_leaves_open():
+    """With a hidden 30 W loss, the base model rules out every V (it lacks the 30 W), while the
+    drive-train model's implausibility at V is the best over c0 >= 0 of max_i |z_i - P(n_i, V) -
+    c0| / sigma_i: equal, within 1 %, to a brute-force search over a fine grid of c0 (not the
+    linear program the code solves); the truth V = 0.3 is then not ruled out."""
+    from planetmill.loop.history_matching import IMPLAUSIBILITY_CUTOFF, implausibility, screen
+
+    speeds = [200.0, 300.0, 400.0, 500.0]
+    data = draw(speeds, 30.0, np.random.default_rng(5), ERR)
+    fam = analytic_family(speeds, design_sem=1e-4, seed=3)
+    base, loss = Model(fam), Model(fam, ("c0_w",))
+    sigma = np.hypot(data.power_sd, ERR.model_error * data.columns["power_w"])
+    vs = np.array([0.0, 0.15, 0.3, 0.6, 1.0])
+    x = np.array([fam.scale([v]) for v in vs])
+    c0 = np.linspace(0.0, 200.0, 400_001)
+    by_hand = [np.min(np.max(np.abs(data.columns["power_w"][:, None] - law(np.array(speeds), v)[:, None] - c0[None, :])
+                             / sigma[:, None], axis=0)) for v in vs]
+    imp, _ = implausibility(loss, data, ERR, x)
+    assert imp == pytest.approx(by_hand, rel=0.01)
+    assert imp[2] < IMPLAUSIBILITY_CUTOFF
+    assert np.all(implausibility(base, data, ERR, x)[0] >= IMPLAUSIBILITY_CUTOFF)
+    region = screen(loss, data, ERR)
+    assert region.effect == "drive_train" and region.samples.shape[1] == 1  # V only: the loss is profiled
+    lo, hi = region.row(loss)["ranges"]["viscous"]
+    assert lo < 0.3 < hi and screen(base, data, ERR).row(base)["ruled_out_everywhere"]
+
+
 def test_a_wave_goes_where_the_region_is_not_resolved():
     """Design points of 20 % SEM leave the emulator's sd above a third of the 3 % measurement sd
     all over the region not ruled out: the region is unresolved, and a wave asks for k + 1

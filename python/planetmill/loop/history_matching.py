@@ -14,6 +14,12 @@ yet ruled out (NROY). Here, unlike in the likelihood, the emulator's variance be
 denominator: an emulator that knows little cannot rule anything out, so its ignorance keeps a
 region open and asks for runs there, instead of rewarding a fit for going there.
 
+A model with a drive-train loss (``drive_terms``) is read on its family's kernel parameters
+only: at each sample the loss terms take the values that make it most plausible (the smallest
+I over the loss's box, a small linear program, as the loss adds linearly to the power), so a
+kernel point is ruled out only if no loss makes it plausible. The loss's region is then the part
+of the base family's box it leaves open, and a wave's points there are base-family points.
+
 The region is *resolved* where the emulators' sd is below ``UNRESOLVED_FRACTION`` (1/3) of each
 measurement's sd everywhere in it (the same test as a fit's ``unresolved``). A wave puts design
 points where it is not (``wave_points``): the least resolved sample of the region first, then
@@ -87,18 +93,53 @@ class Region:
 
 
 def implausibility(model: Model, data: Measured, err: Errors, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """I(x) and the resolution max_i sd_emulator_i / sd_measurement_i for each row of ``x``."""
+    """I(x) and the resolution max_i sd_emulator_i / sd_measurement_i for each row of ``x``
+    (the model's free kernel parameters, scaled; a drive-train loss is profiled, see above)."""
     keys, measured = _measured_vector(data)
     sigma = _sigma_vector(data, err)
     measurement_sd = _sigma_vector(data, Errors(err.assumed_sd, 0.0))
-    y, sd = model.predict_many(np.atleast_2d(x), keys)
+    rows = np.atleast_2d(x)
+    if model.drive_terms:  # the emulators' outputs without the loss: every loss term at 0
+        rows = np.hstack([rows[:, : model.n_kernel], np.zeros((len(rows), len(model.drive_terms)))])
+    y, sd = model.predict_many(rows, keys)
     y, sd = np.atleast_2d(y), np.atleast_2d(sd)
-    i_each = np.abs(measured - y) / np.sqrt(sd**2 + sigma**2)
+    scale = np.sqrt(sd**2 + sigma**2)
+    i_each = np.abs(measured - y) / scale
+    if model.drive_terms:
+        power = np.array([out == "power_w" for _, out in keys])
+        if power.any():
+            # Loss terms' slopes on each power residual: loss = sum_j c_j (speed / n_ref)^p_j.
+            from .effects import DRIVE_TERMS
+
+            slopes = np.array([[(speed / model.n_ref) ** DRIVE_TERMS[t] for t in model.drive_terms] for speed, _ in
+                               np.array(keys, dtype=object)[power]])
+            hi = model.scaled_bounds()[1][model.n_kernel :]
+            i_power = np.array([_least_implausible_loss(measured[power] - y[r, power], scale[r, power], slopes, hi)
+                                for r in range(len(y))])
+            i_each = np.column_stack([i_each[:, ~power], i_power]) if (~power).any() else i_power[:, None]
     return i_each.max(axis=1), (sd / measurement_sd).max(axis=1)
 
 
+def _least_implausible_loss(residual: np.ndarray, scale: np.ndarray, slopes: np.ndarray, upper: np.ndarray) -> float:
+    """min over loss terms c in [0, upper] of max_i |residual_i - slopes_i . c| / scale_i: the
+    Chebyshev fit of the loss to the power residuals, as the linear program
+    min t subject to -t <= (residual_i - slopes_i . c) / scale_i <= t."""
+    from scipy.optimize import linprog
+
+    k = slopes.shape[1]
+    a = slopes / scale[:, None]
+    b = residual / scale
+    ones = np.ones((len(b), 1))
+    a_ub = np.vstack([np.hstack([-a, -ones]), np.hstack([a, -ones])])
+    b_ub = np.concatenate([-b, b])
+    cost = np.r_[np.zeros(k), 1.0]
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=[(0.0, float(u)) for u in upper] + [(0.0, None)], method="highs")
+    return float(res.x[-1]) if res.success else float(np.max(np.abs(b)))
+
+
 def screen(model: Model, data: Measured, err: Errors, samples: int = REGION_SAMPLES, seed: int = 0) -> Region:
-    """The family of ``model`` read on ``samples`` scrambled Sobol points of its box."""
+    """The family of ``model`` read on ``samples`` scrambled Sobol points of its box (its kernel
+    parameters; a loss is profiled at each, ``implausibility``)."""
     k = len(model.free_index)
     x = qmc.Sobol(k, scramble=True, seed=seed).random(samples)
     imp, res = implausibility(model, data, err, x)

@@ -168,11 +168,14 @@ def run_loop(
                 break
             base_cand, scored = score_all()
     # Waves (issue 25, item 2): runs where the fits land, as long as a fit's emulator is too
-    # uncertain there to trust the comparison with the data ('unresolved'), and in each kernel
-    # family's region not yet ruled out by the data (history matching) where the emulators
-    # know too little to judge it; then refit.
+    # uncertain there to trust the comparison with the data ('unresolved'), and in each
+    # candidate's region not yet ruled out by the data (history matching) where the emulators
+    # know too little to judge it; then refit. A loss's region is the part of the base family's
+    # box that some loss leaves open (its points are base-family points).
     def regions() -> list[tuple[Model, Region]]:
-        models = [c.model for name, c in [("none", base_cand), *scored.items()] if name not in LOSS_EFFECTS]
+        pairs = [("none", base_cand), *scored.items()]
+        # The kernel families first, each with the Sobol seed it had before losses had regions.
+        models = [c.model for name, c in pairs if name not in LOSS_EFFECTS] + [c.model for name, c in pairs if name in LOSS_EFFECTS]
         return [(m, screen(m, data, err, seed=k)) for k, m in enumerate(models) if m is not None]
 
     wave_log: list[dict[str, Any]] = []
