@@ -891,18 +891,23 @@ def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, ru
 
 
 def steady_observables(
-    power_time: np.ndarray, power: np.ndarray, kinetic_time: np.ndarray, kinetic: np.ndarray, kinetic_rel: np.ndarray, n_balls: int
+    power_time: np.ndarray, power: np.ndarray, kinetic_time: np.ndarray, kinetic: np.ndarray, kinetic_rel: np.ndarray, n_balls: int,
+    cut_seconds: float | None = None,
 ) -> dict[str, Any]:
     """Steady power [W] (``power`` per sampling interval ending at ``power_time``) and kinetic
     energies per ball [J] (total ``kinetic``, ``kinetic_rel`` sampled at ``kinetic_time``): the
     start-up is dropped at the later of the MSER-5 truncations of power and of lab kinetic
-    energy, and every observable's mean over the rest carries its autocorrelation error. The
-    old second-half block estimate is kept beside it."""
+    energy (or at ``cut_seconds`` of the series' time, if given), and every observable's mean
+    over the rest carries its autocorrelation error. The old second-half block estimate is kept
+    beside it."""
     tp, tk = np.asarray(power_time), np.asarray(kinetic_time)
     kin, rel = np.asarray(kinetic) / n_balls, np.asarray(kinetic_rel) / n_balls
     interval = float(tp[1] - tp[0])
-    # A common start time for all observables: the later of the two MSER cuts.
-    t_cut = float(max(tp[mser_truncation(power)] - interval, tk[mser_truncation(kin)]))
+    # A common start time for all observables: the later of the two MSER cuts, or the one asked for.
+    if cut_seconds is None:
+        t_cut = float(max(tp[mser_truncation(power)] - interval, tk[mser_truncation(kin)]))
+    else:
+        t_cut = float(tk[0] + cut_seconds)
     # Power intervals end at tp: keep those that start at or after t_cut.
     cut_p = int(np.searchsorted(tp - interval, t_cut - 1e-12, side="left"))
     cut_k = int(np.searchsorted(tk, t_cut - 1e-12, side="left"))
@@ -919,13 +924,15 @@ def steady_observables(
     }
 
 
-def planetmill_steady(cfg: dict[str, Any], seconds: float, sample: float) -> dict[str, Any]:
+def planetmill_steady(cfg: dict[str, Any], seconds: float, sample: float, cut_seconds: float | None = None) -> dict[str, Any]:
     """planetmill alone: settle (the config's seed places the balls), mill ``seconds`` from rest
-    and reduce as the peer runs. For long runs, other seeds and switched contact-law settings."""
+    and reduce as the peer runs (the start-up cut by MSER-5, or the first ``cut_seconds`` of
+    milling dropped). For long runs, other seeds and switched contact-law settings."""
     mill, _ = settled_state(cfg)
     pm = run_planetmill(mill, seconds, sample)
     s = pm["series"]
-    out = steady_observables(s["time"][1:], power_per_interval(s["time"], s["wall_work"]), s["time"], s["kinetic"], s["kinetic_rel"], cfg["n_balls"])
+    out = steady_observables(s["time"][1:], power_per_interval(s["time"], s["wall_work"]), s["time"], s["kinetic"], s["kinetic_rel"], cfg["n_balls"],
+                             cut_seconds)
     out.update(seed=cfg.get("seed"), seconds=seconds, cpu_s=pm["cpu"],
                energy_residual=float(abs(s["residual"][-1]) / abs(s["wall_work"][-1])))
     return out
@@ -1028,7 +1035,7 @@ def planetmill_only(cfgs: list[dict[str, Any]], args: argparse.Namespace) -> int
     seconds = args.planetmill_seconds or args.seconds
     rows = []
     for cfg in cfgs:
-        reps = [planetmill_steady(dict(cfg, seed=cfg["seed"] + r), seconds, args.sample) for r in range(args.replicas)]
+        reps = [planetmill_steady(dict(cfg, seed=cfg["seed"] + r), seconds, args.sample, args.cut_seconds) for r in range(args.replicas)]
         power = combine_replicas([tuple(r["power_w"]) for r in reps])
         kin = combine_replicas([tuple(r["kinetic_per_ball_j"]) for r in reps])
         rel = combine_replicas([tuple(r["kinetic_rel_per_ball_j"]) for r in reps])
@@ -1041,7 +1048,7 @@ def planetmill_only(cfgs: list[dict[str, Any]], args: argparse.Namespace) -> int
         print(f"{cfg['speed_rpm']:6g} combined: power {power[0]:.3f} +- {power[1]:.3f} W, KE/ball {kin[0]:.5f} +- {kin[1]:.5f} J, "
               f"rel {rel[0]:.5f} +- {rel[1]:.5f} J", flush=True)
     if args.json:
-        args.json.write_text(json.dumps({"settings": args.set, "seconds": seconds, "rows": rows}, indent=2) + "\n")
+        args.json.write_text(json.dumps({"settings": args.set, "seconds": seconds, "cut_seconds": args.cut_seconds, "rows": rows}, indent=2) + "\n")
     return 0
 
 
@@ -1099,6 +1106,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reduce", action="store_true", help="do not run: redo the statistics of the runs saved in --workdir")
     p.add_argument("--planetmill-only", action="store_true", help="no LIGGGHTS: steady planetmill runs (--planetmill-seconds, --replicas, --set)")
     p.add_argument("--replicas", type=int, default=1, help="planetmill-only: seeds seed, seed+1, ... (default 1)")
+    p.add_argument("--cut-seconds", type=float, default=None,
+                   help="planetmill-only: drop this much milled time as start-up instead of the MSER-5 cut (docs/peer.md: 0.45 s at 400 r/min)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="planetmill-only: an extra planetmill config setting (repeatable)")
     p.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
     p.add_argument("--compare", type=Path, action="append", default=[], metavar="JSON",
@@ -1129,6 +1138,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         p.error(str(e))
 
+    if args.cut_seconds is not None and not (math.isfinite(args.cut_seconds) and args.cut_seconds >= 0):
+        p.error(f"--cut-seconds = {args.cut_seconds}: a finite number >= 0")
     if args.replicas < 1:
         p.error(f"--replicas = {args.replicas}: at least 1")
     extra: dict[str, Any] = {}

@@ -125,6 +125,39 @@ impl ShearHistory {
     }
 }
 
+/// How a shear spring whose stiffness follows the overlap (Hertz–Mindlin's k_t = 8 G*
+/// sqrt(R* delta)) turns the contact's tangential displacement into a force (docs/model.md §4b;
+/// docs/peer.md). Under a constant k_t (the linear law) the two are one spring: the setting
+/// changes nothing there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TangentialSpring {
+    /// F_t += -k_t(delta) d xi: each step's displacement is loaded at that step's stiffness and
+    /// the stored force is kept as k_t moves (the incremental Mindlin form; the default).
+    Incremental,
+    /// F_t = -k_t(delta) xi: the accumulated displacement xi is loaded at the current stiffness,
+    /// so at a fixed xi the force follows sqrt(delta) (LIGGGHTS' `tangential history`).
+    Total,
+}
+
+impl TangentialSpring {
+    /// Parse `"incremental"` or `"total"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "incremental" => Ok(Self::Incremental),
+            "total" => Ok(Self::Total),
+            _ => Err(Error::config("tangential_spring", name, "one of 'incremental', 'total'")),
+        }
+    }
+
+    /// The name used in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Incremental => "incremental",
+            Self::Total => "total",
+        }
+    }
+}
+
 /// PFC's `dp_mode`: which parts of the contact dashpots are active (SPEC §5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DashpotMode {
@@ -313,6 +346,7 @@ named_setting! {
     KinematicsReading => "'paper' or 'disc-relative'",
     CoulombNormal => "'spring' or 'total'",
     ShearHistory => "'rotate' or 'project'",
+    TangentialSpring => "'incremental' or 'total'",
     ContactLawKind => "'linear' or 'hertz_mindlin'",
     HertzDamping => "'exact' or 'liggghts'",
 }
@@ -530,6 +564,8 @@ config_fields! {
     coulomb_normal: CoulombNormal = CoulombNormal::Spring, "", Any;
     /// Stored shear force on a turning normal: 'rotate' (magnitude kept, PFC) or 'project' (projected only, LIGGGHTS).
     shear_history: ShearHistory = ShearHistory::Rotate, "", Any;
+    /// Shear spring of a k_t that follows the overlap (hertz_mindlin): 'incremental' (F_t += -k_t(delta) d xi, the stored force kept as k_t moves; the default) or 'total' (F_t = -k_t(delta) xi, the force of a held displacement follows k_t; LIGGGHTS). The two are one spring under the linear law (constant k_t): accepted there, it changes nothing.
+    tangential_spring: TangentialSpring = TangentialSpring::Incremental, "", Any;
     /// Contact law: 'linear' (PFC's, the paper's: ball_kn ... viscous_shear) or 'hertz_mindlin' (from the materials: *_young, *_poisson, *_restitution).
     contact_law: ContactLawKind = ContactLawKind::Linear, "", Any;
     /// Young's modulus of the balls (hertz_mindlin; agate, docs/model.md).

@@ -790,7 +790,7 @@ fn in_lanes(mills: &mut [&mut Mill], settle: bool, seconds: f64, sample_interval
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{CoulombNormal, DashpotMode, ShearHistory};
+    use crate::config::{CoulombNormal, DashpotMode, ShearHistory, TangentialSpring};
     use crate::contact::{ContactForces, HertzMindlinLaw, HertzSpring, LinearContactLaw, MindlinShear, StiffnessDashpots};
     use crate::math::SplitMix64;
 
@@ -878,7 +878,7 @@ mod tests {
         {
             for coulomb in [CoulombNormal::Spring, CoulombNormal::Total] {
                 for history in [ShearHistory::Rotate, ShearHistory::Project] {
-                    for _ in 0..500 {
+                    for k in 0..500 {
                         let laws: [(LinearContactLaw, HertzMindlinLaw); LANES] =
                             std::array::from_fn(|_| random_laws(&mut u, mode, coulomb, history));
                         let mut shears = [Vec3::zeros(); LANES];
@@ -901,8 +901,10 @@ mod tests {
                         // Stored compliances about a Hertz contact's 1/k_t (~2e-8 m/N), or 0 (a
                         // contact's first step).
                         let compliances: [f64; LANES] = std::array::from_fn(|l| if l == 1 { 0.0 } else { u(0.0, 1e-7) });
-                        let (linear, hertz) = (laws.map(|l| l.0), laws.map(|l| l.1));
-                        let what = format!("{mode:?} {coulomb:?} {history:?}");
+                        // Every other group of Hertz laws with the total-displacement spring.
+                        let form = if k % 2 == 0 { TangentialSpring::Incremental } else { TangentialSpring::Total };
+                        let (linear, hertz) = (laws.map(|l| l.0), laws.map(|l| l.1.with_tangential_spring(form)));
+                        let what = format!("{mode:?} {coulomb:?} {history:?} {form:?}");
                         check_lanes::<W, _>(linear, &shears, compliances, &args, &mut seen[0], &format!("linear {what}"));
                         check_lanes::<W, _>(hertz, &shears, compliances, &args, &mut seen[1], &format!("hertz {what}"));
                     }

@@ -36,7 +36,7 @@ pub mod walls;
 #[cfg(feature = "python")]
 mod python;
 
-pub use config::{CoulombNormal, DashpotMode, KinematicsReading, MillConfig, ShearHistory};
+pub use config::{CoulombNormal, DashpotMode, KinematicsReading, MillConfig, ShearHistory, TangentialSpring};
 pub use energy::{EnergyLedger, Term, Terms};
 pub use error::{Error, Result};
 pub use lanes::{allow_lanes, uses_lanes};

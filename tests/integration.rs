@@ -17,4 +17,5 @@ mod integration {
     mod settle_at_rest;
     mod settled_charge;
     mod shear_stiffness;
+    mod total_shear;
 }

@@ -87,6 +87,7 @@ class MillConfig:
     # LIGGGHTS' variants of the contact law (docs/peer.md); the defaults are PFC's, the paper's.
     coulomb_normal: str = _DEFAULTS["coulomb_normal"]
     shear_history: str = _DEFAULTS["shear_history"]
+    tangential_spring: str = _DEFAULTS["tangential_spring"]
     # The contact law; Hertz-Mindlin reads the materials below (docs/model.md).
     contact_law: str = _DEFAULTS["contact_law"]
     ball_young: float = _DEFAULTS["ball_young"]

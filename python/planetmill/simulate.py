@@ -167,6 +167,7 @@ def result_of(
 #: gravity) must be equal, or the restored balls, springs and bowl phase would not be this mill's.
 MAY_DIFFER_FROM_MILLED: tuple[str, ...] = (
     "local_damping", "viscous_normal", "viscous_shear", "dashpot_mode", "coulomb_normal", "shear_history",
+    "tangential_spring",
     "ball_friction", "wall_friction", "liner_friction", "liner_viscous",
     "ball_restitution", "wall_restitution", "lid_restitution", "hertz_damping", "hertz_impact_speed",
     "rolling_friction", "air_drag_cd", "air_density", "charge_damping",

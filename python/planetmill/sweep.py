@@ -234,7 +234,8 @@ def _lane_key(cfg: MillConfig) -> tuple[Any, ...] | None:
     one law in a group (the law is part of the key)."""
     if cfg.n_balls > _core.MAX_LANE_BALLS:
         return None
-    return (cfg.contact_law, cfg.step_s, cfg.dashpot_mode, cfg.coulomb_normal, cfg.shear_history, cfg.max_overlap_fraction)
+    return (cfg.contact_law, cfg.step_s, cfg.dashpot_mode, cfg.coulomb_normal, cfg.shear_history, cfg.tangential_spring,
+            cfg.max_overlap_fraction)
 
 
 def runs_per_job(unfinished: int, workers: int) -> int:

@@ -190,7 +190,7 @@ impl HertzMindlinLaw {
             p.mu,
             cfg.dashpot_mode,
         );
-        law.with_variants(cfg.coulomb_normal, cfg.shear_history)
+        law.with_variants(cfg.coulomb_normal, cfg.shear_history).with_tangential_spring(cfg.tangential_spring)
     }
 }
 

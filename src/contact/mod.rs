@@ -24,7 +24,7 @@ pub use normal::{HertzSpring, LinearSpring, NormalLanes, NormalSpring};
 pub use rolling::rolling_torque;
 pub use tangential::{ConstantShear, MindlinShear, ShearLanes, ShearSpring};
 
-use crate::config::{CoulombNormal, DashpotMode, ShearHistory};
+use crate::config::{CoulombNormal, DashpotMode, ShearHistory, TangentialSpring};
 use crate::math::Vec3;
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdRealField, SimdValue};
@@ -88,6 +88,9 @@ pub struct ContactLaw<N, D, S, T = f64> {
     pub coulomb_normal: CoulombNormal,
     /// How the stored shear force follows a turning normal (default: rotated, magnitude kept).
     pub shear_history: ShearHistory,
+    /// How the shear force follows a k_t that moves with the overlap (default: incremental, the
+    /// force kept; a constant k_t ignores it: the two forms are one spring then).
+    pub tangential_spring: TangentialSpring,
 }
 
 /// PFC's linear law (SPEC §4-5, the paper's): constant k_n and k_s, critical-ratio dashpots.
@@ -121,12 +124,26 @@ impl LinearContactLaw {
 impl<N, D, S> ContactLaw<N, D, S> {
     /// The law of these parts, friction `mu` and dashpot mode, with PFC's variants.
     pub fn of_parts(normal: N, damping: D, tangential: S, mu: f64, mode: DashpotMode) -> Self {
-        Self { normal, damping, tangential, mu, mode, coulomb_normal: CoulombNormal::Spring, shear_history: ShearHistory::Rotate }
+        Self {
+            normal,
+            damping,
+            tangential,
+            mu,
+            mode,
+            coulomb_normal: CoulombNormal::Spring,
+            shear_history: ShearHistory::Rotate,
+            tangential_spring: TangentialSpring::Incremental,
+        }
     }
 
     /// The same law with LIGGGHTS' variants where asked for (docs/peer.md).
     pub fn with_variants(self, coulomb_normal: CoulombNormal, shear_history: ShearHistory) -> Self {
         Self { coulomb_normal, shear_history, ..self }
+    }
+
+    /// The same law with shear spring `form` ([`TangentialSpring`]; docs/model.md §4b).
+    pub fn with_tangential_spring(self, form: TangentialSpring) -> Self {
+        Self { tangential_spring: form, ..self }
     }
 }
 
@@ -236,11 +253,19 @@ where
             mode: laws[0].mode,
             coulomb_normal: laws[0].coulomb_normal,
             shear_history: laws[0].shear_history,
+            tangential_spring: laws[0].tangential_spring,
         }
     }
 
     fn path(&self) -> String {
-        format!("{} {:?} {:?} {:?}", std::any::type_name::<Self>(), self.mode, self.coulomb_normal, self.shear_history)
+        format!(
+            "{} {:?} {:?} {:?} {:?}",
+            std::any::type_name::<Self>(),
+            self.mode,
+            self.coulomb_normal,
+            self.shear_history,
+            self.tangential_spring
+        )
     }
 }
 
@@ -305,7 +330,9 @@ impl Default for ContactForces {
 
 impl<T: Lane, N: NormalSpring<T>, D: Damping<T>, S: ShearSpring<T>> ContactLaw<N, D, S, T> {
     /// Advance one contact by one step, without the bookkeeping of a changing k_t (the step
-    /// uses [`ContactLaw::apply_tracked`]; the forces and the stored shear force are the same).
+    /// uses [`ContactLaw::apply_tracked`]; the forces and the stored shear force are the same,
+    /// except under [`TangentialSpring::Total`], whose rescaling needs the compliance the force
+    /// was left at: from none, this is the incremental step).
     #[inline(always)]
     pub fn apply(&self, shear: &mut Vector3<T>, overlap: T, n: &Vector3<T>, v_rel: &Vector3<T>, dt: T) -> ContactForces<T> {
         self.apply_tracked(shear, &mut StiffnessChange::at(T::zero()), overlap, n, v_rel, dt)
@@ -320,10 +347,14 @@ impl<T: Lane, N: NormalSpring<T>, D: Damping<T>, S: ShearSpring<T>> ContactLaw<N
     /// dashpot|, as LIGGGHTS). The stiffnesses and dashpots are the parts' at this overlap.
     ///
     /// Where k_t follows the overlap ([`ShearSpring::CONSTANT`] false), `change` carries the
-    /// compliance 1/k_old the stored force was left at; the step books what moving the carried
-    /// force F_c from k_old to this step's k_new releases, |F_c|^2 / 2 (1/k_old - 1/k_new), in
+    /// compliance 1/k_old the stored force was left at; the step moves the carried force F_c
+    /// from k_old to this step's k_new ([`tangential::restiffened_shear`]: kept under
+    /// [`TangentialSpring::Incremental`], scaled by k_new / k_old under
+    /// [`TangentialSpring::Total`], whose displacement xi = -F_c / k_old is what is held), books
+    /// what that releases (|F_c|^2 / 2 (1/k_old - 1/k_new), or (k_old - k_new) xi . (xi + v_t dt)
+    /// / 2) in
     /// `change.energy`, and leaves 1/k_new in `change.compliance`. A constant k_t leaves
-    /// `change` alone.
+    /// `change` alone (and the two spring forms are one).
     ///
     /// Over lanes, every branch is a select, and a branch's work is done only when some lane
     /// takes it (for f64 these are the plain branches).
@@ -340,15 +371,18 @@ impl<T: Lane, N: NormalSpring<T>, D: Damping<T>, S: ShearSpring<T>> ContactLaw<N
         let zero = T::zero();
         let v_n = v_rel.dot(n);
         let v_t = v_rel - n * v_n;
-        let fs_old = tangential::carried_shear(shear, n, self.shear_history);
+        let mut fs_old = tangential::carried_shear(shear, n, self.shear_history);
 
         let kn = self.normal.stiffness(overlap);
         let kt = self.tangential.stiffness(overlap);
         if !S::CONSTANT {
-            // The carried force held while k_t moves from k_old to k_new: its energy
-            // |F_c|^2 / 2 k changes by |F_c|^2 / 2 (1/k_new - 1/k_old) with no work done.
+            // The carried force (incremental) or displacement (total) held while k_t moves from
+            // k_old to k_new: its stored energy changes with no work done.
             let compliance = T::one() / kt;
-            change.energy = splat::<T>(0.5) * fs_old.norm_squared() * (change.compliance - compliance);
+            let (carried, released) =
+                tangential::restiffened_shear(fs_old, change.compliance, compliance, &v_t, dt, self.tangential_spring);
+            fs_old = carried;
+            change.energy = released;
             change.compliance = compliance;
         }
         let (cn, cs) = self.damping.coefficients(kn, kt);

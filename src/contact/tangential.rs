@@ -2,9 +2,15 @@
 //! current tangent plane (rotated, or only projected), incremented by -k_t v_t dt, and capped at
 //! mu times the normal force (Coulomb), the slip doing work against the cap. PFC's k_t is a
 //! constant k_s; Mindlin's no-slip stiffness is k_t = 8 G* sqrt(R* delta).
+//!
+//! Where k_t follows the overlap, two springs differ ([`TangentialSpring`]): the incremental
+//! one keeps its stored force as k_t moves (F_t += -k_t(delta) d xi), the total one
+//! ([`restiffened_shear`]) loads the accumulated displacement xi at the current stiffness,
+//! F_t = -k_t(delta) xi (LIGGGHTS' `tangential history`). Both keep the same history, the
+//! force F and the compliance 1/k_t it was left at, from which xi = -F / k_t.
 
 use super::{Lane, splat};
-use crate::config::ShearHistory;
+use crate::config::{ShearHistory, TangentialSpring};
 use crate::lanes::LANES;
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdValue};
@@ -104,6 +110,46 @@ pub fn carried_shear<T: Lane>(shear: &Vector3<T>, n: &Vector3<T>, history: Shear
         }
     }
     fs_old
+}
+
+/// The carried shear force `fs_c`, stored at compliance `c_old` = 1/k_old, moved to this step's
+/// stiffness k_new = 1/`c_new` before the increment -k_new v_t dt: the force to increment and
+/// the stored shear energy the change of k_t released ([`crate::energy::Term::ShearStiffness`]).
+///
+/// - [`TangentialSpring::Incremental`]: the force is kept; its energy |F_c|^2 / 2 k goes from
+///   |F_c|^2 c_old / 2 to |F_c|^2 c_new / 2, releasing |F_c|^2 / 2 (c_old - c_new) (positive
+///   while k_t rises).
+/// - [`TangentialSpring::Total`]: the displacement xi = -F_c c_old is kept and loaded at k_new,
+///   F = F_c k_new / k_old = F_c c_old / c_new. Its energy k |xi|^2 / 2 changes with k at the
+///   step's mean displacement: released (k_old - k_new) xi . (xi + v_t dt) / 2 (negative while
+///   k_t rises: the normal motion loads the shear spring). Taking xi . (xi + v_t dt), the old
+///   and the new displacement's product, rather than |xi|^2 matches the ledger's work
+///   integral, which weighs a step's displacement with the mean of the old and the new force
+///   (mid-step velocities, [`crate::energy`]): with |xi|^2 the balance keeps
+///   (k_new - k_old) xi . v_t dt / 2 per step, a first-order error in dt. A contact stored at
+///   no compliance (c_old = 0: it has carried no force) is kept as the incremental one.
+#[inline(always)]
+pub fn restiffened_shear<T: Lane>(
+    fs_c: Vector3<T>,
+    c_old: T,
+    c_new: T,
+    v_t: &Vector3<T>,
+    dt: T,
+    form: TangentialSpring,
+) -> (Vector3<T>, T) {
+    let half = splat::<T>(0.5);
+    let incremental = half * fs_c.norm_squared() * (c_old - c_new);
+    match form {
+        TangentialSpring::Incremental => (fs_c, incremental),
+        TangentialSpring::Total => {
+            let stored = c_old.simd_gt(T::zero());
+            let ratio = (c_old / c_new).select(stored, T::one());
+            // (k_old - k_new) |xi|^2 / 2 = -ratio |F_c|^2 (c_old - c_new) / 2, and
+            // (k_old - k_new) xi . v_t dt / 2 = (ratio - 1) F_c . v_t dt / 2 (xi = -F_c c_old).
+            let released = half * (ratio - T::one()) * fs_c.dot(v_t) * dt - ratio * incremental;
+            (fs_c * ratio, released.select(stored, incremental))
+        }
+    }
 }
 
 /// The shear spring after one step.
