@@ -453,6 +453,20 @@ def test_steady_standard_error_matches_the_spread_of_replica_means():
     assert s.truncated == 40 and s.kept == 60 and s.mean == pytest.approx(69.5)
 
 
+def test_a_fixed_start_up_cut_drops_that_much_milled_time():
+    # --cut-seconds 0.45 (docs/peer.md's long runs at 400 r/min): power samples of 1 ms whose
+    # intervals start before 0.45 s are dropped (450 of them), the kinetic samples before 0.45 s
+    # likewise, whatever MSER would choose; the means are those of what is left.
+    n = 1000
+    t = np.arange(n + 1) * 1e-3
+    power = np.where(np.arange(n) < 450, 100.0, np.tile([4.0, 6.0], n // 2))
+    kinetic = np.where(t < 0.45, 50.0, 15.0)
+    out = lp.steady_observables(t[1:], power, t, kinetic, kinetic / 3.0, 15, cut_seconds=0.45)
+    assert out["window_s"] == [pytest.approx(0.45), pytest.approx(1.0)]
+    assert out["power_w"][0] == pytest.approx(5.0) and out["kinetic_per_ball_j"][0] == pytest.approx(1.0)
+    assert lp.steady(power, 450).mean == out["power_w"][0]
+
+
 # ----------------------------------------------------------------------------- several speeds, CSV
 
 
