@@ -7,7 +7,9 @@ use crate::math::Vec3;
 /// Per-contact state carried from step to step.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ContactHistory {
-    /// Shear spring force on A [N] (zero when not touching).
+    /// Shear spring force on A [N] (zero when not touching), under either
+    /// [`crate::config::TangentialSpring`]: the total spring's displacement is
+    /// xi = -`shear` * `shear_compliance`, so a state means the same under both.
     pub shear: Vec3,
     /// Whether the two entities touched at the last step.
     pub active: bool,
