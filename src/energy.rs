@@ -45,6 +45,12 @@ pub enum Term {
     /// |F_c|^2 / 2 k_new with no force doing work; dE_s sees it, so the balance books
     /// E_kt += |F_c|^2 / 2 (1/k_old - 1/k_new) per contact and step, with the other sinks
     /// (residual = inputs - dE_k - dE_s - sinks closes then).
+    ///
+    /// Under `tangential_spring = "total"` ([`crate::config::TangentialSpring::Total`]) the
+    /// step holds the displacement xi = -F_c / k_old instead and loads it at k_new, so the
+    /// stored energy k |xi|^2 / 2 moves with k_t: the term books
+    /// (k_old - k_new) xi . (xi + v_t dt) / 2, negative while contacts load, positive while
+    /// they unload ([`crate::contact::tangential::restiffened_shear`]).
     ShearStiffness,
 }
 

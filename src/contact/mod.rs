@@ -351,10 +351,9 @@ impl<T: Lane, N: NormalSpring<T>, D: Damping<T>, S: ShearSpring<T>> ContactLaw<N
     /// from k_old to this step's k_new ([`tangential::restiffened_shear`]: kept under
     /// [`TangentialSpring::Incremental`], scaled by k_new / k_old under
     /// [`TangentialSpring::Total`], whose displacement xi = -F_c / k_old is what is held), books
-    /// what that releases (|F_c|^2 / 2 (1/k_old - 1/k_new), or (k_old - k_new) xi . (xi + v_t dt)
-    /// / 2) in
-    /// `change.energy`, and leaves 1/k_new in `change.compliance`. A constant k_t leaves
-    /// `change` alone (and the two spring forms are one).
+    /// what that releases in `change.energy` (|F_c|^2 / 2 (1/k_old - 1/k_new), or
+    /// (k_old - k_new) xi . (xi + v_t dt) / 2), and leaves 1/k_new in `change.compliance`. A
+    /// constant k_t leaves `change` alone (and the two spring forms are one).
     ///
     /// Over lanes, every branch is a select, and a branch's work is done only when some lane
     /// takes it (for f64 these are the plain branches).
