@@ -18,4 +18,5 @@ mod integration {
     mod settled_charge;
     mod shear_stiffness;
     mod third_law;
+    mod total_shear;
 }
