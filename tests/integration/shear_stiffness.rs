@@ -6,7 +6,7 @@
 //! compliance included).
 
 use super::common::{free_space, mill_with};
-use planetmill::config::{ContactLawKind, DashpotMode};
+use planetmill::config::{ContactLawKind, DashpotMode, TangentialSpring};
 use planetmill::contact::{ContactLaw, HertzSpring, MindlinShear, ShearSpring, StiffnessChange, StiffnessDashpots};
 use planetmill::math::Vec3;
 use planetmill::{Mill, MillConfig, Term};
@@ -76,8 +76,9 @@ fn a_held_shear_force_books_what_its_changing_stiffness_releases() {
 
 /// A ball of like material hitting the bottom at 1 m/s, its contact point's tangential speed
 /// set by Psi1 = kappa v_t / (mu v_n) (tests/integration/hertz_oblique.rs), restitution `e` in
-/// dashpot mode 0, `steps` steps in Hertz's contact time; the mill after the contact ended.
-fn oblique_impact(psi1: f64, e: f64, steps: f64) -> Mill {
+/// dashpot mode 0, `steps` steps in Hertz's contact time, shear spring `form`; the mill after
+/// the contact ended (tests/integration/total_shear.rs runs it under the total spring).
+pub(super) fn oblique_impact(psi1: f64, e: f64, steps: f64, form: TangentialSpring) -> Mill {
     let (mu, v_n) = (0.3, 1.0);
     let (y, g) = (y_eff(E, NU, E, NU), g_eff(E, NU, E, NU));
     let kappa = 4.0 * g / y;
@@ -86,6 +87,7 @@ fn oblique_impact(psi1: f64, e: f64, steps: f64) -> Mill {
     let t_c = 2.868 * (m * m / (r * y * y * v_n)).powf(0.2);
     let cfg = MillConfig {
         contact_law: ContactLawKind::HertzMindlin,
+        tangential_spring: form,
         ball_young: E,
         ball_poisson: NU,
         wall_young: E,
@@ -120,7 +122,7 @@ fn an_oblique_hertz_impact_closes_its_ledger() {
     for (psi1, e) in [(0.5, 1.0), (2.0, 1.0), (2.0, 0.8), (6.0, 1.0)] {
         let mut residual = [0.0; 2];
         for (k, steps) in [1000.0, 4000.0].into_iter().enumerate() {
-            let mut mill = oblique_impact(psi1, e, steps);
+            let mut mill = oblique_impact(psi1, e, steps, TangentialSpring::Incremental);
             let l = mill.ledger();
             let (kinetic, booked) = (l.kinetic_start, l[Term::ShearStiffness]);
             residual[k] = l.residual();
@@ -139,7 +141,7 @@ fn an_oblique_hertz_impact_closes_its_ledger() {
         assert!(residual[1].abs() < residual[0].abs() / 2.5, "Psi1 {psi1} e {e}: residual {residual:?} J at 1000 and 4000 steps");
     }
     // Head on, no shear force ever: nothing booked.
-    assert_eq!(oblique_impact(0.0, 1.0, 1000.0).ledger()[Term::ShearStiffness], 0.0);
+    assert_eq!(oblique_impact(0.0, 1.0, 1000.0, TangentialSpring::Incremental).ledger()[Term::ShearStiffness], 0.0);
 }
 
 /// The paper's mill under Hertz–Mindlin, settled 0.1 s, milled 5 ms.

@@ -6,7 +6,7 @@
 //! oblique impact, the linear law (where the two are one spring), saved states, and the serial,
 //! threaded and lanes paths bit for bit.
 
-use super::common::{free_space, mill_with};
+use super::shear_stiffness::oblique_impact;
 use planetmill::batch::run_batch;
 use planetmill::config::{ContactLawKind, DashpotMode, TangentialSpring, Value};
 use planetmill::contact::{ContactForces, ContactLaw, HertzMindlinLaw, HertzSpring, MindlinShear, StiffnessChange, StiffnessDashpots};
@@ -194,40 +194,6 @@ fn a_sliding_contact_sits_on_mu_f_n_under_both_springs() {
             assert!(rel(c.shear.norm(), want) < 1e-12, "{form:?} at {delta:e}: {} vs {want}", c.shear.norm());
         }
     }
-}
-
-/// A ball of like material hitting the bottom at 1 m/s, its contact point's tangential speed
-/// set by Psi1 = kappa v_t / (mu v_n) (tests/integration/hertz_oblique.rs), restitution `e` in
-/// dashpot mode 0, `steps` steps in Hertz's contact time, shear spring `form`; the mill after
-/// the contact ended.
-fn oblique_impact(psi1: f64, e: f64, steps: f64, form: TangentialSpring) -> Mill {
-    let (mu, v_n) = (0.3, 1.0);
-    let kappa = 4.0 * g_eff() / y_eff();
-    let probe = MillConfig::default();
-    let (r, m) = (probe.ball_radius, probe.ball_mass());
-    let t_c = 2.868 * (m * m / (r * y_eff() * y_eff() * v_n)).powf(0.2);
-    let cfg = MillConfig {
-        contact_law: ContactLawKind::HertzMindlin,
-        tangential_spring: form,
-        ball_young: E,
-        ball_poisson: NU,
-        wall_young: E,
-        wall_poisson: NU,
-        ball_restitution: e,
-        wall_restitution: e,
-        ball_friction: mu,
-        wall_friction: mu,
-        dt: Some(t_c / steps),
-        ..free_space(2)
-    };
-    let x = [Vec3::new(0.0, 0.0, r), Vec3::new(0.1, 0.0, 0.3)];
-    let v = [Vec3::new(psi1 * mu * v_n / kappa, 0.0, -v_n), Vec3::zeros()];
-    let mut mill = mill_with(cfg, &x, &v, &[Vec3::zeros(); 2]);
-    mill.set_keep_impact_log(true);
-    while mill.impacts().log.is_empty() {
-        mill.run_steps(1, 0).expect("stable");
-    }
-    mill
 }
 
 #[test]
