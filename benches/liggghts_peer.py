@@ -48,6 +48,11 @@ TEMPLATES = HERE / "liggghts"
 
 #: Side facets around the cylinder and fan triangles per cap: 2 * 272 + 2 * 16 = 576 triangles.
 SIDE_SEGMENTS = 272
+#: LIGGGHTS' ``curvature`` of the bowl mesh [deg] (``--mesh-curvature``): neighbouring facets
+#: bent by less count as coplanar, so a ball touching both gets one contact whose history is
+#: carried from facet to facet. None keeps LIGGGHTS' own, 1 - cos = 1e-5 (0.256 deg), under
+#: which the 272-gon's facets (bent 1.32 deg) are not coplanar: near a vertex a ball touches two.
+MESH_CURVATURE_DEG: float | None = None
 CAP_SEGMENTS = 16
 #: Verlet skin of the LIGGGHTS neighbour lists [m] (the mesh moves ~1.4 um per step at dt 2.5e-7).
 LIGGGHTS_SKIN = 0.002
@@ -67,7 +72,7 @@ SOKAL_C = 5.0
 # ----------------------------------------------------------------------------- mesh and STL
 
 
-def bowl_mesh(radius: float, height: float, side_segments: int = SIDE_SEGMENTS, cap_segments: int = CAP_SEGMENTS) -> np.ndarray:
+def bowl_mesh(radius: float, height: float, side_segments: int | None = None, cap_segments: int = CAP_SEGMENTS) -> np.ndarray:
     """Triangles (T, 3, 3) [m] of the closed bowl in bowl coordinates (origin at the bottom
     centre, z up): ``2 * side_segments`` side facets (one row, full height) and a fan of
     ``cap_segments`` triangles on the bottom (z = 0) and on the lid (z = height).
@@ -76,8 +81,11 @@ def bowl_mesh(radius: float, height: float, side_segments: int = SIDE_SEGMENTS, 
     facets' distance from the axis, averaged over the angle, is ``radius``: a ball then meets
     the facetted wall where it meets planetmill's exact cylinder, on average. Normals (vertex
     order) point into the bowl. The caps only need to reach radius - ball radius; they are
-    inscribed in ``radius``.
+    inscribed in ``radius``. ``side_segments`` defaults to the module's ``SIDE_SEGMENTS``
+    (``--side-segments``), read when called.
     """
+    if side_segments is None:
+        side_segments = SIDE_SEGMENTS
     if side_segments < 3 or cap_segments < 3:
         raise ValueError(f"bowl mesh: side_segments = {side_segments} and cap_segments = {cap_segments} must be >= 3")
     if not (radius > 0 and height > 0):
@@ -293,6 +301,9 @@ def common_values(cfg: dict[str, Any], stl: str, dt: float) -> dict[str, Any]:
         "skin": LIGGGHTS_SKIN,
         "dt": float(dt),
         "stl": stl,
+        # curvature_tolerant: LIGGGHTS checks each triangle's smallest angle against the same
+        # curvature and would refuse the side facets (0.57 deg at 272 segments) otherwise.
+        "mesh_options": "" if MESH_CURVATURE_DEG is None else f" curvature {MESH_CURVATURE_DEG!r} curvature_tolerant yes",
         "cx0": kin.cx0,
         "cy0": kin.cy0,
         "V": kin.V,
@@ -878,6 +889,8 @@ def run_one_speed(binary: str, cfg: dict[str, Any], args: argparse.Namespace, ru
         "path_check": path,
         "path_check_during_run": mesh_path,
         "liggghts_version": liggghts_version(log),
+        "side_segments": SIDE_SEGMENTS,
+        "mesh_curvature_deg": MESH_CURVATURE_DEG,
         "planetmill_wall_s": pm["wall"],
         "planetmill_cpu_s": pm["cpu"],
         "liggghts_loop_s": l_loop,
@@ -1077,6 +1090,7 @@ def compare_table(rows: list[dict[str, Any]], planetmill: dict[str, Any], label:
 
 
 def main(argv: list[str] | None = None) -> int:
+    global SIDE_SEGMENTS, MESH_CURVATURE_DEG  # the mesh options hold for every function of this run
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=0.6, help="milled time [s] (default 0.6)")
@@ -1109,6 +1123,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cut-seconds", type=float, default=None,
                    help="planetmill-only: drop this much milled time as start-up instead of the MSER-5 cut (docs/peer.md: 0.45 s at 400 r/min)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="planetmill-only: an extra planetmill config setting (repeatable)")
+    p.add_argument("--side-segments", type=int, default=SIDE_SEGMENTS,
+                   help=f"side polygon of LIGGGHTS' bowl mesh: segments around (default {SIDE_SEGMENTS}; the facets' corrugation falls as 1/N^2)")
+    p.add_argument("--mesh-curvature", type=float, default=None, metavar="DEG",
+                   help="LIGGGHTS' 'curvature' of the bowl mesh [deg]: facets bent by less are coplanar, one contact between them "
+                        "(default LIGGGHTS' own, 0.256 deg)")
     p.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
     p.add_argument("--compare", type=Path, action="append", default=[], metavar="JSON",
                    help="with --reduce: also compare LIGGGHTS with these --planetmill-only results (long steady runs), one table row per speed")
@@ -1128,6 +1147,12 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--viscous = {args.viscous}: a finite number >= 0")
     if not (math.isfinite(args.rolling_friction) and args.rolling_friction >= 0):
         p.error(f"--rolling-friction = {args.rolling_friction}: a finite number >= 0")
+    if args.side_segments < 3:
+        p.error(f"--side-segments = {args.side_segments}: at least 3")
+    SIDE_SEGMENTS = args.side_segments
+    if args.mesh_curvature is not None and not (0 < args.mesh_curvature < 60):
+        p.error(f"--mesh-curvature = {args.mesh_curvature}: LIGGGHTS allows 0 < curvature < 60 [deg]")
+    MESH_CURVATURE_DEG = args.mesh_curvature
     if args.reduce and args.workdir is None:
         p.error("--reduce needs --workdir (the directory of the saved runs)")
     every = round(args.sample / args.dt)

@@ -365,6 +365,9 @@ def test_power_per_interval():
         (["--speeds", "200,abc"], "--speeds"),
         (["--planetmill-seconds", "0"], "--planetmill-seconds"),
         (["--reduce"], "--reduce needs --workdir"),
+        (["--side-segments", "2"], "--side-segments"),
+        (["--mesh-curvature", "60"], "--mesh-curvature"),
+        (["--mesh-curvature", "0"], "--mesh-curvature"),
     ],
 )
 def test_bad_options_exit_2_before_anything_runs(argv, message, capsys):
@@ -622,6 +625,28 @@ def test_hertz_input_refuses_what_one_mesh_type_cannot_carry():
         lp.hertz_values(hertz_cfg(liner_viscous=0.5))
     with pytest.raises(ValueError, match="hertz_mindlin"):
         lp.hertz_values(paper_cfg())
+
+
+def test_neighbouring_side_facets_are_not_coplanar_for_liggghts_unless_told(tmp_path, monkeypatch):
+    # LIGGGHTS (surface_mesh_I.h) takes two facets as coplanar when the cosine of the angle
+    # between their normals is at least 1 - 1e-5 (its default 'curvature'), or at least
+    # cos(curvature) when one is given; only then does a ball touching both get one contact.
+    # Neighbouring side facets of the N-gon are bent by 2 pi / N: 1.32 deg at 272 segments.
+    tris = lp.bowl_mesh(R_BOWL, H_BOWL)
+    n = lp.facet_normals(tris[: 2 * lp.SIDE_SEGMENTS : 2])  # one triangle of each side facet
+    cos_neigh = np.einsum("ij,ij->i", n, np.roll(n, -1, axis=0))
+    assert np.allclose(cos_neigh, math.cos(2 * math.pi / 272), rtol=0, atol=1e-12)
+    assert 1 - cos_neigh.max() > 1e-5 > 0  # two contacts near every vertex by default
+    assert cos_neigh.min() >= math.cos(math.radians(2.0))  # one with --mesh-curvature 2
+    # The options reach the files: the curvature on the mesh line, the segments in the STL.
+    pos = np.random.default_rng(3).uniform(-0.05, 0.05, size=(15, 3))
+    default = lp.write_inputs(tmp_path / "a", paper_cfg(), 2.5e-7, "mill", positions=pos, steps=10, every=1, mesh_every=5)
+    assert "curvature" not in (default.parent / "common.in").read_text()
+    monkeypatch.setattr(lp, "MESH_CURVATURE_DEG", 2.0)
+    monkeypatch.setattr(lp, "SIDE_SEGMENTS", 544)
+    inp = lp.write_inputs(tmp_path / "b", paper_cfg(), 2.5e-7, "mill", positions=pos, steps=10, every=1, mesh_every=5)
+    assert "type 2 curvature 2.0 curvature_tolerant yes reference_point" in (inp.parent / "common.in").read_text()
+    assert lp.read_stl(inp.parent / "bowl.stl").shape == (2 * 544 + 2 * lp.CAP_SEGMENTS, 3, 3)
 
 
 def test_linear_input_is_byte_identical_to_the_one_before_hertz(tmp_path):
