@@ -9,8 +9,8 @@ use crate::error::{Error, Result};
 pub use crate::contact::material::{dashpot_coefficient, series_stiffness};
 
 /// Which contact law the mill runs: generated with the others from the one list of laws,
-/// `contact_laws!` in src/contact/material.rs.
-pub use crate::contact::material::ContactLawKind;
+/// `contact_laws!` in src/contact/mod.rs.
+pub use crate::contact::ContactLawKind;
 
 /// How the manufacturer's speed ratio 1 : -1.82 is read (SPEC §2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

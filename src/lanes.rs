@@ -38,7 +38,7 @@
 //! [`allow_lanes`]`(true)`; on a CPU without AVX2 they would run as two SSE2 halves, slower
 //! than the plain path (docs/performance.md, issues 15 and 23).
 
-use crate::contact::material::with_laws;
+use crate::contact::with_laws;
 use crate::contact::{ContactForces, Lane, LaneLaw, PairLaws, splat};
 use crate::energy::{Term, Terms};
 use crate::error::Result;

@@ -6,7 +6,8 @@
 //!
 //! The laws are compositions of the parts ([`ContactLaw`]): PFC's linear law (SPEC §4-5, the
 //! paper's) is [`LinearContactLaw`], Hertz–Mindlin is [`HertzMindlinLaw`]. A mill picks its law
-//! once per run ([`material::ContactLaws`]), and the step is compiled once for each.
+//! once per run ([`ContactLaws`], generated from the list of laws below), and the step is compiled
+//! once for each.
 //!
 //! Convention: a contact joins entity A (always a ball) and entity B (a ball or a wall). `n` is
 //! the unit normal from A towards B, `v_rel` the velocity of A relative to B at the contact
@@ -15,19 +16,43 @@
 pub mod damping;
 pub mod material;
 pub mod normal;
+#[macro_use]
+mod registry;
 pub mod rolling;
 pub mod tangential;
 
 pub use damping::{Damping, DampingLanes, FixedDashpots, HertzDamping, StiffnessDashpots};
-pub use material::{ContactLaws, PairLaws, dashpot_coefficient, series_stiffness};
+pub use material::{PairLaws, dashpot_coefficient, series_stiffness};
 pub use normal::{HertzSpring, LinearSpring, NormalLanes, NormalSpring};
 pub use rolling::rolling_torque;
 pub use tangential::{ConstantShear, MindlinShear, ShearLanes, ShearSpring};
 
-use crate::config::{CoulombNormal, DashpotMode, ShearHistory, TangentialSpring};
+use crate::config::{CoulombNormal, DashpotMode, MillConfig, ShearHistory, TangentialSpring};
 use crate::math::Vec3;
 use nalgebra::Vector3;
 use simba::simd::{SimdBool, SimdRealField, SimdValue};
+
+// The laws a mill may run, one entry a law (`contact_laws!`, src/contact/registry.rs): its
+// `ContactLawKind` variant with its doc, its `contact_law` name, then its law type, the builder
+// of its three laws, its stability limit and its accuracy bound, either as paths from here or,
+// after `in <module>`, as names in its own file `src/contact/<module>.rs` (which the entry
+// declares: a new law is that file and its entry; docs/model.md, "Adding a contact law"). The
+// `$` first is for `with_laws!`'s own arguments.
+contact_laws! { $;
+    /// PFC's linear spring-dashpot law with slip (the paper's; the default).
+    Linear = "linear": LinearContactLaw, material::linear_laws, MillConfig::linear_critical_dt, MillConfig::linear_accurate_dt;
+    /// Hertz–Mindlin from the entities' materials (EDEM's default, LIGGGHTS' `model hertz tangential history`).
+    HertzMindlin = "hertz_mindlin": HertzMindlinLaw, material::hertz_mindlin_laws, MillConfig::hertz_critical_dt, MillConfig::hertz_accurate_dt;
+}
+pub(crate) use with_laws;
+
+impl ContactLaws {
+    /// The laws of the run if they are of type `L` (for code generic over the law that holds
+    /// several mills' laws, as the lanes do), else `None`.
+    pub fn as_law<L: Copy + 'static>(&self) -> Option<PairLaws<L>> {
+        with_laws!(*self, laws => (&laws as &dyn std::any::Any).downcast_ref::<PairLaws<L>>().copied())
+    }
+}
 
 /// The number type a contact, a ball update or a ledger is computed in: `f64` for one mill, or
 /// [`crate::lanes::Lanes`] (4 mills in the lanes of one SIMD register, lane k mill k). The code is

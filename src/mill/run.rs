@@ -3,7 +3,7 @@
 
 use super::{CHECK_STEPS, ENERGY_GROWTH_LIMIT, Mill, PARALLEL_MIN_BALLS};
 use crate::config::check_duration;
-use crate::contact::material::with_laws;
+use crate::contact::with_laws;
 use crate::contact::{Law, PairLaws};
 use crate::energy::Term;
 use crate::error::{Error, Result};

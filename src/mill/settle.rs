@@ -4,7 +4,7 @@
 
 use super::{Mill, MillState, SETTLE_DRAG_RATE, SETTLE_LOCAL_DAMPING};
 use crate::config::MillConfig;
-use crate::contact::material::with_laws;
+use crate::contact::with_laws;
 use crate::contact::{Law, PairLaws};
 use crate::error::{Error, Result};
 use crate::impacts::ContactHistory;

@@ -1,7 +1,7 @@
 //! The full dynamic state of a mill: taken for checkpoints and transfers, restored bit for bit.
 
 use super::Mill;
-use crate::contact::material::with_laws;
+use crate::contact::with_laws;
 use crate::contact::{Law, PairLaws};
 use crate::energy::EnergyLedger;
 use crate::error::{Error, Result};
