@@ -636,7 +636,7 @@ def test_neighbouring_side_facets_are_not_coplanar_for_liggghts_unless_told(tmp_
     n = lp.facet_normals(tris[: 2 * lp.SIDE_SEGMENTS : 2])  # one triangle of each side facet
     cos_neigh = np.einsum("ij,ij->i", n, np.roll(n, -1, axis=0))
     assert np.allclose(cos_neigh, math.cos(2 * math.pi / 272), rtol=0, atol=1e-12)
-    assert 1 - cos_neigh.max() > 1e-5 > 0  # two contacts near every vertex by default
+    assert 1 - cos_neigh.max() > 1e-5  # two contacts near every vertex by default
     assert cos_neigh.min() >= math.cos(math.radians(2.0))  # one with --mesh-curvature 2
     # The options reach the files: the curvature on the mesh line, the segments in the STL.
     pos = np.random.default_rng(3).uniform(-0.05, 0.05, size=(15, 3))
