@@ -48,12 +48,12 @@ TEMPLATES = HERE / "liggghts"
 
 #: Side facets around the cylinder and fan triangles per cap: 2 * 272 + 2 * 16 = 576 triangles.
 SIDE_SEGMENTS = 272
+CAP_SEGMENTS = 16
 #: LIGGGHTS' ``curvature`` of the bowl mesh [deg] (``--mesh-curvature``): neighbouring facets
 #: bent by less count as coplanar, so a ball touching both gets one contact whose history is
 #: carried from facet to facet. None keeps LIGGGHTS' own, 1 - cos = 1e-5 (0.256 deg), under
 #: which the 272-gon's facets (bent 1.32 deg) are not coplanar: near a vertex a ball touches two.
 MESH_CURVATURE_DEG: float | None = None
-CAP_SEGMENTS = 16
 #: Verlet skin of the LIGGGHTS neighbour lists [m] (the mesh moves ~1.4 um per step at dt 2.5e-7).
 LIGGGHTS_SKIN = 0.002
 #: Blocks for the block-average errors over the second half (as planetmill's block_power).
