@@ -36,6 +36,7 @@ from scipy.stats import qmc
 
 from ..measured import Measured
 from .defaults import UNRESOLVED_FRACTION
+from .effects import DRIVE_TERMS
 from .error_model import Errors
 from .fits import Model, _measured_vector, _sigma_vector
 
@@ -109,8 +110,6 @@ def implausibility(model: Model, data: Measured, err: Errors, x: np.ndarray) -> 
         power = np.array([out == "power_w" for _, out in keys])
         if power.any():
             # Loss terms' slopes on each power residual: loss = sum_j c_j (speed / n_ref)^p_j.
-            from .effects import DRIVE_TERMS
-
             slopes = np.array([[(speed / model.n_ref) ** DRIVE_TERMS[t] for t in model.drive_terms] for speed, _ in
                                np.array(keys, dtype=object)[power]])
             hi = model.scaled_bounds()[1][model.n_kernel :]
