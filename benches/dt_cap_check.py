@@ -13,6 +13,7 @@ import argparse
 import collections
 import json
 import math
+import statistics
 from pathlib import Path
 
 STEPS = (2.5e-7, 3.5e-7)
@@ -24,10 +25,14 @@ def run(seeds: int, out: Path) -> None:
     from planetmill.config import MillConfig
     from planetmill.simulate import simulate
 
+    # Resumable: a run already in `out` is not made again (nor counted twice by the report).
+    done = {(r["seed"], r["speed"], r["dt"]) for r in load(out)} if out.exists() else set()
     with out.open("a") as f:
         for seed in range(1, seeds + 1):
             for speed in SPEEDS:
                 for dt in STEPS:
+                    if (seed, speed, dt) in done:
+                        continue
                     cfg = MillConfig(speed_rpm=speed, local_damping=0.0, viscous_normal=0.3, viscous_shear=0.3, dashpot_mode=2, dt=dt, seed=seed)
                     summary = simulate(cfg, seconds=1.5).summary
                     row = {"seed": seed, "speed": speed, "dt": dt, **{k: v for k, v in summary.items() if "steady" in k}}
@@ -35,8 +40,12 @@ def run(seeds: int, out: Path) -> None:
                     f.flush()
 
 
+def load(out: Path) -> list[dict]:
+    return [json.loads(line) for line in out.read_text().splitlines() if line.strip()]
+
+
 def report(out: Path) -> None:
-    rows = [json.loads(line) for line in out.read_text().splitlines() if line.strip()]
+    rows = load(out)
     by = collections.defaultdict(list)
     for r in rows:
         by[(r["speed"], r["dt"])].append(r)
@@ -48,8 +57,7 @@ def report(out: Path) -> None:
                 v = [r[key] for r in by[(speed, dt)]]
                 if len(v) < 2:
                     break
-                m = sum(v) / len(v)
-                stats.append((m, math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1) / len(v)), len(v)))
+                stats.append((statistics.fmean(v), statistics.stdev(v) / math.sqrt(len(v)), len(v)))
             if len(stats) < 2:
                 continue
             (m0, e0, n0), (m1, e1, n1) = stats
@@ -66,6 +74,8 @@ def main() -> None:
     if a.seeds < 2:
         p.error(f"--seeds = {a.seeds}: at least 2 (the errors are the seeds' spread)")
     if a.report:
+        if not a.out.is_file():
+            p.error(f"--out {a.out}: no such file of runs to report on")
         report(a.out)
     else:
         run(a.seeds, a.out)
