@@ -123,11 +123,21 @@ def test_no_hidden_effect_gives_none(store):
 
 
 @pytest.mark.slow
-def test_another_model_form_without_an_effect_gives_none(store):
+@pytest.mark.parametrize("waves", [0, 2])
+def test_another_model_form_without_an_effect_gives_none(store, waves):
     """Null data made by the kernel under another dashpot law (mode 2) and no physical effect:
-    the difference of model forms is model error, not a missing effect."""
-    j = loop_on(store, truth=TRUTH.with_(dashpot_mode=2)).to_json()
+    the difference of model forms is model error, not a missing effect. The base model under
+    mode 2 is one of the loop's model forms, and it predicts the left-out speeds better than
+    the base. With 2 waves the liner's fit is resolved and confirmed on direct runs (likelihood
+    ratio 83 without the model forms, 2026-12-22): only the model form's better leave-one-out
+    error keeps it from being named, and the pair is listed as indistinguishable."""
+    j = run_loop(data_for(store, TRUTH.with_(dashpot_mode=2)), BASE, seconds=SECONDS, store=store, waves=waves, **LOOP_KW).to_json()
     assert j["effect"] == "none", [(c["effect"], c["lr_p_value"], c["not_supported_because"]) for c in j["candidates"]]
+    forms = {r["effect"]: r for r in j["model_forms"]}
+    assert forms["dashpot_mode_2"]["loo_better_than_base"], forms["dashpot_mode_2"]
+    if j["withheld"] and j["withheld"]["rival"]:
+        assert j["withheld"]["rival_is_model_form"], j["withheld"]
+        assert any(j["withheld"]["rival"] in item["effects"] for item in j["indistinguishable"]), j["indistinguishable"]
 
 
 @pytest.mark.slow

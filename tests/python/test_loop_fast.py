@@ -14,8 +14,10 @@ from planetmill.loop.defaults import DIRECT_MAX_SEEDS
 from test_loop import BASE, SECONDS, assert_intervals_physical, data_for
 from test_loop import LOOP_KW as SLOW_KW
 
-#: Every scorable candidate run directly, as a user's loop does by default.
-LOOP_KW = {**SLOW_KW, "direct_every_candidate": True, "direct_max_seeds": DIRECT_MAX_SEEDS}
+#: Every scorable candidate run directly, as a user's loop does by default. The model forms
+#: (three more families) are left to the test that checks them here and to the slow verdict
+#: tests, which run them as the default does: the suite's time is its runs.
+LOOP_KW = {**SLOW_KW, "direct_every_candidate": True, "direct_max_seeds": DIRECT_MAX_SEEDS, "model_forms": False}
 
 
 def test_a_hidden_drive_train_is_named_confirmed_and_alone(store):
@@ -148,3 +150,24 @@ def test_an_unknown_emulator_is_refused_before_any_run():
 
     with pytest.raises(ConfigError, match="--emulator kriging: allowed: gp, polynomial"):
         run_loop(load_measured(), BASE, emulator="kriging", progress=False)
+
+
+def test_the_form_that_made_the_data_is_the_model_form_that_fits(store):
+    """Null data made under another dashpot law (mode 2; the base's is mode 0), candidates: the
+    loss only. The base model under mode 2 is one of the loop's model forms: it must predict the
+    left-out speeds better than the base model and than the other forms, be flagged so, and
+    never be accepted (it has no parameter to test)."""
+    from test_loop import TRUTH
+
+    data = data_for(store, truth=TRUTH.with_(dashpot_mode=2))
+    j = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **{**LOOP_KW, "model_forms": True}).to_json()
+    forms = {r["effect"]: r for r in j["model_forms"]}
+    assert set(forms) == {"dashpot_mode_1", "dashpot_mode_2", "dashpot_mode_3"} == set(j["settings"]["model_forms"])
+    assert all(r["settings"] == {"dashpot_mode": int(name[-1])} and not r["supported"] for name, r in forms.items())
+    assert forms["dashpot_mode_2"]["loo_better_than_base"], (forms["dashpot_mode_2"]["loo_error_pct"], j["loo_error_before_pct"])
+    assert min(forms.values(), key=lambda r: r["loo_error_pct"])["effect"] == "dashpot_mode_2"
+    # One seed a form's point (FORM_REPLICAS), each run under its form's dashpot mode.
+    assert all(p["replicas"] == 1 for p in j["design_points"] if p["effect"] in forms)
+    off = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **LOOP_KW).to_json()
+    assert off["model_forms"] == [] and off["settings"]["model_forms"] == []
+    assert not any(p["effect"] in forms for p in off["design_points"])

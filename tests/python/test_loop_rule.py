@@ -429,3 +429,44 @@ def test_a_close_verdict_gets_seeds_where_its_error_lies_and_a_clear_one_none(mo
     runs = DirectRuns(_data(measured), base.with_(seed=7), 1.0, ERR, targets, 1, {})
     capped = runs.settle(candidate(0.1), candidate(0.2, ("none", "liner")), 1, 0, max_seeds=1)
     assert capped["added_seeds"] == 0 and capped["decided"] == runs.verdict(candidate(0.1), candidate(0.2), 1, 0)["decided"]
+
+
+def test_a_model_form_that_predicts_the_left_out_speeds_better_withholds_the_effect():
+    """A model form (the base model under another dashpot law) is never supported, and an
+    effect whose leave-one-out error is worse than a form's is not accepted: the data cannot
+    tell the effect from a base model built another way (issue 25: a real mill is never
+    exactly the model). A form that predicts worse stops nothing."""
+    from types import SimpleNamespace
+
+    from planetmill.loop.selection import first_step, is_form
+
+    chosen = _stand_in("liner", 10.0, [0.08, 0.08])
+    form = _stand_in("dashpot_mode_2", 12.0, [0.03, 0.03], supported=False)
+    form.model = SimpleNamespace(family=SimpleNamespace(form=(("dashpot_mode", 2),)))
+    assert is_form(form) and not is_form(chosen)
+    out = first_step([chosen], [chosen, form], lambda c: pytest.fail("no direct run before the rival rule"))
+    assert out.chosen is None and out.rival == (chosen, form)
+    assert out.withheld["rival"] == "dashpot_mode_2" and out.withheld["rival_is_model_form"]
+    assert "dashpot_mode = 2" in out.withheld["why"] and "no parameter tests" in out.withheld["why"]
+    worse = _stand_in("dashpot_mode_3", 12.0, [0.2, 0.2], supported=False)
+    worse.model = SimpleNamespace(family=SimpleNamespace(form=(("dashpot_mode", 3),)))
+    confirmed = first_step([chosen], [chosen, worse], lambda c: {"added": c.effect, "confirmed": True, "decided": True})
+    assert confirmed.chosen is chosen and confirmed.withheld is None
+
+
+def test_a_model_forms_family_runs_every_point_under_its_own_settings():
+    """Every config a model form's family makes (design points, waves, direct runs and the
+    next measurement all go through ``Family.config``) is the base's with the form's settings,
+    then the family's parameters; the base's family keeps the base's."""
+    from planetmill import MillConfig
+    from planetmill.loop.design import Family
+    from planetmill.loop.effects import BASE_PARAMS, model_forms
+
+    base = MillConfig(dashpot_mode=3, local_damping=0.0)
+    forms = model_forms(base)
+    assert [f.name for f in forms] == ["dashpot_mode_0", "dashpot_mode_1", "dashpot_mode_2"]
+    fam = Family(forms[2].name, [BASE_PARAMS["viscous"]], base=base, form=forms[2].settings)
+    cfg = fam.config(base, 350.0, (0.2,))
+    assert (cfg.dashpot_mode, cfg.viscous_normal, cfg.viscous_shear, cfg.speed_rpm, cfg.local_damping) == (2, 0.2, 0.2, 350.0, 0.0)
+    plain = Family("none", [BASE_PARAMS["viscous"]], base=base).config(base, 350.0, (0.2,))
+    assert plain == cfg.with_(dashpot_mode=3)

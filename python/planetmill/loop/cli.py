@@ -16,6 +16,7 @@ from .defaults import (
     DIRECT_REPLICAS,
     EMULATOR,
     EMULATORS,
+    FORM_REPLICAS,
     MAX_REPLICAS,
     MODEL_ERROR,
     PRECISION,
@@ -63,6 +64,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid option: --direct-seconds = {args.direct_seconds}: a number of seconds > 0")
     if args.waves is not None and args.waves < 0:
         raise ConfigError(f"invalid option: --waves = {args.waves}: a whole number >= 0")
+    if args.form_replicas is not None and args.form_replicas < 1:
+        raise ConfigError(f"invalid option: --form-replicas = {args.form_replicas}: a whole number >= 1")
     if args.max_effects is not None and args.max_effects < 1:
         raise ConfigError(f"invalid option: --max-effects = {args.max_effects}: a whole number >= 1")
     data = load_measured(args.measured)
@@ -84,6 +87,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
         direct_seconds=args.direct_seconds,
         direct_every_candidate=not args.direct_steps_only,
         emulator=EMULATOR if args.emulator is None else args.emulator,
+        model_forms=not args.no_model_forms,
+        form_replicas=FORM_REPLICAS if args.form_replicas is None else args.form_replicas,
         store=args.store,
         workers=args.workers,
         scheduler=args.scheduler,
@@ -134,6 +139,11 @@ def add_subcommand(subparsers: Any, add_model_options: Callable[..., None]) -> N
     p.add_argument("--emulator", choices=list(EMULATORS),
                    help=f"how each family's outputs are emulated between design runs: 'gp' (Gaussian processes of the mean "
                         f"response) or 'polynomial' (weighted polynomial surfaces) (default {EMULATOR})")
+    p.add_argument("--no-model-forms", action="store_true",
+                   help="do not run the base model under the other dashpot modes as rivals to every effect "
+                        "(fewer runs; an effect may then be named where the model's own damping law is what differs)")
+    p.add_argument("--form-replicas", type=int, metavar="N",
+                   help=f"at most N runs (seeds) per design point of a model form (default {FORM_REPLICAS})")
     p.add_argument("--max-effects", type=int, metavar="N", help="accept at most N effects by forward selection (default 2)")
     p.add_argument("--store", metavar="FILE", help="results store (SQLite) to reuse runs")
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: all cores)")

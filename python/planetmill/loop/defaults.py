@@ -61,3 +61,10 @@ DIRECT_REPLICAS = 3
 VERDICT_Z = 2.0
 #: At most this many seeds per direct value while a step's verdict is undecided (``--direct-max-seeds``).
 DIRECT_MAX_SEEDS = 8
+#: Rival forms of the base model (``effects.model_forms``: the base under every other dashpot
+#: mode) are run and scored beside the effects (issue 25: a real mill is never exactly the model).
+#: An effect that predicts the left-out speeds worse than one of them is not accepted.
+MODEL_FORMS = True
+#: Runs (seeds) per design point of a model form: it guards a verdict and makes none, so its
+#: points are not replicated to precision (one seed a point, as a coarse first wave).
+FORM_REPLICAS = 1

@@ -18,7 +18,7 @@ from ..measured import Measured
 from ..simulate import MAY_DIFFER_FROM_MILLED, MilledStart
 from ..steady import samples, steady_observables
 from .defaults import BLOCK_LEVELS, EMULATOR, MAX_REPLICAS, SURFACE_FLOOR
-from .effects import BASE_PARAMS, EFFECTS, KERNEL_EFFECTS, LOSS_EFFECTS, Param
+from .effects import BASE_PARAMS, EFFECTS, KERNEL_EFFECTS, LOSS_EFFECTS, ModelForm, Param
 from .emulators import Emulator, EmulatorStack, fitted
 from .error_model import _sigma
 from .memo import Memo, freeze
@@ -152,6 +152,9 @@ class Family:
     emulator: str = EMULATOR
     #: ``step``'s cache: per (base config, speed), the family's shared step [s].
     _steps: dict[tuple[MillConfig, float], float] = field(default_factory=dict, repr=False, compare=False)
+    #: A model form's settings (``effects.ModelForm``): every config of the family is the base's
+    #: with these changed first. Empty for the base model and every effect.
+    form: tuple[tuple[str, Any], ...] = ()
 
     @property
     def kernel_effects(self) -> tuple[str, ...]:
@@ -185,7 +188,7 @@ class Family:
         return np.array([float(p.to_unit(v)) for v, p in zip(values, self.params)])
 
     def _own_config(self, base: MillConfig, speed: float, values: Sequence[float] | np.ndarray) -> MillConfig:
-        cfg = base.with_(speed_rpm=float(speed))
+        cfg = base.with_(speed_rpm=float(speed), **dict(self.form))
         for p, v in zip(self.params, values):
             cfg = p.apply(cfg, v)
         return cfg
@@ -321,19 +324,33 @@ def build_families(
     progress: bool = True,
     premill_seconds: float = 0.0,
     emulator: str = EMULATOR,
+    forms: Sequence[ModelForm] = (),
+    form_replicas: int = 1,
 ) -> dict[str, Family]:
     """Run every design point of every family (stored sweeps, replicated to precision) and fit
-    the surfaces. A loss effect's family (the drive train) reuses the base family's surfaces."""
+    the surfaces. A loss effect's family (the drive train) reuses the base family's surfaces.
+    Each model form of ``forms`` is a family of the base parameters under its settings, keyed
+    by its name, its points replicated up to ``form_replicas`` runs (it guards a verdict, it
+    does not make one: ``selection.first_step``)."""
     base_params = [BASE_PARAMS[name] for name in free]
     families = {"none": Family("none", list(base_params), base=base, emulator=emulator)}
     for effect in candidates:
         if effect in KERNEL_EFFECTS:
             families[effect] = Family(effect, base_params + list(KERNEL_EFFECTS[effect]), base=base, emulator=emulator)
+    for form in forms:
+        families[form.name] = Family(form.name, list(base_params), base=base, emulator=emulator, form=form.settings)
     targets = targets or {float(s): {} for s in speeds}
     for fam in families.values():
         fam.points = [DesignPoint(float(s), values, [fam.config(base, s, values)]) for values in fam.design() for s in speeds]
     sweep_kw = {"store": store, "workers": workers, "scheduler": scheduler, "progress": progress, "premill": (base, premill_seconds)}
-    bring_to_precision([pt for f in families.values() for pt in f.points], targets, seconds, max_replicas, sweep_kw)
+    # One sweep for every first run, then the replicas: the forms' up to their own count.
+    form_names = {form.name for form in forms}
+    everything = [pt for f in families.values() for pt in f.points]
+    _run_points(everything, seconds, sweep_kw, "loop design")
+    bring_to_precision([pt for name, f in families.items() if name not in form_names for pt in f.points], targets, seconds,
+                       max_replicas, sweep_kw)
+    bring_to_precision([pt for name, f in families.items() if name in form_names for pt in f.points], targets, seconds,
+                       min(form_replicas, max_replicas), sweep_kw, desc="loop design (model forms)")
     for fam in families.values():
         fam.fit_surfaces(speeds)
     for effect in candidates:

@@ -163,3 +163,32 @@ LOSS_EFFECTS = tuple(e.name for e in EFFECTS.values() if e.loss_terms)
 SIGNATURES = {e.name: e.signature for e in EFFECTS.values()}
 #: The effect whose loss terms (``DRIVE_TERMS``) a ``Model`` adds to the power.
 DRIVE_TRAIN = EFFECTS["drive_train"]
+
+
+@dataclass(frozen=True)
+class ModelForm:
+    """A rival form of the base model itself (issue 25: a real mill is never exactly the
+    model): the base model's free parameters under other settings, here another dashpot law.
+    It adds no parameter, so no test can accept it; it stands beside the candidates as the
+    answer 'the model's own form differs'. An effect whose leave-one-speed-out error is worse
+    than a model form's is not accepted (``selection.first_step``'s rival rule): the data then
+    cannot tell the effect from a base model built another way."""
+
+    name: str
+    settings: tuple[tuple[str, Any], ...]
+    reading: str
+
+
+#: PFC's dashpot modes (docs/model.md §4): another code's damping law is most often one of them.
+DASHPOT_LAWS = {
+    0: "full dashpots",
+    1: "no tensile normal force",
+    2: "no shear dashpot while sliding",
+    3: "no tensile normal force and no shear dashpot while sliding",
+}
+
+
+def model_forms(base: MillConfig) -> tuple[ModelForm, ...]:
+    """The base model's rival forms: the same mill under each dashpot mode but its own."""
+    return tuple(ModelForm(f"dashpot_mode_{m}", (("dashpot_mode", m),), f"the base model with dashpot mode {m} ({law})")
+                 for m, law in DASHPOT_LAWS.items() if m != base.dashpot_mode)

@@ -44,6 +44,14 @@ def format_report(result: LoopResult) -> str:
         ps = ", ".join(f"{k} = {format_param(v)}" for k, v in row["params"].items())
         aicc = f"{row['aicc']:.2f}" if math.isfinite(row["aicc"]) else "n/a"
         lines.append(f"  {row['effect']:<20} {row['error_pct']:8.2f} {row['loo_error_pct']:8.2f} {aicc:>10}  {ps}")
+    for row in j.get("model_forms", []):
+        ps = ", ".join(f"{k} = {format_param(v)}" for k, v in row["params"].items())
+        aicc = f"{row['aicc']:.2f}" if math.isfinite(row["aicc"]) else "n/a"
+        lines.append(f"  {row['effect']:<20} {row['error_pct']:8.2f} {row['loo_error_pct']:8.2f} {aicc:>10}  {ps}  (model form)")
+    better = [r["effect"] for r in j.get("model_forms", []) if r["loo_better_than_base"]]
+    if better:
+        lines.append(f"  the base model under {', '.join(better)} predicts the left-out speeds better than the base itself: "
+                     "the mill's contact damping may follow another law than the base model's")
     lines.append("")
     lines.append(f"compared: steady values; model error {j['model_error_pct']:g} % in the likelihood")
     for row in j["candidates"][1:]:

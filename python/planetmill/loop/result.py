@@ -38,6 +38,8 @@ class LoopResult:
     #: Steps whose direct verdict stayed undecided at the seeds allowed, never taken
     #: (``selection.pending_step``): the effect, which way it leans and the seeds that would decide it.
     pending: list[dict[str, Any]] = field(default_factory=list)
+    #: The base model's rival forms (``effects.model_forms``), scored as candidates, never accepted.
+    model_forms: list[Candidate] = field(default_factory=list)
 
     @property
     def effect(self) -> str:
@@ -71,6 +73,7 @@ class LoopResult:
             "compared": "steady values (start-up cut off; planetmill.steady)",
             "model_error_pct": self.settings["model_error_pct"],
             "candidates": [self.base.row()] + [c.row() for c in self.candidates],
+            "model_forms": [_form_row(c, self.base) for c in self.model_forms],
             "best_unsupported": None if best is None else {"effect": best.effect, "why": best.why_not, "notes": best.notes},
             "indistinguishable": self.indistinguishable,
             "bounds_hit": self.bounds_hit,
@@ -95,3 +98,11 @@ def _params_of(cand: Candidate, effect: str, base: Candidate) -> dict[str, dict[
     all_params = params_dict(cand.fit)
     own = set(EFFECTS[effect].param_names)
     return {k: v for k, v in all_params.items() if k in own}
+
+
+def _form_row(cand: Candidate, base: Candidate) -> dict[str, Any]:
+    """A model form's row: a candidate's, its settings, and whether it predicts the left-out
+    speeds better than the base model by more than its own standard error."""
+    assert cand.model is not None
+    return {**cand.row(), "settings": dict(cand.model.family.form),
+            "loo_better_than_base": bool(base.loo.mean() - cand.loo.mean() > cand.loo_se)}

@@ -20,9 +20,11 @@ from .defaults import (
     DIRECT_REPLICAS,
     EMULATOR,
     EMULATORS,
+    FORM_REPLICAS,
     MAX_EXTENSIONS,
     MAX_REPLICAS,
     MODEL_ERROR,
+    MODEL_FORMS,
     PRECISION,
     PREMILL_SECONDS,
     UNRESOLVED_FRACTION,
@@ -32,6 +34,7 @@ from .defaults import (
 from .design import Family, _targets, build_families, extend_family, joint_family, refine_at_fits
 from .direct import DirectRuns
 from .effects import BASE_PARAMS, EFFECT_NAMES, KERNEL_EFFECTS, LOSS_EFFECTS
+from .effects import model_forms as model_forms_of
 from .error_model import Errors
 from .fits import Model
 from .history_matching import IMPLAUSIBILITY_CUTOFF, Region, screen, wave_points
@@ -50,6 +53,7 @@ from .selection import (
     new_parameter_counts,
     pending_step,
     score,
+    score_form,
     signature,
     telling_measurement,
 )
@@ -80,6 +84,8 @@ def run_loop(
     direct_seconds: float | None = None,
     direct_every_candidate: bool = True,
     emulator: str = EMULATOR,
+    model_forms: bool = MODEL_FORMS,
+    form_replicas: int = FORM_REPLICAS,
     propose: bool = True,
     confirm: bool = True,
     store: Any = None,
@@ -118,6 +124,8 @@ def run_loop(
         raise ConfigError(f"invalid option: --direct-seconds = {direct_seconds:g}: a number of seconds > 0")
     if isinstance(waves, bool) or not isinstance(waves, int) or waves < 0:
         raise ConfigError(f"invalid option: --waves = {waves!r}: a whole number >= 0")
+    if isinstance(form_replicas, bool) or not isinstance(form_replicas, int) or form_replicas < 1:
+        raise ConfigError(f"invalid option: --form-replicas = {form_replicas!r}: a whole number >= 1")
     if emulator not in EMULATORS:
         raise ConfigError(f"invalid option: --emulator {emulator}: allowed: {', '.join(EMULATORS)}")
     if not (math.isfinite(premill_seconds) and premill_seconds >= 0):
@@ -131,8 +139,13 @@ def run_loop(
     speeds = [float(s) for s in data.speeds]
     targets = _targets(data, assumed_sd, precision)
     sweep_kw = {"store": store, "workers": workers, "scheduler": scheduler, "progress": progress}
+    forms = model_forms_of(base) if model_forms else ()
     families = build_families(base, free, speeds, candidates, seconds, targets=targets, max_replicas=max_replicas,
-                              premill_seconds=premill_seconds, emulator=emulator, **sweep_kw)
+                              premill_seconds=premill_seconds, emulator=emulator, forms=forms, form_replicas=form_replicas,
+                              **sweep_kw)
+    # The base model's rival forms, scored once on the footing of every candidate (their
+    # families take no waves or range extensions: they guard the first step, ``first_step``).
+    form_cands = [score_form(families[f.name], data, err, f.reading) for f in forms]
     sweep_kw["premill"] = (base, premill_seconds)
     k_base = len(free)
 
@@ -248,7 +261,7 @@ def run_loop(
     # until one holds there (``first_step``).
     ordered = _supported_in_order(scored_list)
     first_choice = ordered[0] if ordered else None
-    first = first_step(ordered, scorable, (lambda c: confirmed_step(base_cand, c)) if confirm else None)
+    first = first_step(ordered, [*scorable, *form_cands], (lambda c: confirmed_step(base_cand, c)) if confirm else None)
     chosen, refuted, withheld, direct_steps = first.chosen, first.refuted, first.withheld, first.steps
     pending = list(first.pending)
     indistinguishable: list[dict[str, Any]] = []
@@ -274,7 +287,7 @@ def run_loop(
     # refuted every supported one, from the emulators' first choice).
     lead = chosen if chosen is not None else (refuted[0] if refuted and first.rival is None else None)
     if lead is not None:
-        for other in scorable:
+        for other in [*scorable, *form_cands]:
             if other is not lead and other.fit.aicc - lead.fit.aicc <= AICC_MARGIN:
                 indistinguishable.append({
                     "effects": [lead.effect, other.effect],
@@ -398,6 +411,8 @@ def run_loop(
         "max_effects": max_effects,
         "aicc_margin": AICC_MARGIN,
         "emulator": emulator,
+        "model_forms": [f.name for f in forms],
+        "form_replicas": form_replicas,
         "bootstrap_draws": BOOTSTRAP_DRAWS,
         "unresolved_fraction": UNRESOLVED_FRACTION,
         "alpha": ALPHA,
@@ -420,5 +435,5 @@ def run_loop(
         data, base_cand, scored_list, chosen, indistinguishable, signature(base_cand, data, err), settings,
         bounds_hit=bounds_hit, next_measurement=nm, design_points=design_rows, best_unsupported=best_unsupported,
         steps=steps, final=final, base_on_bound=base_on_bound, still_missing=still_missing, withheld=withheld,
-        direct_runs=direct, pending=pending,
+        direct_runs=direct, pending=pending, model_forms=form_cands,
     )

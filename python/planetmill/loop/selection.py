@@ -311,9 +311,31 @@ def _reference(cand: Candidate, data: Measured, err: Errors) -> Candidate | None
 
 def _better_loo_rival(chosen: Candidate, cands: Sequence[Candidate]) -> Candidate | None:
     """The plausible candidate the rules did not support whose leave-one-speed-out error is
-    lower than ``chosen``'s (the lowest such), or None."""
+    lower than ``chosen``'s (the lowest such), or None. A model form (``is_form``) is never
+    supported: it is such a rival whenever it predicts the left-out speeds better."""
     better = [c for c in cands if c is not chosen and not c.supported and c.plausible and c.loo.mean() < chosen.loo.mean()]
     return min(better, key=lambda c: float(c.loo.mean())) if better else None
+
+
+def is_form(cand: Candidate) -> bool:
+    """Whether ``cand`` is a model form of the base (``effects.ModelForm``), not an effect."""
+    return cand.model is not None and bool(cand.model.family.form)
+
+
+def score_form(family: Family, data: Measured, err: Errors, reading: str) -> Candidate:
+    """A model form scored on the footing of every candidate (``score``), marked as never
+    supported: it adds no parameter for a test to accept, it only stands as a rival."""
+    cand = score(Model(family, order=[family.effect]), data, err, profile=False)
+    cand.why_not = [f"a model form, not an effect ({reading}): no parameter tests it; it is a rival to every effect"]
+    return cand
+
+
+def _rival_words(rival: Candidate) -> str:
+    if is_form(rival):
+        assert rival.model is not None
+        settings = ", ".join(f"{k} = {v}" for k, v in rival.model.family.form)
+        return f"the base model itself under {settings} ({rival.effect}), a form of the model no parameter tests"
+    return f"{rival.effect}, which they do not support"
 
 
 def _supported_in_order(cands: Sequence[Candidate]) -> list[Candidate]:
@@ -376,9 +398,10 @@ def first_step(
         rival = _better_loo_rival(cand, [c for c in scorable if all(c is not r for r in refuted)])
         if rival is not None:
             why = (f"{cand.effect} passes the rules but its leave-one-out error {100 * float(cand.loo.mean()):.2f} % is worse "
-                   f"than that of {rival.effect} ({100 * float(rival.loo.mean()):.2f} %), which they do not support: "
+                   f"than that of {_rival_words(rival)} ({100 * float(rival.loo.mean()):.2f} %): "
                    "the data cannot tell the two apart")
-            withheld: dict[str, Any] = {"effect": cand.effect, "rival": rival.effect, "loo_error_pct": 100 * float(cand.loo.mean()),
+            withheld: dict[str, Any] = {"effect": cand.effect, "rival": rival.effect, "rival_is_model_form": is_form(rival),
+                        "loo_error_pct": 100 * float(cand.loo.mean()),
                         "rival_loo_error_pct": 100 * float(rival.loo.mean()), "why": why,
                         "refuted": [c.effect for c in refuted]}
             return FirstStep(None, refuted, withheld, steps, (cand, rival), pending=pending)

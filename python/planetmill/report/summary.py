@@ -30,10 +30,10 @@ def run_power(rec: Any) -> tuple[float, float]:
 
 
 #: The settings in which the report's runs differ, beside the speed, the balls and V: the loop's
-#: effect parameters, L_d, the placement seed, and where the run started (``premilled_s``: the
-#: milled time of the charge it continued, 0 from rest).
+#: effect parameters, L_d, the dashpot mode (the loop's model forms), the placement seed, and
+#: where the run started (``premilled_s``: the milled time of the charge it continued, 0 from rest).
 RUN_SETTINGS = ("local_damping", "viscous_normal", "viscous_shear", "rolling_friction", "air_drag_cd", "charge_damping",
-                "liner_friction", "liner_viscous", "seed", "premilled_s")
+                "liner_friction", "liner_viscous", "dashpot_mode", "seed", "premilled_s")
 
 
 def run_settings(r: Any) -> dict[str, Any]:
@@ -54,6 +54,8 @@ def run_effects(r: Any) -> str:
         parts.insert(0, f"L_d {s['local_damping']:g}")
     if s["viscous_shear"] != s["viscous_normal"]:
         parts.insert(0, f"V_ds {s['viscous_shear']:g}")
+    if s["dashpot_mode"] != d.dashpot_mode:
+        parts.append(f"dashpot mode {s['dashpot_mode']}")
     if s["seed"] != d.seed:
         parts.append(f"seed {s['seed']}")
     if s["premilled_s"]:
