@@ -160,7 +160,9 @@ def test_the_form_that_made_the_data_is_the_model_form_that_fits(store):
     from test_loop import TRUTH
 
     data = data_for(store, truth=TRUTH.with_(dashpot_mode=2))
-    j = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **{**LOOP_KW, "model_forms": True}).to_json()
+    # The forms' rows are read off the emulators: no direct runs or next measurement are needed.
+    kw = {**LOOP_KW, "confirm": False, "propose": False}
+    j = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **{**kw, "model_forms": True}).to_json()
     forms = {r["effect"]: r for r in j["model_forms"]}
     assert set(forms) == {"dashpot_mode_1", "dashpot_mode_2", "dashpot_mode_3"} == set(j["settings"]["model_forms"])
     assert all(r["settings"] == {"dashpot_mode": int(name[-1])} and not r["supported"] for name, r in forms.items())
@@ -168,6 +170,6 @@ def test_the_form_that_made_the_data_is_the_model_form_that_fits(store):
     assert min(forms.values(), key=lambda r: r["loo_error_pct"])["effect"] == "dashpot_mode_2"
     # One seed a form's point (FORM_REPLICAS), each run under its form's dashpot mode.
     assert all(p["replicas"] == 1 for p in j["design_points"] if p["effect"] in forms)
-    off = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **LOOP_KW).to_json()
+    off = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **kw).to_json()
     assert off["model_forms"] == [] and off["settings"]["model_forms"] == []
     assert not any(p["effect"] in forms for p in off["design_points"])

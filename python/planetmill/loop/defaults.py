@@ -44,9 +44,8 @@ UNRESOLVED_FRACTION = 1.0 / 3.0
 #: each adds a point at every unresolved candidate's best fit at every speed, then refits.
 #: Off by default until its cost on the paper's data is measured (docs/loop.md, 'Waves': each
 #: wave adds (1 + k + 1) points per family and speed, times their replicas). The earlier reason,
-#: that with 2 waves the LIGGGHTS null data came back `liner`, no longer tells waves apart:
-#: on issue 25's rules they came back `liner` without waves too, until their verdict was read
-#: on 1 s direct runs with undecided steps pending (docs/loop.md, 'Direct runs at every step').
+#: that with 2 waves null data made under another dashpot law came back `liner`, is answered by
+#: the model forms (``MODEL_FORMS``; docs/loop.md, 'Model forms').
 WAVES = 0
 #: Direct runs (``direct.direct_scores``) place their balls with seeds from base seed + this,
 #: so they are independent of the design runs (seeds from the base seed up) they check.
