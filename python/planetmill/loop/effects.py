@@ -179,7 +179,7 @@ class ModelForm:
     reading: str
 
 
-#: PFC's dashpot modes (docs/model.md §4): another code's damping law is most often one of them.
+#: PFC's dashpot modes (docs/model.md §4): the damping laws a PFC user chooses among, each a config change.
 DASHPOT_LAWS = {
     0: "full dashpots",
     1: "no tensile normal force",
