@@ -211,7 +211,7 @@ BURGIO_SECONDS = {"full": 0.5, "quick": 0.1, "tiny": 0.02}
 LOOP_DESIGN: dict[str, dict[str, Any]] = {
     "quick": {"max_replicas": 1, "extend_ranges": False},
     # The smoke test's loop tries two candidates, a loss and one kernel family (the fast loop
-    # tests' pair), not all five: every part of the loop's section is still drawn, from 2 of the
-    # 5 families' design runs and fits (the test suite's longest setup, issue 23).
-    "tiny": {"max_replicas": 1, "extend_ranges": False, "candidates": ("drive_train", "air_drag")},
+    # tests' pair), not all five, and no model forms: every part of the loop's section is still
+    # drawn, from 2 of the 5 families' design runs and fits (the test suite's longest setup, issue 23).
+    "tiny": {"max_replicas": 1, "extend_ranges": False, "candidates": ("drive_train", "air_drag"), "model_forms": False},
 }
