@@ -168,7 +168,7 @@ def test_the_form_that_made_the_data_is_the_model_form_that_fits(store):
     assert all(r["settings"] == {"dashpot_mode": int(name[-1])} and not r["supported"] for name, r in forms.items())
     assert forms["dashpot_mode_2"]["loo_better_than_base"], (forms["dashpot_mode_2"]["loo_error_pct"], j["loo_error_before_pct"])
     assert min(forms.values(), key=lambda r: r["loo_error_pct"])["effect"] == "dashpot_mode_2"
-    # One seed a form's point (FORM_REPLICAS), each run under its form's dashpot mode.
+    # One seed a form's point (FORM_REPLICAS; test_loop_rule checks each config's dashpot mode).
     assert all(p["replicas"] == 1 for p in j["design_points"] if p["effect"] in forms)
     off = run_loop(data, BASE, candidates=("drive_train",), seconds=SECONDS, store=store, **kw).to_json()
     assert off["model_forms"] == [] and off["settings"]["model_forms"] == []
