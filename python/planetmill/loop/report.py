@@ -40,14 +40,10 @@ def format_report(result: LoopResult) -> str:
         lines.append(f"  it tracks {top[0]} of the model most closely (r = {top[1]:+.2f})")
     lines.append("")
     lines.append(f"  {'candidate':<20} {'error %':>8} {'LOO %':>8} {'AICc':>10}  parameters")
-    for row in j["candidates"]:
+    for row, tag in [(r, "") for r in j["candidates"]] + [(r, "  (model form)") for r in j.get("model_forms", [])]:
         ps = ", ".join(f"{k} = {format_param(v)}" for k, v in row["params"].items())
         aicc = f"{row['aicc']:.2f}" if math.isfinite(row["aicc"]) else "n/a"
-        lines.append(f"  {row['effect']:<20} {row['error_pct']:8.2f} {row['loo_error_pct']:8.2f} {aicc:>10}  {ps}")
-    for row in j.get("model_forms", []):
-        ps = ", ".join(f"{k} = {format_param(v)}" for k, v in row["params"].items())
-        aicc = f"{row['aicc']:.2f}" if math.isfinite(row["aicc"]) else "n/a"
-        lines.append(f"  {row['effect']:<20} {row['error_pct']:8.2f} {row['loo_error_pct']:8.2f} {aicc:>10}  {ps}  (model form)")
+        lines.append(f"  {row['effect']:<20} {row['error_pct']:8.2f} {row['loo_error_pct']:8.2f} {aicc:>10}  {ps}{tag}")
     better = [r["effect"] for r in j.get("model_forms", []) if r["loo_better_than_base"]]
     if better:
         lines.append(f"  the base model under {', '.join(better)} predicts the left-out speeds better than the base itself: "
